@@ -1,0 +1,132 @@
+"""The functional environment interface every env in `envs/` implements.
+
+An environment is a stateless object of pure functions (gymnax-style):
+
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+`step` auto-resets: when an episode ends (terminated or truncated) the returned
+`obs`/`state` already belong to a fresh episode and `info["final_obs"]` holds the
+true last observation of the finished one (what a learner must bootstrap from on
+truncation). Subclasses implement only the dynamics, `reset_env` and `step_env`;
+the time limit and auto-reset live here once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpec:
+    """What an agent needs to know about an environment (static, hashable)."""
+
+    name: str
+    obs_shape: tuple[int, ...]
+    max_episode_steps: int
+    num_actions: int | None = None  # discrete action count, None if continuous
+    action_low: tuple[float, ...] | None = None  # continuous bounds, None if discrete
+    action_high: tuple[float, ...] | None = None
+
+    @property
+    def discrete(self) -> bool:
+        return self.num_actions is not None
+
+    @property
+    def action_dim(self) -> int:
+        """Number of action components (continuous) or 1 for a discrete action."""
+        return 1 if self.discrete else len(self.action_low)
+
+    def describe_actions(self) -> str:
+        if self.discrete:
+            return f"discrete ({self.num_actions} actions)"
+        return f"continuous ({self.action_dim}-dimensional box)"
+
+
+class TimeLimitState(NamedTuple):
+    """Env-specific state plus the step counter of the current episode."""
+
+    env_state: Any
+    time: jax.Array  # int32, steps taken in the current episode
+
+
+class Environment:
+    """Base class: subclasses set `spec` and implement the two dynamics methods."""
+
+    spec: EnvSpec
+
+    @property
+    def default_params(self) -> Any:
+        return None
+
+    # --- to implement -------------------------------------------------------
+    def reset_env(self, key: jax.Array, params: Any) -> tuple[jax.Array, Any]:
+        """Start an episode: returns (obs, env_state)."""
+        raise NotImplementedError
+
+    def step_env(self, key: jax.Array, env_state: Any, action: jax.Array, params: Any):
+        """One transition without time limit: returns (obs, env_state, reward, terminated)."""
+        raise NotImplementedError
+
+    # --- shared -------------------------------------------------------------
+    def reset(self, key: jax.Array, params: Any = None) -> tuple[jax.Array, TimeLimitState]:
+        params = self.default_params if params is None else params
+        obs, env_state = self.reset_env(key, params)
+        return obs, TimeLimitState(env_state, jnp.zeros((), jnp.int32))
+
+    def step(self, key: jax.Array, state: TimeLimitState, action: jax.Array, params: Any = None):
+        params = self.default_params if params is None else params
+        key_step, key_reset = jax.random.split(key)
+        obs, env_state, reward, terminated = self.step_env(key_step, state.env_state, action, params)
+        time = state.time + 1
+        terminated = jnp.asarray(terminated, jnp.bool_)
+        truncated = (time >= self.spec.max_episode_steps) & ~terminated
+        done = terminated | truncated
+        reset_obs, reset_state = self.reset_env(key_reset, params)
+        next_obs = jnp.where(done, reset_obs, obs)
+        next_env_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, env_state)
+        next_state = TimeLimitState(next_env_state, jnp.where(done, 0, time).astype(jnp.int32))
+        info = {"final_obs": obs}
+        return next_obs, next_state, jnp.asarray(reward, jnp.float32), terminated, truncated, info
+
+    def render(self, state: TimeLimitState, params: Any = None) -> np.ndarray:
+        """RGB frame (H, W, 3) uint8 of one (unbatched) state; optional per env."""
+        raise NotImplementedError(f"{self.spec.name} has no renderer")
+
+
+class ObservationNoise(Environment):
+    """Wraps an env so every observation it returns is corrupted by N(0, std²).
+
+    The underlying state evolves exactly as in the wrapped env; only what the agent
+    sees is noisy (this is StochasticCartPole in design.md).
+    """
+
+    def __init__(self, env: Environment, std: float, name: str):
+        self.env = env
+        self.std = std
+        self.spec = dataclasses.replace(env.spec, name=name)
+
+    @property
+    def default_params(self):
+        return self.env.default_params
+
+    def _noisy(self, key, obs):
+        return obs + self.std * jax.random.normal(key, obs.shape, obs.dtype)
+
+    def reset_env(self, key, params):
+        key_env, key_noise = jax.random.split(key)
+        obs, state = self.env.reset_env(key_env, params)
+        return self._noisy(key_noise, obs), state
+
+    def step_env(self, key, env_state, action, params):
+        key_env, key_noise = jax.random.split(key)
+        obs, state, reward, terminated = self.env.step_env(key_env, env_state, action, params)
+        return self._noisy(key_noise, obs), state, reward, terminated
+
+    def render(self, state, params=None):
+        return self.env.render(state, params)

@@ -1,0 +1,44 @@
+"""The agent interface the training loop calls, and the transition it learns from.
+
+An algorithm module exposes `make(spec, cfg) -> Agent`, where `cfg` is the plain
+dict of the `algo` config group and `spec` the env's `EnvSpec`. The returned
+functions are pure and act on ONE seed (the loop vmaps them over seeds):
+
+    state            = agent.init(key)
+    action           = agent.act(state, obs, key, explore)      # obs unbatched; explore static
+    state, metrics   = agent.update(state, batch, key)          # batch: Transition of [B, ...]
+    state, metrics   = agent.plan(state, batch, key)            # optional, every `plan_every` updates
+
+`metrics` is a flat dict of float32 scalars or small vectors (e.g. one weight per
+ensemble member); it must contain "loss", which the loop checks for NaN/inf.
+A module may also expose `check(spec, cfg)` raising `ConfigError` for settings it
+cannot run (e.g. a discrete-action algorithm on a continuous env); the loop calls
+it before compiling anything.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot run; raised before any compile."""
+
+
+class Transition(NamedTuple):
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array  # the true next observation, also when the episode ended
+    terminated: jax.Array  # bool: no bootstrapping past this transition
+    truncated: jax.Array  # bool: time limit hit; bootstrap from next_obs
+
+
+class Agent(NamedTuple):
+    init: Callable[[jax.Array], Any]
+    act: Callable[..., jax.Array]
+    update: Callable[..., tuple[Any, dict]]
+    plan: Callable[..., tuple[Any, dict]] | None = None
+    plan_every: int = 0  # updates between planning steps (0: never plan)
