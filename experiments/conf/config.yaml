@@ -1,0 +1,24 @@
+# Top-level run settings; env/ and algo/ groups hold the rest.
+defaults:
+  - _self_
+  - env: cartpole
+  - algo: dqn
+
+seed: 0               # base seed: seed i of the run uses fold_in(PRNGKey(seed), i)
+num_seeds: 3          # independent seeds trained together in one compiled program
+total_steps: 150000   # env steps per seed
+log_every: 5000       # env steps per compiled chunk: progress, metrics and NaN checks happen between chunks
+eval_every: 25000     # env steps between greedy evaluations (0: never)
+eval_episodes: 5      # greedy episodes per seed at each evaluation
+checkpoint_every: 50000  # env steps between checkpoints (0: only at the end)
+keep_checkpoints: 2   # how many of the latest checkpoints stay on disk
+resume: null          # path of an earlier run directory to continue
+
+hydra:
+  run:
+    dir: outputs/${env.name}-${algo.name}/${now:%Y-%m-%d_%H-%M-%S-%f}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
+    subdir: ${hydra.job.num}-${env.name}-${algo.name}
+  job:
+    chdir: false

@@ -1,0 +1,1 @@
+name: sparse_lunar_lander

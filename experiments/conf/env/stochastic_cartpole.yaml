@@ -1,0 +1,1 @@
+name: stochastic_cartpole

@@ -1,0 +1,131 @@
+"""Plot runs: `python -m experiments.plot RUN_DIR [RUN_DIR ...] [--out FILE] [--metric NAME]`.
+
+Draws training-episode return against env steps, mean ± std across seeds, one line
+per run. Legends read `env/algo` plus whatever config values differ between the
+runs (so a sweep's variants are told apart). `--metric NAME` also draws a metric
+from updates.csv (e.g. `loss`, or `weight` for every `weight_i` column).
+A directory holding several runs (a Hydra multirun) counts as all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+
+GRID_POINTS = 100
+WINDOW = 20  # episodes in each seed's running mean
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in (rows[0] if rows else {})}
+
+
+def find_runs(paths: list[str]) -> list[Path]:
+    runs = []
+    for p in map(Path, paths):
+        found = [p] if (p / "config.yaml").is_file() else sorted(c.parent for c in p.glob("**/config.yaml"))
+        if not found:
+            raise SystemExit(f"error: {p} holds no run (no config.yaml found under it)")
+        runs.extend(r for r in found if (r / "metrics.csv").is_file())
+    return runs
+
+
+def _flat(cfg) -> dict:
+    out = {}
+
+    def walk(node, prefix):
+        for k, v in node.items():
+            if isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+            else:
+                out[f"{prefix}{k}"] = v
+
+    walk(OmegaConf.to_container(cfg, resolve=True), "")
+    return out
+
+
+def labels(runs: list[Path]) -> list[str]:
+    """`env/algo` plus the config values that differ between runs."""
+    flats = [_flat(OmegaConf.load(r / "config.yaml")) for r in runs]
+    ignore = {"resume", "total_steps", "eval_every", "checkpoint_every", "log_every", "keep_checkpoints"}
+    varying = sorted(k for k in set().union(*flats) if k not in ignore | {"env.name", "algo.name"}
+                     and len({str(f.get(k)) for f in flats}) > 1)
+    names = [" ".join([f"{f['env.name']}/{f['algo.name']}"] + [f"{k.removeprefix('algo.')}={f.get(k)}" for k in varying])
+             for f in flats]
+    return [f"{n} ({r.name})" if names.count(n) > 1 else n for n, r in zip(names, runs)]
+
+
+def return_curves(run: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Env-step grid and [seeds, grid] running-mean training return (last WINDOW episodes)."""
+    m = read_csv(run / "metrics.csv")
+    seeds = np.unique(m["seed"]).astype(int)
+    grid = np.linspace(m["step"].min(), m["step"].max(), GRID_POINTS)
+    curves = []
+    for s in seeds:
+        steps, returns = m["step"][m["seed"] == s], m["episode_return"][m["seed"] == s]
+        running = np.convolve(returns, np.ones(WINDOW), "full")[: len(returns)] / np.minimum(np.arange(1, len(returns) + 1), WINDOW)
+        curves.append(np.interp(grid, steps, running))
+    return grid, np.array(curves)
+
+
+def metric_curves(run: Path, metric: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{column: (steps, [seeds, steps])} for `metric` or its `metric_i` columns in updates.csv."""
+    path = run / "updates.csv"
+    if not path.is_file():
+        return {}
+    u = read_csv(path)
+    cols = [c for c in u if c == metric or (c.startswith(metric + "_") and c[len(metric) + 1:].isdigit())]
+    seeds = np.unique(u["seed"]).astype(int)
+    steps = u["step"][u["seed"] == seeds[0]]
+    return {c: (steps, np.array([u[c][u["seed"] == s] for s in seeds])) for c in cols}
+
+
+def band(ax, x, ys, label, **kw):
+    mean, std = ys.mean(0), ys.std(0)
+    (line,) = ax.plot(x, mean, label=label, **kw)
+    ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", help="run directories (or folders of runs)")
+    parser.add_argument("--out", help="PNG to write (default: RUN_DIR/returns.png for one run, ./comparison.png else)")
+    parser.add_argument("--metric", action="append", default=[], help="also plot this updates.csv metric")
+    args = parser.parse_args(argv)
+    runs = find_runs(args.runs)
+    if not runs:
+        raise SystemExit("error: none of the runs has finished an episode yet (no metrics.csv)")
+    out = Path(args.out) if args.out else (runs[0] / "returns.png" if len(runs) == 1 else Path("comparison.png"))
+
+    panels = 1 + len(args.metric)
+    fig, axes = plt.subplots(1, panels, figsize=(7 * panels, 4.5), squeeze=False)
+    for run, label in zip(runs, labels(runs)):
+        grid, curves = return_curves(run)
+        band(axes[0, 0], grid, curves, label)
+        for ax, metric in zip(axes[0, 1:], args.metric):
+            for col, (steps, ys) in metric_curves(run, metric).items():
+                band(ax, steps, ys, f"{label} {col}" if col != metric else label, lw=1)
+    axes[0, 0].set(xlabel="env steps per seed", ylabel=f"training return (mean of last {WINDOW} episodes)",
+                   title="return: mean ± std across seeds")
+    for ax, metric in zip(axes[0, 1:], args.metric):
+        ax.set(xlabel="env steps per seed", ylabel=metric, title=f"{metric}: mean ± std across seeds")
+    for ax in axes[0]:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

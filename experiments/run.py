@@ -1,0 +1,45 @@
+"""Command line: `python -m experiments.run env=cartpole algo=dqn [key=value ...]`.
+
+Hydra builds the config from experiments/conf/ and the overrides; the run writes
+into Hydra's run directory (outputs/<env>-<algo>/<time>/). `resume=RUN_DIR`
+continues an earlier run from its latest checkpoint into a new directory.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+
+@hydra.main(config_path="conf", config_name="config", version_base=None)
+def main(cfg: DictConfig) -> None:
+    import logging
+
+    import jax
+
+    logging.getLogger("jax").setLevel(logging.WARNING)  # JAX logs its backend probing at INFO
+
+    from possjax import ConfigError, TrainingDiverged, compose_config, train
+    from possjax.devices import request_cpu_devices
+
+    request_cpu_devices(cfg.num_seeds)  # before JAX's first computation
+    run_dir = HydraConfig.get().runtime.output_dir
+    try:
+        if cfg.resume:
+            cfg = compose_config(list(HydraConfig.get().overrides.task))
+        result = train(jax.random.PRNGKey(cfg.seed), cfg, run_dir=run_dir)
+    except (ConfigError, TrainingDiverged) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    s = result.summary
+    returns = ", ".join(f"{r:.1f}" for r in s["mean_return_last_20_episodes"])
+    print(f"{s['env']}/{s['algo']}: mean return of the last 20 episodes per seed: {returns}; "
+          f"{s['env_steps_per_second']:,.0f} env-steps/s after {s['compile_seconds']:.1f} s of compile. "
+          f"Run directory: {run_dir}")
+
+
+if __name__ == "__main__":
+    main()

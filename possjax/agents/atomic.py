@@ -1,0 +1,169 @@
+"""Tabular possibilistic atomic Q-learning (thesis Section 3.1, Appendix B).
+
+For every (state, action) the agent keeps a possibility distribution p(q_j | s, a)
+over N atoms q_1 = V_min < ... < q_N = V_max, initialised to ignorance (p = 1).
+
+* act: the maximum expected value Q̄(s, a) = max_j q_j p(q_j | s, a) and
+  a = argmax_a Q̄(s, a) (ties -> lowest index); ε-greedy on top when `explore`.
+* update, per transition (s, a, r, s'): a* = argmax_a' Q̄(s', a'), targets
+  T_k = r + γ q_k weighted by p(q_k | s', a*), Gaussian-kernel support with width
+  σ, sup-normalised product with p(· | s, a), EMA floor with α
+  (`possjax.possibility.atomic_bellman_update`). A batch is applied in order, one
+  transition at a time, so duplicates of a pair are not lost; for the online
+  algorithm of the thesis use a batch of the single latest transition
+  (train_every = batch_size = buffer_size = learning_starts = 1).
+
+States are read from one-hot observations (argmax). σ, α and ε live in the
+agent state as float32 scalars, so a σ-sweep is a `vmap` over
+`init_with(key, sigma=sigmas)` in one compile.
+
+Config keys (`experiments/conf/algo/atomic.yaml`): atoms, v_min, v_max, sigma,
+alpha, epsilon, gamma, aggregate ("sum" as in the thesis, or "max").
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from possjax import possibility as poss
+from possjax.agents.base import Agent, ConfigError, Transition
+
+DEFAULTS = {
+    "atoms": 51,
+    "v_min": 0.0,
+    "v_max": 5.0,
+    "sigma": 3.0,
+    "alpha": 0.9,
+    "epsilon": 0.0,
+    "gamma": 0.5,
+    "aggregate": "sum",
+}
+
+
+class AtomicState(NamedTuple):
+    p: jax.Array  # [S, A, N] possibility of each atom per (state, action)
+    sigma: jax.Array  # () Gaussian kernel width
+    alpha: jax.Array  # () EMA floor factor
+    epsilon: jax.Array  # () ε of ε-greedy when explore=True
+    updates: jax.Array  # () int32, transitions learnt from
+
+
+def _cfg(cfg) -> dict:
+    out = dict(DEFAULTS)
+    out.update({k: v for k, v in dict(cfg or {}).items()})
+    return out
+
+
+def check(spec, cfg) -> None:
+    """Raise ConfigError unless the env is discrete with one-hot observations and the atoms are valid."""
+    c = _cfg(cfg)
+    if not spec.discrete:
+        raise ConfigError(f"atomic needs a discrete-action env; {spec.name} is {spec.describe_actions()}")
+    if len(spec.obs_shape) != 1 or spec.obs_shape[0] < 1:
+        raise ConfigError(f"atomic needs one-hot observations of shape (num_states,); {spec.name} has {spec.obs_shape}")
+    if int(c["atoms"]) < 2:
+        raise ConfigError(f"atomic needs atoms >= 2, got {c['atoms']}")
+    if not float(c["v_min"]) < float(c["v_max"]):
+        raise ConfigError(f"atomic needs v_min < v_max, got v_min={c['v_min']}, v_max={c['v_max']}")
+    if not float(c["sigma"]) > 0:
+        raise ConfigError(f"atomic needs sigma > 0, got {c['sigma']}")
+    if not 0.0 <= float(c["alpha"]) < 1.0:
+        raise ConfigError(f"atomic needs 0 <= alpha < 1, got {c['alpha']}")
+    if c["aggregate"] not in ("sum", "max"):
+        raise ConfigError(f"atomic aggregate must be 'sum' or 'max', got {c['aggregate']!r}")
+    _check_one_hot(spec)
+
+
+def _check_one_hot(spec) -> None:
+    """Probe the registered env: its reset observation must be a float one-hot vector."""
+    import envs
+
+    try:
+        env, params = envs.make(spec.name)
+    except ValueError:  # not registered (e.g. a wrapped or ad-hoc env): trust the shape check
+        return
+    obs, _ = env.reset(jax.random.PRNGKey(0), params)
+    obs = np.asarray(obs)
+    one_hot = obs.shape == tuple(spec.obs_shape) and np.all((obs == 0) | (obs == 1)) and obs.sum() == 1
+    if not one_hot:
+        raise ConfigError(f"atomic is tabular and needs one-hot observations; {spec.name}'s are not")
+
+
+class AtomicParts(NamedTuple):
+    """`make`'s agent plus the pieces tests and σ-sweeps use."""
+
+    agent: Agent
+    init_with: Callable[..., AtomicState]  # init_with(key, sigma=, alpha=, epsilon=): vmappable over them
+    q_bar: Callable[[AtomicState], jax.Array]  # [S, A] maximum expected values
+    atoms: jax.Array  # [N]
+
+
+def make(spec, cfg) -> Agent:
+    """The Agent the training loop calls (see `possjax.agents.base`)."""
+    return build(spec, cfg).agent
+
+
+def build(spec, cfg) -> AtomicParts:
+    """Agent functions closed over the static config (atoms, γ); σ, α, ε come from the state."""
+    c = _cfg(cfg)
+    num_states, num_actions, n = spec.obs_shape[0], spec.num_actions, int(c["atoms"])
+    atoms = poss.uniform_atoms(float(c["v_min"]), float(c["v_max"]), n)
+    gamma = float(c["gamma"])
+    aggregate = c["aggregate"]
+
+    def init_with(key, sigma=c["sigma"], alpha=c["alpha"], epsilon=c["epsilon"]):
+        del key  # ignorance prior: deterministic
+        return AtomicState(
+            p=jnp.ones((num_states, num_actions, n), jnp.float32),
+            sigma=jnp.asarray(sigma, jnp.float32),
+            alpha=jnp.asarray(alpha, jnp.float32),
+            epsilon=jnp.asarray(epsilon, jnp.float32),
+            updates=jnp.zeros((), jnp.int32),
+        )
+
+    def init(key):
+        return init_with(key)
+
+    def q_bar(state):
+        """[S, A] maximum expected values."""
+        return poss.atomic_mev(atoms, state.p)
+
+    def act(state, obs, key, explore=False):
+        s = jnp.argmax(obs)
+        greedy = jnp.argmax(poss.atomic_mev(atoms, state.p[s])).astype(jnp.int32)
+        if not explore:
+            return greedy
+        k_eps, k_act = jax.random.split(key)
+        rand = jax.random.randint(k_act, (), 0, num_actions, jnp.int32)
+        return jnp.where(jax.random.uniform(k_eps) < state.epsilon, rand, greedy)
+
+    def learn_one(p, tr: Transition, sigma, alpha):
+        s, s_next = jnp.argmax(tr.obs), jnp.argmax(tr.next_obs)
+        a = jnp.asarray(tr.action, jnp.int32).reshape(())
+        a_star = jnp.argmax(poss.atomic_mev(atoms, p[s_next]))
+        reward = jnp.asarray(tr.reward, jnp.float32).reshape(())
+        discount = gamma * (1.0 - jnp.asarray(tr.terminated, jnp.float32).reshape(()))  # bootstrap on truncation
+        new = poss.atomic_bellman_update(p[s, a], p[s_next, a_star], atoms, reward, discount, sigma, alpha, aggregate)
+        return p.at[s, a].set(new), jnp.max(jnp.abs(new - p[s, a]))
+
+    def update(state, batch: Transition, key):
+        del key
+
+        def body(p, tr):
+            return learn_one(p, tr, state.sigma, state.alpha)
+
+        p, deltas = jax.lax.scan(body, state.p, batch)
+        state = state._replace(p=p, updates=state.updates + deltas.shape[0])
+        qb = q_bar(state)
+        metrics = {
+            "loss": jnp.max(deltas).astype(jnp.float32),
+            "greedy_mev": jnp.max(qb, axis=-1).astype(jnp.float32),  # [S]
+            "greedy_action": jnp.argmax(qb, axis=-1).astype(jnp.float32),  # [S]
+        }
+        return state, metrics
+
+    return AtomicParts(Agent(init=init, act=act, update=update), init_with, q_bar, atoms)

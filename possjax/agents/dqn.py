@@ -1,0 +1,80 @@
+"""DQN: MLP Q-network, ε-greedy, MSE TD loss, soft (Polyak) target updates."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.networks import mlp
+
+
+class DQNState(NamedTuple):
+    params: dict
+    target_params: dict
+    opt_state: optax.OptState
+
+
+def check(spec, cfg) -> None:
+    if not spec.discrete:
+        raise ConfigError(
+            f"algo={cfg['name']} needs a discrete action space, but env={spec.name} has a "
+            f"{spec.describe_actions()} action space. Use a continuous-action algo (ddpg, zerostep, onestep)."
+        )
+    if not 0.0 <= float(cfg["epsilon"]) <= 1.0:
+        raise ConfigError(f"algo.epsilon must be in [0, 1], got {cfg['epsilon']}.")
+    if not 0.0 < float(cfg["tau"]) <= 1.0:
+        raise ConfigError(f"algo.tau must be in (0, 1], got {cfg['tau']}.")
+
+
+def epsilon_greedy(key: jax.Array, greedy_action: jax.Array, num_actions: int, epsilon: float) -> jax.Array:
+    """With probability ε a uniformly random action, else the greedy one."""
+    key_explore, key_action = jax.random.split(key)
+    random_action = jax.random.randint(key_action, (), 0, num_actions)
+    return jnp.where(jax.random.uniform(key_explore) < epsilon, random_action, greedy_action).astype(jnp.int32)
+
+
+def td_target(reward, terminated, next_value, gamma):
+    """r + γ V(s'), bootstrapping through truncation but not through termination."""
+    return reward + gamma * (1.0 - terminated.astype(jnp.float32)) * next_value
+
+
+def adam(cfg) -> optax.GradientTransformation:
+    """Adam at `lr`, after clipping the global gradient norm to `max_grad_norm` (if set)."""
+    clip = cfg.get("max_grad_norm")
+    adam = optax.adam(float(cfg["lr"]))
+    return optax.chain(optax.clip_by_global_norm(float(clip)), adam) if clip else adam
+
+
+def make(spec, cfg) -> Agent:
+    net = mlp(cfg, spec.num_actions)
+    optimiser = adam(cfg)
+    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
+
+    def init(key):
+        params = net.init(key, jnp.zeros(spec.obs_shape, jnp.float32))
+        return DQNState(params, params, optimiser.init(params))
+
+    def act(state, obs, key, explore):
+        greedy = jnp.argmax(net.apply(state.params, obs), axis=-1)
+        return epsilon_greedy(key, greedy, spec.num_actions, epsilon) if explore else greedy.astype(jnp.int32)
+
+    def update(state, batch: Transition, key):
+        next_q = net.apply(state.target_params, batch.next_obs).max(axis=-1)
+        target = jax.lax.stop_gradient(td_target(batch.reward, batch.terminated, next_q, gamma))
+
+        def loss_fn(params):
+            q = net.apply(params, batch.obs)
+            q_taken = jnp.take_along_axis(q, batch.action[:, None].astype(jnp.int32), axis=-1)[:, 0]
+            return jnp.mean((q_taken - target) ** 2), q_taken
+
+        (loss, q_taken), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        updates, opt_state = optimiser.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        target_params = optax.incremental_update(params, state.target_params, tau)
+        return DQNState(params, target_params, opt_state), {"loss": loss, "q_mean": q_taken.mean()}
+
+    return Agent(init=init, act=act, update=update)

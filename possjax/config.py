@@ -1,0 +1,118 @@
+"""Building and checking run configs. The CLI and `train` share this one path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+from omegaconf import DictConfig, OmegaConf
+
+import envs
+from possjax import agents
+from possjax.agents.base import ConfigError
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "experiments" / "conf"
+
+# Keys a resumed run may change; everything else must match the run it continues.
+RESUMABLE_KEYS = {"total_steps", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume"}
+
+
+def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
+    """The config the CLI builds from the same override strings, e.g. ["algo=pdqn", "total_steps=1000"].
+
+    With "resume=RUN_DIR" the base is that run's saved config instead of the
+    defaults, and the other overrides may only change the schedule keys.
+    """
+    resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
+    if resume and resume[-1] not in ("", "null", "None"):
+        return resume_config(resume[-1], [o for o in overrides if not o.startswith("resume=")])
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base=None):
+        cfg = compose(config_name="config", overrides=list(overrides))
+    OmegaConf.set_struct(cfg, False)
+    cfg.pop("hydra", None)
+    return cfg
+
+
+def _positive_int(cfg, key: str, allow_zero: bool = False) -> None:
+    value = OmegaConf.select(cfg, key)
+    ok = isinstance(value, int) and not isinstance(value, bool) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        need = "a non-negative integer" if allow_zero else "a positive integer"
+        raise ConfigError(f"{key} must be {need}, got {value!r}.")
+
+
+def check_config(cfg: DictConfig):
+    """Raise ConfigError for anything that cannot run; returns (env, env_params, algo module)."""
+    try:
+        env, env_params = envs.make(cfg.env.name)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    algo = agents.get(cfg.algo.name)
+    for key in ("num_seeds", "total_steps", "log_every", "eval_episodes", "keep_checkpoints",
+                "algo.batch_size", "algo.buffer_size", "algo.train_every"):
+        _positive_int(cfg, key)
+    for key in ("eval_every", "checkpoint_every", "algo.learning_starts"):
+        _positive_int(cfg, key, allow_zero=True)
+    if cfg.algo.batch_size > cfg.algo.buffer_size:
+        raise ConfigError(
+            f"algo.batch_size ({cfg.algo.batch_size}) is larger than algo.buffer_size ({cfg.algo.buffer_size}); "
+            "a batch is drawn from the buffer, so it cannot be larger."
+        )
+    if hasattr(algo, "check"):
+        algo.check(env.spec, OmegaConf.to_container(cfg.algo, resolve=True))
+    return env, env_params, algo
+
+
+def load_saved_config(run_dir: str) -> DictConfig:
+    path = Path(run_dir) / "config.yaml"
+    if not Path(run_dir).is_dir():
+        raise ConfigError(f"resume={run_dir}: no such directory.")
+    if not path.is_file():
+        raise ConfigError(f"resume={run_dir} is not a possjax run directory: it has no config.yaml.")
+    try:
+        saved = OmegaConf.load(path)
+        saved.env.name, saved.algo.name, saved.total_steps  # noqa: B018 - the keys every run has
+    except Exception as err:  # noqa: BLE001 - any parse failure means the file is not ours
+        raise ConfigError(f"resume={run_dir}: its config.yaml is not a possjax run config ({err}).") from None
+    return saved
+
+
+def resume_config(run_dir: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """The saved config of `run_dir` with schedule overrides applied and `resume` set."""
+    cfg = load_saved_config(run_dir)
+    OmegaConf.set_struct(cfg, False)
+    for override in overrides:
+        key, value = override.split("=", 1)
+        key = key.lstrip("+")
+        if key in ("env", "algo"):  # a group choice: must name the saved one
+            if value != cfg[key].name:
+                raise ConfigError(f"resume={run_dir} is a {key}={cfg[key].name} run; it cannot continue as {key}={value}.")
+            continue
+        parsed = OmegaConf.from_dotlist([f"{key}={value}"])
+        new_value = OmegaConf.select(parsed, key)
+        if key in RESUMABLE_KEYS:
+            OmegaConf.update(cfg, key, new_value)
+        elif OmegaConf.select(cfg, key) != new_value:
+            raise ConfigError(
+                f"resume={run_dir}: {key} was {OmegaConf.select(cfg, key)!r} in that run; a resumed run cannot "
+                f"change it to {new_value!r}. Only {', '.join(sorted(RESUMABLE_KEYS - {'resume'}))} may change."
+            )
+    cfg.resume = str(run_dir)
+    return cfg
+
+
+def check_resumable(saved: DictConfig, cfg: DictConfig, run_dir: str) -> None:
+    """A resumed run must be the same experiment: only schedule keys may differ."""
+    strip = lambda c: {k: v for k, v in OmegaConf.to_container(c, resolve=True).items() if k not in RESUMABLE_KEYS}
+    old, new = strip(saved), strip(cfg)
+    if old != new:
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        raise ConfigError(
+            f"resume={run_dir} is a different experiment: {', '.join(diff)} differ "
+            f"(saved {[old.get(k) for k in diff]}, requested {[new.get(k) for k in diff]}). "
+            f"Only {', '.join(sorted(RESUMABLE_KEYS - {'resume'}))} may change on resume."
+        )

@@ -1,0 +1,178 @@
+"""What a run records: CSV metrics, summary.json, and the progress bar.
+
+Files in a run directory:
+  config.yaml   the resolved config (what `resume=` reads back)
+  metrics.csv   one row per finished training episode: step, seed, episode_return, episode_length
+  eval.csv      one row per seed and evaluation: step, seed, mean_return
+  updates.csv   one row per seed and chunk: step, seed, the agent's metrics averaged over the chunk
+  summary.json  final mean return per seed, env-steps/s, compile seconds
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from possjax.agents.base import ConfigError
+
+EPISODE_COLUMNS = ("step", "seed", "episode_return", "episode_length")
+EVAL_COLUMNS = ("step", "seed", "mean_return")
+RECENT = 20  # episodes in "recent mean return"
+
+
+def mean_of_last(values: np.ndarray, n: int = RECENT) -> float:
+    return float(np.mean(values[-n:])) if len(values) else float("nan")
+
+
+def _flatten_metrics(metrics: dict) -> dict[str, np.ndarray]:
+    """{name: [seeds, blocks, *k]} -> {name or name_i: [seeds]} averaged over blocks."""
+    flat = {}
+    for name in sorted(metrics):
+        value = np.asarray(metrics[name], np.float64).mean(axis=1)
+        if value.ndim == 1:
+            flat[name] = value
+        else:
+            for i in range(value.shape[1]):
+                flat[f"{name}_{i}"] = value[:, i]
+    return flat
+
+
+class _Table:
+    """Rows kept in memory and, with a path, appended to a CSV file."""
+
+    def __init__(self, path: Path | None, columns=None):
+        self.path, self.columns, self.rows = path, columns, []
+
+    def add(self, rows: list[dict]) -> None:
+        if not rows:
+            return
+        if self.columns is None:
+            self.columns = tuple(rows[0])
+        fresh = self.path is not None and not self.path.exists()
+        self.rows.extend(rows)
+        if self.path is not None:
+            with self.path.open("a", newline="") as f:
+                writer = csv.DictWriter(f, self.columns)
+                if fresh:
+                    writer.writeheader()
+                writer.writerows(rows)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {c: np.array([r[c] for r in self.rows]) for c in (self.columns or ())}
+
+
+class RunLog:
+    def __init__(self, run_dir: str | Path | None, cfg: DictConfig):
+        self.cfg = cfg
+        self.dir = Path(run_dir) if run_dir is not None else None
+        if self.dir is not None:
+            taken = [n for n in ("metrics.csv", "checkpoints", "summary.json") if (self.dir / n).exists()]
+            if taken:
+                raise ConfigError(f"Run directory {self.dir} already holds a run ({', '.join(taken)}); "
+                                  "choose a new directory (resume= reads the old one and writes a new one).")
+            self.dir.mkdir(parents=True, exist_ok=True)
+            OmegaConf.save(cfg, self.dir / "config.yaml", resolve=True)
+        path = (lambda name: self.dir / name) if self.dir is not None else (lambda name: None)
+        self.episode_table = _Table(path("metrics.csv"), EPISODE_COLUMNS)
+        self.eval_table = _Table(path("eval.csv"), EVAL_COLUMNS)
+        self.update_table = _Table(path("updates.csv"))
+        self.bar = None
+
+    # --- recording -------------------------------------------------------------
+    def episodes(self, start_step: int, episodes) -> None:
+        done, returns, lengths = (np.asarray(x) for x in episodes)  # each [seeds, steps]
+        seeds, steps = np.nonzero(done)
+        order = np.lexsort((seeds, steps))  # by step, then seed
+        self.episode_table.add([
+            {"step": start_step + int(t) + 1, "seed": int(s), "episode_return": float(returns[s, t]),
+             "episode_length": int(lengths[s, t])} for s, t in zip(seeds[order], steps[order])])
+
+    def updates(self, step: int, metrics: dict) -> None:
+        flat = _flatten_metrics(metrics)
+        num_seeds = next(iter(flat.values())).shape[0]
+        self.update_table.add([{"step": step, "seed": s, **{k: float(v[s]) for k, v in flat.items()}}
+                               for s in range(num_seeds)])
+
+    def evals(self, step: int, returns: np.ndarray) -> None:
+        self.eval_table.add([{"step": step, "seed": s, "mean_return": float(np.mean(r))}
+                             for s, r in enumerate(np.asarray(returns))])
+
+    def copy_history(self, old_dir: str | Path, upto_step: int) -> None:
+        """Carry an earlier run's rows up to its checkpoint into this run."""
+        for table, name in ((self.episode_table, "metrics.csv"), (self.eval_table, "eval.csv"),
+                            (self.update_table, "updates.csv")):
+            path = Path(old_dir) / name
+            if not path.is_file():
+                continue
+            with path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= upto_step]
+            table.add([{k: _number(v) for k, v in r.items()} for r in rows])
+
+    # --- progress ----------------------------------------------------------------
+    def start(self, step: int, total: int, show: bool) -> None:
+        if show:
+            from tqdm import tqdm
+
+            name = f"{self.cfg.env.name}/{self.cfg.algo.name}"
+            self.bar = tqdm(total=total, initial=step, desc=name, unit="step", file=sys.stderr,
+                            dynamic_ncols=True, smoothing=0.1)
+            self._last_step = step
+
+    def recent_returns(self) -> list[float]:
+        arrays = self.episode_table.arrays()
+        if not self.episode_table.rows:
+            return [float("nan")] * self.cfg.num_seeds
+        return [mean_of_last(arrays["episode_return"][arrays["seed"] == s]) for s in range(self.cfg.num_seeds)]
+
+    def progress(self, step: int, timing: dict) -> None:
+        if self.bar is None:
+            return
+        self.bar.update(step - self._last_step)
+        self._last_step = step
+        rate = timing["train_env_steps"] / max(timing["train_seconds"], 1e-9)
+        recent = " ".join(f"{r:.1f}" for r in self.recent_returns())
+        self.bar.set_postfix_str(f"{rate:,.0f} env-steps/s (all seeds) | return, last {RECENT} eps per seed: {recent}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+    # --- results -----------------------------------------------------------------
+    def summary(self, step: int, timing: dict) -> dict:
+        recent = self.recent_returns()
+        summary = {
+            "env": self.cfg.env.name, "algo": self.cfg.algo.name, "num_seeds": self.cfg.num_seeds,
+            "env_steps_per_seed": step,
+            f"mean_return_last_{RECENT}_episodes": recent,
+            "mean_return_mean": float(np.mean(recent)), "mean_return_std": float(np.std(recent)),
+            "env_steps_per_second": timing["train_env_steps"] / max(timing["train_seconds"], 1e-9),
+            "compile_seconds": timing["compile_seconds"],
+            "train_seconds": timing["train_seconds"],
+        }
+        evals = self.eval_table.arrays()
+        if self.eval_table.rows:
+            last = evals["step"] == evals["step"].max()
+            summary["final_eval_return"] = [float(v) for v in evals["mean_return"][last]]
+        if self.dir is not None:
+            (self.dir / "summary.json").write_text(json.dumps(summary, indent=1))
+        return summary
+
+    def episode_arrays(self):
+        return self.episode_table.arrays()
+
+    def eval_arrays(self):
+        return self.eval_table.arrays()
+
+    def update_arrays(self):
+        return self.update_table.arrays()
+
+
+def _number(text: str):
+    value = float(text)
+    return int(value) if value.is_integer() and "." not in text and "e" not in text.lower() else value

@@ -1,0 +1,300 @@
+"""The one training loop every algorithm runs on.
+
+Shape: `jit(shard_map(vmap(scan(block))))`. A block is `plan_every` iterations (or
+one, for agents that do not plan), an iteration is `train_every` env steps followed
+by one update. The seed axis is vmapped and sharded across devices (see
+`possjax.devices`). A Python loop over compiled chunks of blocks does progress,
+logging, NaN checks, evaluation and checkpointing, never anything per env step.
+
+Seeds run in lockstep, so every schedule counter (env steps, updates) is a
+Python integer outside the vmapped state: no batched `lax.cond` (which would run
+both branches) is ever needed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import PartitionSpec as P
+from omegaconf import DictConfig, OmegaConf
+
+import envs
+from possjax import agents
+from possjax import buffer as replay
+from possjax import checkpoint
+from possjax.agents.base import ConfigError, Transition
+from possjax.config import check_config, check_resumable, load_saved_config
+from possjax.devices import request_cpu_devices, seed_mesh
+from possjax.logs import RunLog
+
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss or parameter became NaN/inf; the run stopped before saving the bad state."""
+
+
+class Runner(NamedTuple):
+    """The whole training state of one seed (vmapped: every leaf gets a seed axis)."""
+
+    agent: Any
+    buffer: replay.ReplayBuffer
+    env_state: Any
+    obs: jax.Array
+    key: jax.Array
+    eval_key: jax.Array  # fixed per seed; evaluation at step t uses fold_in(eval_key, t)
+    episode_return: jax.Array
+    episode_length: jax.Array
+
+
+@dataclasses.dataclass
+class TrainResult:
+    """What `train` returns: the final state and per-seed metrics as numpy arrays."""
+
+    state: Runner  # every leaf has a leading seed axis
+    episodes: dict[str, np.ndarray]  # step, seed, episode_return, episode_length: one entry per finished episode
+    evals: dict[str, np.ndarray]  # step, seed, mean_return
+    updates: dict[str, np.ndarray]  # step, seed and the agent's metrics, averaged over each chunk
+    summary: dict
+
+    def returns(self, seed: int) -> np.ndarray:
+        """Training-episode returns of one seed, in order."""
+        return self.episodes["episode_return"][self.episodes["seed"] == seed]
+
+
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """Env-step arithmetic of a run, all per seed."""
+
+    steps_per_block: int  # train_every * plan_every
+    warmup_steps: int  # collected before the first update, a whole number of blocks
+    chunk_steps: int  # env steps per compiled chunk
+    total_steps: int
+
+    @classmethod
+    def of(cls, cfg: DictConfig, plan_every: int) -> "Schedule":
+        block = cfg.algo.train_every * max(plan_every, 1)
+        warmup = math.ceil(cfg.algo.learning_starts / block) * block
+        chunk = max(block, cfg.log_every // block * block)
+        return cls(block, warmup, chunk, cfg.total_steps)
+
+
+class Programs(NamedTuple):
+    """Compiled-on-demand functions of one config (cached: tests and sweeps reuse them)."""
+
+    env: Any
+    agent: Any
+    init: Any  # keys[num_seeds] -> Runner
+    chunk: Any  # (Runner, learn: static bool, num_blocks: static int) -> Runner, outputs
+    evaluate: Any  # (agent_state, eval_key, step) -> returns[num_seeds, eval_episodes]
+
+
+def _finite(tree) -> jax.Array:
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
+    return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
+
+
+def _program_key(cfg: DictConfig) -> str:
+    keep = {k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("env", "algo")}
+    keep.update(num_seeds=cfg.num_seeds, eval_episodes=cfg.eval_episodes)
+    return json.dumps(keep, sort_keys=True)
+
+
+@functools.lru_cache(maxsize=16)
+def _programs(key: str) -> Programs:
+    cfg = OmegaConf.create(json.loads(key))
+    env, env_params = envs.make(cfg.env.name)
+    algo = agents.get(cfg.algo.name)
+    algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
+    agent = algo.make(env.spec, algo_cfg)
+    train_every, batch_size = algo_cfg["train_every"], algo_cfg["batch_size"]
+    mesh = seed_mesh(cfg.num_seeds)
+
+    def init_seed(key):
+        k_agent, k_env, k_loop, k_eval = jax.random.split(key, 4)
+        agent_state = agent.init(k_agent)
+        obs, env_state = env.reset(k_env, env_params)
+        example_action = agent.act(agent_state, obs, k_loop, False)
+        example = Transition(obs, example_action, jnp.float32(0), obs, jnp.bool_(False), jnp.bool_(False))
+        return Runner(agent_state, replay.init(example, algo_cfg["buffer_size"]), env_state, obs, k_loop, k_eval,
+                      jnp.float32(0), jnp.int32(0))
+
+    def env_step(runner: Runner, _):
+        key, k_act, k_env = jax.random.split(runner.key, 3)
+        action = agent.act(runner.agent, runner.obs, k_act, True)
+        obs, env_state, reward, terminated, truncated, info = env.step(k_env, runner.env_state, action, env_params)
+        transition = Transition(runner.obs, action, reward, info["final_obs"], terminated, truncated)
+        done = terminated | truncated
+        ep_return, ep_length = runner.episode_return + reward, runner.episode_length + 1
+        runner = runner._replace(
+            buffer=replay.add(runner.buffer, transition), env_state=env_state, obs=obs, key=key,
+            episode_return=jnp.where(done, 0.0, ep_return), episode_length=jnp.where(done, 0, ep_length))
+        return runner, (done, ep_return, ep_length)
+
+    def learn_step(runner: Runner, update):
+        key, k_sample, k_update = jax.random.split(runner.key, 3)
+        batch = replay.sample(runner.buffer, k_sample, batch_size)
+        agent_state, metrics = update(runner.agent, batch, k_update)
+        return runner._replace(agent=agent_state, key=key), metrics
+
+    def iteration(runner, _, learn):
+        runner, episodes = jax.lax.scan(env_step, runner, None, length=train_every)
+        metrics = {}
+        if learn:
+            runner, metrics = learn_step(runner, agent.update)
+        return runner, (episodes, metrics)
+
+    def block(runner, _, learn):
+        runner, (episodes, metrics) = jax.lax.scan(
+            functools.partial(iteration, learn=learn), runner, None, length=max(agent.plan_every, 1))
+        metrics = jax.tree.map(lambda m: m.mean(0), metrics)
+        if learn and agent.plan is not None:
+            runner, plan_metrics = learn_step(runner, agent.plan)
+            metrics.update({f"plan_{k}": v for k, v in plan_metrics.items()})
+        # Checked after every block, so a divergence is pinned to the update that caused it.
+        finite = _finite((runner.agent, metrics))
+        return runner, (jax.tree.map(lambda x: x.reshape(-1), episodes), metrics, finite)
+
+    def chunk_seed(runner, learn, num_blocks):
+        runner, (episodes, metrics, finite) = jax.lax.scan(
+            functools.partial(block, learn=learn), runner, None, length=num_blocks)
+        episodes = jax.tree.map(lambda x: x.reshape(-1), episodes)
+        return runner, episodes, metrics, finite
+
+    def evaluate_seed(agent_state, eval_key, step):
+        def episode(key):
+            k_reset, key = jax.random.split(key)
+            obs, env_state = env.reset(k_reset, env_params)
+
+            def body(carry, _):
+                obs, env_state, key, total, running = carry
+                key, k_act, k_env = jax.random.split(key, 3)
+                action = agent.act(agent_state, obs, k_act, False)
+                obs, env_state, reward, terminated, truncated, _ = env.step(k_env, env_state, action, env_params)
+                total = total + jnp.where(running, reward, 0.0)
+                return (obs, env_state, key, total, running & ~(terminated | truncated)), None
+
+            carry = (obs, env_state, key, jnp.float32(0), jnp.bool_(True))
+            carry, _ = jax.lax.scan(body, carry, None, length=env.spec.max_episode_steps)
+            return carry[3]
+
+        keys = jax.random.split(jax.random.fold_in(eval_key, step), cfg.eval_episodes)
+        return jax.vmap(episode)(keys)
+
+    def sharded(fn, **static):
+        return jax.jit(jax.shard_map(jax.vmap(functools.partial(fn, **static)), mesh=mesh,
+                                     in_specs=P("seed"), out_specs=P("seed"), check_vma=False))
+
+    @functools.lru_cache(maxsize=None)
+    def chunk(learn: bool, num_blocks: int):
+        return sharded(chunk_seed, learn=learn, num_blocks=num_blocks)
+
+    init = jax.jit(jax.vmap(init_seed))
+    evaluate = jax.jit(jax.shard_map(jax.vmap(evaluate_seed, in_axes=(0, 0, None)), mesh=mesh,
+                                     in_specs=(P("seed"), P("seed"), P()), out_specs=P("seed"),
+                                     check_vma=False))
+    return Programs(env, agent, init, chunk, evaluate)
+
+
+def seed_keys(key: jax.Array, num_seeds: int) -> jax.Array:
+    """Distinct keys for the seeds of a run (seed i gets the i-th split of `key`)."""
+    return jax.random.split(key, num_seeds)
+
+
+def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, progress: bool = True) -> TrainResult:
+    """Train `cfg.num_seeds` seeds of `cfg.algo` on `cfg.env` for `cfg.total_steps` env steps each.
+
+    `key` seeds the run (None: `PRNGKey(cfg.seed)`; ignored when `cfg.resume`
+    continues an earlier one, whose keys are in its checkpoint). With
+    `run_dir`, the run writes config.yaml, metrics.csv, eval.csv, updates.csv,
+    summary.json and checkpoints/ there; without it nothing touches the disk.
+    """
+    cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    check_config(cfg)  # raises ConfigError before anything is compiled or written
+    if cfg.total_steps <= cfg.algo.learning_starts:
+        raise ConfigError(f"total_steps ({cfg.total_steps}) must exceed algo.learning_starts ({cfg.algo.learning_starts}).")
+    resume_from = None
+    if cfg.resume:
+        check_resumable(load_saved_config(cfg.resume), cfg, cfg.resume)
+        resume_from = checkpoint.latest(cfg.resume)
+        if resume_from[0] >= cfg.total_steps:
+            raise ConfigError(f"resume={cfg.resume} already reached step {resume_from[0]}; raise total_steps to train on.")
+    log = RunLog(run_dir, cfg)  # refuses a run_dir that already holds a run
+
+    request_cpu_devices(cfg.num_seeds)
+    programs = _programs(_program_key(cfg))
+    schedule = Schedule.of(cfg, programs.agent.plan_every)
+    key = jax.random.PRNGKey(cfg.seed) if key is None else key
+    runner = programs.init(seed_keys(key, cfg.num_seeds))
+    step, last_good = 0, None
+    if resume_from is not None:
+        step, last_good = resume_from
+        runner = checkpoint.restore(last_good, jax.device_get(runner))
+        log.copy_history(cfg.resume, upto_step=step)
+    runner = jax.device_put(runner, jax.sharding.NamedSharding(seed_mesh(cfg.num_seeds), P("seed")))
+
+    timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
+    compiled: dict[tuple, Any] = {}
+
+    def run_chunk(runner, learn, num_blocks):
+        if (learn, num_blocks) not in compiled:
+            start = time.perf_counter()
+            compiled[learn, num_blocks] = programs.chunk(learn, num_blocks).lower(runner).compile()
+            timing["compile_seconds"] += time.perf_counter() - start
+        start = time.perf_counter()
+        out = jax.block_until_ready(compiled[learn, num_blocks](runner))
+        timing["train_seconds"] += time.perf_counter() - start
+        timing["train_env_steps"] += num_blocks * schedule.steps_per_block * cfg.num_seeds
+        return out
+
+    log.start(step, cfg.total_steps, progress)
+    try:
+        while step < cfg.total_steps:
+            learn = step >= schedule.warmup_steps
+            steps = schedule.chunk_steps if learn else schedule.warmup_steps
+            steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
+            num_blocks = steps // schedule.steps_per_block
+            new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
+            _stop_if_diverged(step, schedule, metrics, finite, log, last_good)
+            runner, start_step, step = new_runner, step, step + steps
+            log.episodes(start_step, jax.device_get(episodes))
+            if learn:
+                log.updates(step, jax.device_get(metrics))
+            if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
+                log.evals(step, jax.device_get(programs.evaluate(runner.agent, runner.eval_key, step)))
+            if run_dir is not None and (step >= cfg.total_steps or (
+                    cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
+                last_good = checkpoint.save(run_dir, step, runner, _meta(cfg), cfg.keep_checkpoints)
+            log.progress(step, timing)
+    finally:
+        log.close()
+
+    summary = log.summary(step, timing)
+    return TrainResult(runner, log.episode_arrays(), log.eval_arrays(), log.update_arrays(), summary)
+
+
+def _meta(cfg: DictConfig) -> dict:
+    return {"env": cfg.env.name, "algo": cfg.algo.name, "num_seeds": cfg.num_seeds}
+
+
+def _stop_if_diverged(start_step, schedule, metrics, finite, log, last_good):
+    """Raise TrainingDiverged naming the first bad step and seed; nothing of the bad chunk is saved."""
+    finite = np.asarray(jax.device_get(finite))  # [seeds, blocks]: agent state and metrics all finite
+    if finite.all():
+        return
+    seeds, blocks = np.nonzero(~finite)
+    first = np.argmin(blocks)
+    seed, bad_step = int(seeds[first]), start_step + (int(blocks[first]) + 1) * schedule.steps_per_block
+    loss = np.asarray(jax.device_get(metrics["loss"]))[seed, blocks[first]]
+    kept = f"the last good checkpoint is {last_good}" if last_good else "no checkpoint had been written yet"
+    log.close()
+    raise TrainingDiverged(f"Training diverged: NaN/inf in the loss or parameters at env step {bad_step} of seed "
+                           f"{seed} (loss {loss}). The run stopped without saving the bad state; {kept}.")

@@ -1,0 +1,12 @@
+"""Shared test set-up: one XLA CPU device per seed, as the CLI does (before any JAX work)."""
+
+import os
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import jax  # noqa: E402
+
+from possjax.devices import request_cpu_devices  # noqa: E402
+
+request_cpu_devices(3)

@@ -1,0 +1,205 @@
+"""The training loop: reproducibility, resume, bad input, divergence, the CLI.
+
+All runs here share one small DQN config so its programs compile once.
+"""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import possjax
+from possjax import ConfigError, TrainingDiverged, checkpoint, compose_config, train
+import importlib
+
+train_module = importlib.import_module("possjax.train")  # the module (possjax.train is also the function)
+
+SMALL = ["env=cartpole", "algo=dqn", "log_every=1000", "eval_every=2000", "eval_episodes=2",
+         "algo.learning_starts=1000", "algo.buffer_size=5000", "algo.batch_size=64"]
+
+
+def small(*overrides):
+    return compose_config(SMALL + list(overrides))
+
+
+def leaves(tree):
+    return [np.asarray(x) for x in jax.tree.leaves(jax.device_get(tree))]
+
+
+def read(path):
+    with open(path) as f:
+        return list(csv.reader(f))
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    """6000 steps in one go, checkpointing every 2000."""
+    run_dir = tmp_path_factory.mktemp("full")
+    result = train(jax.random.PRNGKey(7), small("total_steps=6000", "checkpoint_every=2000"), run_dir, progress=False)
+    return run_dir, result
+
+
+def test_same_key_same_numbers_and_seeds_differ(full_run):
+    _, result = full_run
+    again = train(jax.random.PRNGKey(7), small("total_steps=6000"), progress=False)
+    for a, b in zip(leaves(result.state.agent), leaves(again.state.agent)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(result.episodes["episode_return"], again.episodes["episode_return"])
+
+    per_seed = [result.returns(s) for s in range(3)]
+    assert len({tuple(r[:20]) for r in per_seed}) == 3, "the three seeds must not share episodes"
+    params = result.state.agent.params["params"]["Dense_0"]["kernel"]
+    assert not np.allclose(params[0], params[1]) and not np.allclose(params[1], params[2])
+
+    other = train(jax.random.PRNGKey(8), small("total_steps=2000"), progress=False)
+    assert not np.array_equal(other.returns(0)[:10], result.returns(0)[:10])
+
+
+def test_outputs_of_a_run(full_run):
+    run_dir, result = full_run
+    for name in ("config.yaml", "metrics.csv", "eval.csv", "updates.csv", "summary.json"):
+        assert (run_dir / name).is_file(), name
+    assert read(run_dir / "metrics.csv")[0] == ["step", "seed", "episode_return", "episode_length"]
+    assert [s for s, _ in checkpoint.completed(run_dir)] == [4000, 6000]  # keep_checkpoints=2
+    assert result.summary["env_steps_per_seed"] == 6000 and result.summary["compile_seconds"] > 0
+    assert sorted(set(result.evals["step"].tolist())) == [2000, 4000, 6000]
+    ep = result.episodes
+    assert np.all(ep["episode_return"] == ep["episode_length"])  # CartPole pays 1 per step
+    assert ep["step"].max() <= 6000 and np.all(np.diff(ep["step"]) >= 0)
+
+
+def test_resume_is_bit_identical(full_run, tmp_path):
+    run_dir, result = full_run
+    half = tmp_path / "half"
+    train(jax.random.PRNGKey(7), small("total_steps=3000", "checkpoint_every=2000"), half, progress=False)
+    resumed_cfg = compose_config(SMALL + [f"resume={half}", "total_steps=6000", "checkpoint_every=2000"])
+    resumed = train(jax.random.PRNGKey(123), resumed_cfg, tmp_path / "resumed", progress=False)  # key unused
+    for a, b in zip(leaves(result.state), leaves(resumed.state)):
+        np.testing.assert_array_equal(a, b)
+    for name in ("metrics.csv", "eval.csv", "updates.csv"):
+        assert read(run_dir / name) == read(tmp_path / "resumed" / name), name
+    assert (half / "metrics.csv").is_file()  # the earlier run is left as it was
+
+
+def test_killed_run_loses_only_steps_since_last_checkpoint(full_run, tmp_path, monkeypatch):
+    run_dir, result = full_run
+    original = possjax.logs.RunLog.progress
+
+    def killed_at_5000(self, step, timing):
+        original(self, step, timing)
+        if step == 5000:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(possjax.logs.RunLog, "progress", killed_at_5000)
+    with pytest.raises(KeyboardInterrupt):
+        train(jax.random.PRNGKey(7), small("total_steps=6000", "checkpoint_every=2000"), tmp_path / "killed",
+              progress=False)
+    monkeypatch.setattr(possjax.logs.RunLog, "progress", original)
+    assert checkpoint.latest(tmp_path / "killed")[0] == 4000
+    resumed = train(None, compose_config([f"resume={tmp_path / 'killed'}"]), tmp_path / "again", progress=False)
+    for a, b in zip(leaves(result.state), leaves(resumed.state)):
+        np.testing.assert_array_equal(a, b)
+    assert read(run_dir / "metrics.csv") == read(tmp_path / "again" / "metrics.csv")
+
+
+def test_nan_stops_the_run_naming_step_and_seed_and_keeps_last_checkpoint(tmp_path):
+    cfg = small("total_steps=20000", "checkpoint_every=1000", "algo.lr=1e8", "eval_every=0")
+    with pytest.raises(TrainingDiverged, match=r"NaN/inf in the loss or parameters at env step \d+ of seed \d.*last good checkpoint is"):
+        train(jax.random.PRNGKey(0), cfg, tmp_path, progress=False)
+    step, path = checkpoint.latest(tmp_path)
+    template = jax.device_get(train_module._programs(train_module._program_key(cfg)).init(
+        train_module.seed_keys(jax.random.PRNGKey(0), 3)))
+    restored = checkpoint.restore(path, template)
+    assert all(np.all(np.isfinite(x)) for x in leaves(restored.agent))
+    assert step < 20000
+
+
+@pytest.fixture
+def no_compile(monkeypatch):
+    """Bad configs must be refused before any program is built."""
+    def refuse(*_):
+        raise AssertionError("a program was built for a bad config")
+
+    monkeypatch.setattr(train_module, "_programs", refuse)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["env.name=cartpol"], r"Unknown env 'cartpol'. Registered envs: .*cartpole.*stochastic_cartpole"),
+    (["algo.name=dqm"], r"Unknown algo 'dqm'. Registered algos: .*dqn"),
+    (["algo.batch_size=600"], r"batch_size \(600\) is larger than algo.buffer_size \(5000\)"),
+    (["total_steps=0"], r"total_steps must be a positive integer, got 0"),
+    (["num_seeds=-1"], r"num_seeds must be a positive integer"),
+    (["algo.buffer_size=0"], r"algo.buffer_size must be a positive integer"),
+    (["total_steps=500"], r"total_steps \(500\) must exceed algo.learning_starts \(1000\)"),
+    (["algo.epsilon=2"], r"algo.epsilon must be in \[0, 1\]"),
+])
+def test_bad_config_is_refused_before_compile(no_compile, overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        train(jax.random.PRNGKey(0), small(*overrides), progress=False)
+
+
+def test_bad_resume_targets(full_run, tmp_path, no_compile):
+    run_dir, _ = full_run
+    with pytest.raises(ConfigError, match="no such directory"):
+        compose_config([f"resume={tmp_path / 'nowhere'}"])
+    with pytest.raises(ConfigError, match="not a possjax run directory"):
+        compose_config([f"resume={tmp_path}"])
+    with pytest.raises(ConfigError, match="dqn run; it cannot continue as algo=pdqn"):
+        compose_config([f"resume={run_dir}", "algo=pdqn"])
+    with pytest.raises(ConfigError, match="algo.lr was 0.001 in that run"):
+        compose_config([f"resume={run_dir}", "algo.lr=0.1"])
+    foreign = small("total_steps=9000", "algo.gamma=0.5", f"resume={run_dir}")  # built by hand, not composed
+    with pytest.raises(ConfigError, match="different experiment: algo"):
+        train(None, foreign, progress=False)
+    done = compose_config([f"resume={run_dir}"])
+    with pytest.raises(ConfigError, match="already reached step 6000"):
+        train(None, done, progress=False)
+    with pytest.raises(ConfigError, match="already holds a run"):
+        train(None, small("total_steps=2000"), run_dir, progress=False)
+
+
+def test_corrupt_or_missing_checkpoint(full_run, tmp_path):
+    import shutil
+
+    run_dir, _ = full_run
+    broken = tmp_path / "broken"
+    shutil.copytree(run_dir, broken)
+    step, path = checkpoint.latest(broken)
+    for f in (path / "state").rglob("*"):
+        if f.is_file():
+            f.write_bytes(b"garbage")
+    with pytest.raises(ConfigError, match="corrupt or unreadable"):
+        train(None, compose_config([f"resume={broken}", "total_steps=8000"]), progress=False)
+    shutil.rmtree(broken / "checkpoints")
+    with pytest.raises(ConfigError, match="no completed checkpoint"):
+        train(None, compose_config([f"resume={broken}", "total_steps=8000"]), progress=False)
+
+
+def test_dqn_learns_cartpole():
+    result = train(jax.random.PRNGKey(0), compose_config(["total_steps=40000", "eval_every=40000"]), progress=False)
+    first = np.mean([result.returns(s)[:20].mean() for s in range(3)])
+    final_eval = np.mean(result.summary["final_eval_return"])
+    print(f"first 20 episodes: {first:.1f}, greedy evaluation at 40k steps: {final_eval:.1f}")
+    assert first < 40 and final_eval > 150
+
+
+def test_cli_run_and_plot(tmp_path):
+    run_dir = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "experiments.run", *SMALL, "total_steps=2000", f"hydra.run.dir={run_dir}"]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+    assert out.returncode == 0, out.stderr
+    assert "env-steps/s" in out.stdout and "cartpole/dqn" in out.stderr  # summary line and progress bar
+    assert (run_dir / "summary.json").is_file()
+    plot = subprocess.run([sys.executable, "-m", "experiments.plot", str(run_dir)], capture_output=True, text=True,
+                          cwd=Path(__file__).parent.parent)
+    assert plot.returncode == 0, plot.stderr
+    assert (run_dir / "returns.png").stat().st_size > 10_000
+
+    bad = subprocess.run([sys.executable, "-m", "experiments.run", "algo.batch_size=10", "algo.buffer_size=5",
+                          f"hydra.run.dir={tmp_path / 'bad'}"], capture_output=True, text=True,
+                         cwd=Path(__file__).parent.parent)
+    assert bad.returncode == 2 and "error: algo.batch_size (10) is larger than algo.buffer_size (5)" in bad.stderr
