@@ -30,6 +30,7 @@ __all__ = [
     "possibilistic_bayes_log",
     "possibilistic_bayes",
     "ema_floor",
+    "ema_floor_log",
     "atomic_log_support",
     "atomic_bellman_update",
     "uniform_atoms",
@@ -138,6 +139,17 @@ def ema_floor(p_old, p_new, alpha):
     max = 1 and values in [0, 1].
     """
     return jnp.maximum(jnp.asarray(alpha) * jnp.asarray(p_old), jnp.asarray(p_new))
+
+
+def ema_floor_log(log_p_old, log_p_new, alpha):
+    """`ema_floor` in log space: max(log α + log p_old, log p_new).
+
+    For weights kept as logs (ensemble possibilities, which a run of Bayes updates
+    drives far below float32's smallest positive number). α = 0 gives log α = -inf,
+    i.e. no floor (the Algorithm 2 line 15 reading), as in `ema_floor`.
+    """
+    alpha = jnp.asarray(alpha, jnp.result_type(float))
+    return jnp.maximum(jnp.log(alpha) + jnp.asarray(log_p_old), jnp.asarray(log_p_new))
 
 
 # ---------------------------------------------------- atomic possibilistic Bellman update

@@ -1,0 +1,16 @@
+name: ddpg
+# DDPG (the thesis's continuous-action baseline): tanh actor scaled to the action box, critic Q(s, a).
+hidden: 128          # width of each hidden layer (actor, critic; and the models of zerostep/onestep)
+layers: 1            # hidden layers (the thesis gives only the width, 128; 1 matches dqn.yaml, see the report)
+lr: 1.0e-3           # Adam, actor and critic
+actor_lr: null       # null: lr
+critic_lr: null      # null: lr
+batch_size: 256
+gamma: 0.99
+tau: 0.005           # Polyak rate of the soft target updates (actor and critic), per update
+noise: 0.1           # Gaussian exploration noise std, as a fraction of the action half-range; clipped to the box
+target_actor: true   # bootstrap with the target actor μ⁻ (DDPG); false: the online actor μ_φ (Algorithms 3-4)
+train_every: 10      # env steps per update
+learning_starts: 1000  # env steps collected (by the untrained actor plus noise) before the first update
+buffer_size: 100000
+max_grad_norm: null  # clip the global gradient norm before Adam (null: no clipping)

@@ -1,0 +1,9 @@
+# Mean–Variance Possibilistic DQN (thesis Section 3.2, Algorithm 1); shares DQN's loop settings.
+defaults:
+  - dqn
+  - _self_
+name: pdqn
+loss: kl                 # kl (the thesis's choice) or w2
+action_selection: mev    # mev: (μ + √(μ² + 4σ²))/2; logvar: μ + β log σ²; greedy: μ
+beta: 0.25               # log-variance weight for action_selection=logvar (thesis: 0.25, 0.5)
+var_floor: 1.0e-2        # floor of the target variance (it is 0 at terminal transitions)

@@ -1,0 +1,199 @@
+"""Possibilistic Q-ensembles (thesis Chapter 4, Algorithm 2).
+
+N Q-networks (`size`), each with its own initialisation, target network and Adam
+state, all trained on one common minibatch per update, and a possibility weight
+p_i per member (max_i p_i = 1; ignorance p = 1 at the start).
+
+Members are ONE stacked pytree: the flax MLP params of `possjax.networks.mlp`
+with a leading member axis [N, ...], so member i is `tree.map(lambda x: x[i])`.
+The forward pass never loops over members; by default (`layout=wide`) it turns
+the member axis into plain matmuls, which XLA on CPU runs far better than
+batched ones: the first layer of all members is one wide matmul
+[obs, N*hidden], every later layer one block-diagonal matmul [N*in, N*out]
+(`layout=batched` uses a per-member batched dot instead, `layout=vmap` a vmap
+of the flax module; all three agree to float rounding, see the tests).
+
+Options (`experiments/conf/algo/ensemble.yaml`):
+
+* `target`: `independent`, y_i = r + γ max_a' Q_i⁻(s', a') (4.1.1), or
+  `conservative`, y = r + γ max_a' min_j Q_j⁻(s', a') shared by all (4.1.2).
+* `possibility_update`, from the batch losses L_i = mean_B (y_i - Q_i(s, a))²
+  before the gradient step (Algorithm 2 lines 12-15), with ℓ_i = exp(-L_i):
+  `bayes`, p_i ← p_i ℓ_i / max_j p_j ℓ_j; `ema`, p_i ← max(α p_i_old, bayes)
+  (4.2); `none`, p = 1 always. Weights are kept as logs (`log_p`), so losses of
+  order 1e4 neither underflow to 0/0 nor give NaN.
+* `action_selection`: `mev`, argmax_a max_i p_i Q_i(s, a) (4.3.1), or `vote`,
+  each member votes argmax_a Q_i(s, a) with weight p_i and the action with the
+  largest total wins, ties going to the lowest action index (4.3.2). ε-greedy
+  (`epsilon`) on top of either when exploring.
+
+An ensemble of size 1 with `possibility_update=none`, `action_selection=mev`
+is DQN bit for bit: its member is initialised from the agent key itself, as
+`dqn` initialises its network, and every op reduces to dqn's for N = 1
+(tests/test_ensemble.py checks actions and parameter updates).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from possjax import possibility as poss
+from possjax.agents import dqn
+from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.networks import mlp
+
+TARGETS = ("independent", "conservative")
+POSSIBILITY_UPDATES = ("bayes", "ema", "none")
+ACTION_SELECTIONS = ("mev", "vote")
+LAYOUTS = ("wide", "batched", "vmap")
+
+# log p never goes below this (finite, so the loop's NaN/inf check stays quiet);
+# exp of anything under about -104 is already 0 in float32.
+LOG_P_MIN = -float(jnp.finfo(jnp.float32).max)
+
+
+class EnsembleState(NamedTuple):
+    params: dict  # flax params, every leaf [N, ...]
+    target_params: dict  # same shape
+    opt_state: optax.OptState  # one Adam state per member (leading axis N)
+    log_p: jax.Array  # [N] log possibility weights, max 0
+
+
+def check(spec, cfg) -> None:
+    dqn.check(spec, cfg)
+    size = cfg.get("size")
+    if not isinstance(size, int) or isinstance(size, bool) or size < 1:
+        raise ConfigError(f"algo.size must be a positive integer (ensemble members), got {size!r}.")
+    for key, allowed in (("target", TARGETS), ("possibility_update", POSSIBILITY_UPDATES),
+                         ("action_selection", ACTION_SELECTIONS), ("layout", LAYOUTS)):
+        if cfg.get(key, allowed[0]) not in allowed:
+            raise ConfigError(f"algo.{key} must be one of {', '.join(allowed)}; got {cfg.get(key)!r}.")
+    if not 0.0 <= float(cfg.get("alpha", 0.9)) < 1.0:
+        raise ConfigError(f"algo.alpha (EMA floor of the possibility update) must be in [0, 1), got {cfg['alpha']}.")
+
+
+# ------------------------------------------------------------------ pure pieces
+
+
+def member_keys(key: jax.Array, size: int) -> jax.Array:
+    """Init keys of the members: `size` splits of `key`, or `key` itself for a single member (as dqn)."""
+    return key[None] if size == 1 else jax.random.split(key, size)
+
+
+def _block_diagonal(kernel: jax.Array) -> jax.Array:
+    """[N, in, out] -> [N*in, N*out] with member n's kernel in diagonal block n (zeros elsewhere)."""
+    n, d_in, d_out = kernel.shape
+    eye = jnp.eye(n, dtype=kernel.dtype)
+    return (kernel[:, :, None, :] * eye[:, None, :, None]).reshape(n * d_in, n * d_out)
+
+
+def ensemble_q(net, params: dict, x: jax.Array, layout: str = "wide") -> jax.Array:
+    """Q-values of every member, [..., N, A], for observations x [..., obs] shared by all members."""
+    if layout == "vmap":
+        return jax.vmap(net.apply, in_axes=(0, None), out_axes=-2)(params, x)
+    layers = [params["params"][f"Dense_{i}"] for i in range(len(params["params"]))]
+    first = layers[0]
+    n, d_in, d_hidden = first["kernel"].shape
+    # First layer: every member reads the same x, so all of them are one [obs, N*hidden] matmul.
+    h = x @ first["kernel"].transpose(1, 0, 2).reshape(d_in, n * d_hidden) + first["bias"].reshape(-1)
+    for layer in layers[1:]:
+        h = jax.nn.relu(h)
+        kernel, bias = layer["kernel"], layer["bias"]
+        if layout == "wide":  # h is [..., N*in]: one block-diagonal matmul
+            h = h @ _block_diagonal(kernel) + bias.reshape(-1)
+        else:  # "batched": h is [..., N, in], one batched dot over members
+            h = h.reshape(*h.shape[:-1], n, -1)
+            h = jnp.einsum("...ni,nio->...no", h, kernel) + bias
+            h = h.reshape(*h.shape[:-2], -1)
+    return h.reshape(*h.shape[:-1], n, -1)
+
+
+def ensemble_target(next_q: jax.Array, reward, terminated, gamma: float, target: str) -> jax.Array:
+    """TD targets [B, N] (independent) or [B, 1] (conservative) from target-network values next_q [B, N, A]."""
+    if target == "independent":  # y_i = r + γ max_a' Q_i⁻(s', a')
+        next_value = next_q.max(axis=-1)
+    elif target == "conservative":  # y = r + γ max_a' min_j Q_j⁻(s', a')
+        next_value = next_q.min(axis=-2).max(axis=-1, keepdims=True)
+    else:
+        raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
+    return dqn.td_target(reward[:, None], terminated[:, None], next_value, gamma)
+
+
+def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha: float) -> jax.Array:
+    """New log weights [N] from the members' batch losses L_i (likelihood exp(-L_i)); max stays 0."""
+    if rule == "none":
+        return jnp.zeros_like(log_p)
+    posterior = poss.possibilistic_bayes_log(log_p, losses)  # log(p_i ℓ_i / max_j p_j ℓ_j)
+    if rule == "ema":
+        # Section 4.2 (prose): max(α p'_i, p_i ℓ_i / max_j p_j ℓ_j), floored against the OLD weight p'_i,
+        # so no weight falls by more than a factor α per update. Algorithm 2 line 15 instead writes
+        # `p ← p ℓ / max; p ← max(α p, p)`, a no-op that is plain `bayes`; we follow the prose.
+        posterior = poss.ema_floor_log(log_p, posterior, alpha)
+    elif rule != "bayes":
+        raise ValueError(f"possibility_update must be one of {POSSIBILITY_UPDATES}, got {rule!r}")
+    return jnp.maximum(posterior, LOG_P_MIN)
+
+
+def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
+    """The ensemble's greedy action from member Q-values q [N, A] and weights p [N]."""
+    if rule == "mev":  # argmax_a max_i p_i Q_i(s, a) (4.3.1)
+        return jnp.argmax(jnp.max(p[:, None] * q, axis=0)).astype(jnp.int32)
+    if rule == "vote":  # p-weighted majority vote of the members' greedy actions (4.3.2)
+        votes = jax.nn.one_hot(jnp.argmax(q, axis=-1), q.shape[-1], dtype=p.dtype)  # [N, A]
+        return jnp.argmax(p @ votes).astype(jnp.int32)  # a tie goes to the lowest action index
+    raise ValueError(f"action_selection must be one of {ACTION_SELECTIONS}, got {rule!r}")
+
+
+# ------------------------------------------------------------------------ agent
+
+
+def make(spec, cfg) -> Agent:
+    net = mlp(cfg, spec.num_actions)
+    optimiser = dqn.adam(cfg)
+    size = int(cfg["size"])
+    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
+    target_rule, possibility_rule = cfg.get("target", "conservative"), cfg.get("possibility_update", "ema")
+    action_rule, alpha, layout = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9)), cfg.get("layout", "wide")
+
+    def q_values(params, x):
+        return ensemble_q(net, params, x, layout)
+
+    def init(key):
+        params = jax.vmap(lambda k: net.init(k, jnp.zeros(spec.obs_shape, jnp.float32)))(member_keys(key, size))
+        return EnsembleState(params, params, jax.vmap(optimiser.init)(params), jnp.zeros((size,), jnp.float32))
+
+    def act(state, obs, key, explore):
+        greedy = greedy_action(q_values(state.params, obs), jnp.exp(state.log_p), action_rule)
+        return dqn.epsilon_greedy(key, greedy, spec.num_actions, epsilon) if explore else greedy
+
+    def update(state, batch: Transition, key):
+        next_q = q_values(state.target_params, batch.next_obs)  # [B, N, A]
+        target = jax.lax.stop_gradient(ensemble_target(next_q, batch.reward, batch.terminated, gamma, target_rule))
+
+        def loss_fn(params):
+            q = q_values(params, batch.obs)  # [B, N, A]
+            q_taken = jnp.take_along_axis(q, batch.action[:, None, None].astype(jnp.int32), axis=-1)[..., 0]
+            losses = jnp.mean((q_taken - target) ** 2, axis=0)  # [N]: L_i
+            # Members' params are disjoint, so the gradient of the sum is each member's own ∇L_i.
+            return losses.sum(), (losses, q, q_taken)
+
+        (_, (losses, q, q_taken)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        updates, opt_state = jax.vmap(optimiser.update)(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        target_params = optax.incremental_update(params, state.target_params, tau)
+        log_p = update_log_possibility(state.log_p, losses, possibility_rule, alpha)
+        weight = jnp.exp(log_p)
+        metrics = {
+            "loss": losses.mean(),
+            "q_mean": q_taken.mean(),
+            "weight": weight,
+            "weight_mean": weight.mean(),
+            "disagreement": q.std(axis=1).mean(),  # std across members of Q(s, a), mean over batch and actions
+        }
+        return EnsembleState(params, target_params, opt_state, log_p), metrics
+
+    return Agent(init=init, act=act, update=update)

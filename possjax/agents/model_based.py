@@ -1,0 +1,292 @@
+"""Possibilistic model-based actor-critic: zero-step (Algorithm 3) and one-step (Algorithm 4).
+
+Both run DDPG's real-transition update (`possjax.agents.ddpg`, reused, not
+copied) and, in the same `update`, train
+
+- a reward model g(s, a, s') by MSE against the observed reward, and
+- a state model of P(s' | s, a), `state_model`:
+  * `gaussian` (Section 5.3.2): one network gives μ(s, a) and log σ(s, a) (diagonal),
+    trained by the NLL  Σ_d log σ_d + (s'_d - μ_d)² / (2σ_d²); samples μ + σ ε;
+  * `quantile` (Section 5.3.1): two networks (one parameter set each, stacked and
+    vmapped) give the τ and 1-τ quantiles (τ = `quantile_tau`, 0.1: the thesis's
+    bounds 0.1 and 0.9), each trained by the pinball loss; samples are uniform
+    between them, q_τ + (q_{1-τ} - q_τ) u, u ~ U(0, 1)^d: every state in the
+    box is fully possible.
+
+Every `plan_every` env steps the loop calls `plan`, one critic step on imagined
+optimistic targets, then one actor step and the Polyak update (Algorithm 3 lines
+40-42, Algorithm 4 lines 38-40):
+
+- `zerostep` (Section 5.1): K = `neighbours` states s*_k drawn uniformly from the
+  ε-ball (ε = `radius`, Euclidean) around each sampled s, a*_k = μ_φ(s*_k), n =
+  `samples` successors s'_{k,i} ~ P(·|s*_k, a*_k), y_{k,i} = g(s*_k, a*_k, s'_{k,i}) +
+  γ Q⁻(s'_{k,i}, μ(s'_{k,i})), y_k = max_i y_{k,i}, loss (1/K) Σ_k (Q(s*_k, a*_k) - y_k)².
+  PROSE OVER PSEUDO-CODE: Algorithm 3 line 36 regresses Q_θ(s_j, a_j), the real
+  pair, onto the neighbour targets; Section 5.1 regresses Q_θ(s*_k, a*_k), the
+  neighbour pair the target was imagined from. We follow the prose
+  (`zerostep_q_at: neighbour`); `zerostep_q_at: real` is the pseudo-code's reading.
+- `onestep` (Section 5.2): n successors S_i ~ P(·|s', μ(s')), R_i = g(s', μ(s'), S_i),
+  y_i = r + γ R_i + γ² Q⁻(S_i, μ(S_i)), y = max_i y_i, loss (Q(s, a) - y)². A real
+  transition that TERMINATED has no continuation, so its target is r
+  (y = r + γ (1 - terminated) [R + γ Q⁻]); truncated ones bootstrap as usual.
+
+Targets use the target critic Q⁻ (Algorithms 3-4; the prose writes Q_θ) and the
+actor DDPG bootstraps with (`target_actor`, see ddpg.py). Neither model predicts
+termination, so imagined transitions never terminate (as in the thesis).
+
+`predict_delta: true` (default) parameterises the state model's location as
+s + net(s, a) (for quantiles: both bounds), a reparameterisation of the same
+model class that is much easier to fit than s' itself; `false` is the literal one.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from possjax.agents import ddpg
+from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.ddpg import ACState
+from possjax.agents.dqn import adam
+from possjax.networks import concat, mlp
+
+VARIANTS = ("zerostep", "onestep")
+STATE_MODELS = ("gaussian", "quantile")
+
+
+class MBState(NamedTuple):
+    ac: ACState
+    model: dict  # state-model params (quantile: both networks, stacked on a leading axis of 2)
+    reward: dict  # reward-model params
+    model_opt: optax.OptState
+    reward_opt: optax.OptState
+
+
+def plan_every_updates(cfg) -> int:
+    """`plan_every` is given in env steps; the loop counts it in updates (train_every env steps each)."""
+    return int(cfg["plan_every"]) // int(cfg["train_every"])
+
+
+def check(spec, cfg) -> None:
+    ddpg.check(spec, cfg)
+    if cfg["name"] not in VARIANTS:
+        raise ConfigError(f"algo.name must be one of {', '.join(VARIANTS)} for the model-based agent, got {cfg['name']!r}.")
+    if cfg["state_model"] not in STATE_MODELS:
+        raise ConfigError(f"algo.state_model must be one of {', '.join(STATE_MODELS)}, got {cfg['state_model']!r}.")
+    plan_every, train_every = cfg["plan_every"], cfg["train_every"]
+    if not isinstance(plan_every, int) or plan_every <= 0 or plan_every % train_every:
+        raise ConfigError(
+            f"algo.plan_every ({plan_every}) must be a positive multiple of algo.train_every ({train_every}): "
+            "a planning update happens after every plan_every/train_every real-transition updates.")
+    for key in ("samples", "neighbours") if cfg["name"] == "zerostep" else ("samples",):
+        if not isinstance(cfg[key], int) or cfg[key] <= 0:
+            raise ConfigError(f"algo.{key} must be a positive integer, got {cfg[key]!r}.")
+    if cfg["name"] == "zerostep":
+        if float(cfg["radius"]) < 0:
+            raise ConfigError(f"algo.radius must be >= 0, got {cfg['radius']}.")
+        if cfg.get("zerostep_q_at", "neighbour") not in ("neighbour", "real"):
+            raise ConfigError(f"algo.zerostep_q_at must be 'neighbour' or 'real', got {cfg['zerostep_q_at']!r}.")
+    if cfg["state_model"] == "quantile" and not 0.0 < float(cfg["quantile_tau"]) < 0.5:
+        raise ConfigError(f"algo.quantile_tau must be in (0, 0.5), got {cfg['quantile_tau']}.")
+
+
+# ----------------------------------------------------------------- state models
+
+
+class StateModel(NamedTuple):
+    init: Callable  # key -> params
+    loss: Callable  # (params, obs[B, d], action[B, A], next_obs[B, d]) -> scalar
+    sample: Callable  # (params, obs[..., d], action[..., A], key, n) -> next obs [n, ..., d]
+
+
+def pinball(target, prediction, tau):
+    """The quantile (pinball) loss max((τ - 1) e, τ e) of the error e = target - prediction."""
+    error = target - prediction
+    return jnp.maximum((tau - 1.0) * error, tau * error)
+
+
+def gaussian_nll(next_obs, mean, log_std):
+    """Σ_d log σ_d + (s'_d - μ_d)² / (2 σ_d²), Section 5.3.2 (without the constant)."""
+    return jnp.sum(log_std + 0.5 * ((next_obs - mean) * jnp.exp(-log_std)) ** 2, axis=-1)
+
+
+def state_model(spec, cfg) -> StateModel:
+    dim = spec.obs_shape[-1]
+    delta = bool(cfg.get("predict_delta", True))
+    lo_log_std, hi_log_std = float(cfg["min_log_std"]), float(cfg["max_log_std"])
+    example = concat(jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
+
+    def offset(obs):
+        return obs if delta else 0.0
+
+    if cfg["state_model"] == "gaussian":
+        net = mlp(cfg, 2 * dim)
+
+        def head(params, obs, action):
+            out = net.apply(params, concat(obs, action))
+            mean, log_std = out[..., :dim], out[..., dim:]
+            return offset(obs) + mean, jnp.clip(log_std, lo_log_std, hi_log_std)
+
+        def loss(params, obs, action, next_obs):
+            mean, log_std = head(params, obs, action)
+            return jnp.mean(gaussian_nll(next_obs, mean, log_std))
+
+        def sample(params, obs, action, key, n):
+            mean, log_std = head(params, obs, action)
+            return mean + jnp.exp(log_std) * jax.random.normal(key, (n, *mean.shape), mean.dtype)
+
+        return StateModel(lambda key: net.init(key, example), loss, sample)
+
+    tau = float(cfg["quantile_tau"])
+    taus = jnp.array([tau, 1.0 - tau], jnp.float32)
+    net = mlp(cfg, dim)
+
+    def bounds(params, obs, action):
+        """[2, ..., d]: the τ and the 1-τ quantile, one network each."""
+        x = concat(obs, action)
+        return offset(obs) + jax.vmap(net.apply, in_axes=(0, None))(params, x)
+
+    def loss(params, obs, action, next_obs):
+        q = bounds(params, obs, action)
+        per_net = pinball(next_obs[None], q, taus[:, None, None]).sum(-1).mean(-1)  # [2]
+        return per_net.sum()  # the two networks' losses; their parameters are disjoint
+
+    def sample(params, obs, action, key, n):
+        lo, hi = bounds(params, obs, action)
+        return lo + (hi - lo) * jax.random.uniform(key, (n, *lo.shape), lo.dtype)
+
+    return StateModel(lambda key: jax.vmap(lambda k: net.init(k, example))(jax.random.split(key, 2)), loss, sample)
+
+
+# ----------------------------------------------------------------- imagined targets
+
+
+def onestep_targets(reward, terminated, next_obs, successors, policy, reward_fn, value_fn, gamma):
+    """Two-step returns y_i = r + γ (1 - terminated) [g(s', μ(s'), S_i) + γ Q⁻(S_i, μ(S_i))]: [n, B].
+
+    `successors` [n, B, d] are the S_i ~ P(·|s', μ(s')); `policy`, `reward_fn`,
+    `value_fn` are the bootstrap policy, the reward model and Q⁻(S, μ(S)).
+    """
+    first = jnp.broadcast_to(next_obs, successors.shape)
+    action = policy(first)
+    imagined = reward_fn(first, action, successors) + gamma * value_fn(successors)
+    return reward + gamma * (1.0 - terminated.astype(jnp.float32)) * imagined
+
+
+def zerostep_targets(neighbours, actions, successors, reward_fn, value_fn, gamma):
+    """One-step returns y_{k,i} = g(s*_k, a*_k, s'_{k,i}) + γ Q⁻(s'_{k,i}, μ(s'_{k,i})): [n, K, B]."""
+    first = jnp.broadcast_to(neighbours, successors.shape)
+    action = jnp.broadcast_to(actions, (*successors.shape[:-1], actions.shape[-1]))
+    return reward_fn(first, action, successors) + gamma * value_fn(successors)
+
+
+def ball(key, centre, radius, k):
+    """k points uniform in the Euclidean ball of `radius` around each centre: [k, *centre.shape]."""
+    k_dir, k_len = jax.random.split(key)
+    direction = jax.random.normal(k_dir, (k, *centre.shape), centre.dtype)
+    direction = direction / jnp.maximum(jnp.linalg.norm(direction, axis=-1, keepdims=True), 1e-12)
+    length = radius * jax.random.uniform(k_len, (k, *centre.shape[:-1], 1), centre.dtype) ** (1.0 / centre.shape[-1])
+    return centre + length * direction
+
+
+class ModelBased(NamedTuple):
+    """The agent's pieces; `imagine` is exposed for tests."""
+
+    ac: ddpg.ActorCritic
+    model: StateModel
+    reward_fn: Callable  # (reward params, s, a, s') -> r̂
+    imagine: Callable  # (MBState, Transition, key) -> (q_obs, q_action, target, all targets)
+    agent: Agent
+
+
+def build(spec, cfg) -> ModelBased:
+    variant = cfg["name"]
+    if variant not in VARIANTS:
+        raise ConfigError(f"model_based builds {', '.join(VARIANTS)}, not {variant!r}.")
+    ac = ddpg.actor_critic(spec, cfg)
+    model = state_model(spec, cfg)
+    reward_net = mlp(cfg, 1)
+    model_opt = adam({**cfg, "lr": cfg.get("model_lr") or cfg["lr"]})
+    reward_opt = adam({**cfg, "lr": cfg.get("reward_lr") or cfg["lr"]})
+    gamma, n = float(cfg["gamma"]), int(cfg["samples"])
+    obs0 = jnp.zeros(spec.obs_shape, jnp.float32)
+    act0 = jnp.zeros((spec.action_dim,), jnp.float32)
+
+    def reward_fn(params, obs, action, next_obs):
+        return reward_net.apply(params, concat(obs, action, next_obs))[..., 0]
+
+    def init(key):
+        k_ac, k_model, k_reward = jax.random.split(key, 3)
+        model_params = model.init(k_model)
+        reward_params = reward_net.init(k_reward, concat(obs0, act0, obs0))
+        return MBState(ac.init(k_ac), model_params, reward_params, model_opt.init(model_params),
+                       reward_opt.init(reward_params))
+
+    def act(state, obs, key, explore):
+        return ac.act(state.ac, obs, key, explore)
+
+    def update(state, batch: Transition, key):
+        """Real-transition training (Algorithm 3/4 lines 7-20): models, critic, actor, targets."""
+        model_loss, model_grads = jax.value_and_grad(model.loss)(state.model, batch.obs, batch.action, batch.next_obs)
+        updates, m_opt = model_opt.update(model_grads, state.model_opt, state.model)
+        model_params = optax.apply_updates(state.model, updates)
+
+        def reward_loss_fn(params):
+            return jnp.mean((reward_fn(params, batch.obs, batch.action, batch.next_obs) - batch.reward) ** 2)
+
+        reward_loss, reward_grads = jax.value_and_grad(reward_loss_fn)(state.reward)
+        updates, r_opt = reward_opt.update(reward_grads, state.reward_opt, state.reward)
+        reward_params = optax.apply_updates(state.reward, updates)
+
+        ac_state, metrics = ac.update(state.ac, batch, key)
+        metrics.update(model_loss=model_loss, reward_loss=reward_loss)
+        return MBState(ac_state, model_params, reward_params, m_opt, r_opt), metrics
+
+    def imagine(state, batch: Transition, key):
+        """The optimistic imagined targets of one planning update.
+
+        Returns the (obs, action) pairs the critic regresses, their targets
+        (max over samples) and all targets before the max (samples first).
+        """
+        s = state.ac
+        policy = lambda obs: ac.bootstrap_policy(s, obs)  # noqa: E731
+        value_fn = lambda obs: ac.target_value(s, obs)  # noqa: E731
+        rewards = lambda obs, action, nxt: reward_fn(state.reward, obs, action, nxt)  # noqa: E731
+        if variant == "onestep":
+            first_action = policy(batch.next_obs)
+            successors = model.sample(state.model, batch.next_obs, first_action, key, n)  # [n, B, d]
+            y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, policy, rewards,
+                                value_fn, gamma)
+            return batch.obs, batch.action, y.max(0), y
+        k_ball, k_model = jax.random.split(key)
+        neighbours = ball(k_ball, batch.obs, float(cfg["radius"]), int(cfg["neighbours"]))  # [K, B, d]
+        actions = ac.policy(s.actor, neighbours)  # a* = μ_φ(s*), the action whose value is learned
+        successors = model.sample(state.model, neighbours, actions, k_model, n)  # [n, K, B, d]
+        y = zerostep_targets(neighbours, actions, successors, rewards, value_fn, gamma)
+        target = y.max(0)  # [K, B]
+        if cfg.get("zerostep_q_at", "neighbour") == "real":  # Algorithm 3 line 36's reading
+            q_obs = jnp.broadcast_to(batch.obs, neighbours.shape)
+            q_action = jnp.broadcast_to(batch.action, actions.shape)
+        else:  # Section 5.1's: Q_θ(s*_k, a*_k)
+            q_obs, q_action = neighbours, actions
+        flat = lambda x: x.reshape(-1, x.shape[-1])  # noqa: E731
+        return flat(q_obs), flat(q_action), target.reshape(-1), y
+
+    def plan(state, batch: Transition, key):
+        """Planning update: critic on the imagined targets (mean over neighbours and batch), actor, targets."""
+        q_obs, q_action, target, y = imagine(state, batch, key)
+        ac_state, loss, _ = ac.critic_step(state.ac, q_obs, q_action, target)
+        ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
+        metrics = {"loss": loss, "actor_loss": actor_loss, "target_mean": target.mean(),
+                   "optimism": (y.max(0) - y.mean(0)).mean()}
+        return state._replace(ac=ac.soft_update(ac_state)), metrics
+
+    agent = Agent(init=init, act=act, update=update, plan=plan, plan_every=plan_every_updates(cfg))
+    return ModelBased(ac, model, reward_fn, imagine, agent)
+
+
+def make(spec, cfg) -> Agent:
+    return build(spec, cfg).agent

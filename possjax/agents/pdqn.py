@@ -1,0 +1,96 @@
+"""Mean–Variance Possibilistic DQN (thesis Section 3.2, Algorithm 1).
+
+The network outputs a mean μ(s, a) and a log-variance log σ²(s, a) per action,
+read as the Gaussian possibility exp(-(q-μ)²/2σ²) over the return. The target
+bootstraps both: a' = argmax μ(s', ·; θ⁻), μ_tgt = r + γ μ⁻(s', a'),
+σ²_tgt = γ² σ²⁻(s', a'); at terminal transitions σ²_tgt is 0, so it is floored.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from possjax.agents import dqn
+from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.networks import mlp
+from possjax.possibility import gaussian_mev_argmax
+
+ACTION_RULES = ("mev", "logvar", "greedy")
+LOSSES = ("kl", "w2")
+LOG_VAR_RANGE = (-20.0, 20.0)  # keeps exp(log σ²) finite whatever the network outputs
+
+
+def check(spec, cfg) -> None:
+    dqn.check(spec, cfg)
+    if cfg["action_selection"] not in ACTION_RULES:
+        raise ConfigError(f"algo.action_selection must be one of {', '.join(ACTION_RULES)}, got {cfg['action_selection']!r}.")
+    if cfg["loss"] not in LOSSES:
+        raise ConfigError(f"algo.loss must be one of {', '.join(LOSSES)}, got {cfg['loss']!r}.")
+    if not float(cfg["var_floor"]) > 0:
+        raise ConfigError(f"algo.var_floor must be positive (it floors the target variance), got {cfg['var_floor']}.")
+
+
+def action_scores(mu, log_var, rule: str, beta: float = 0.0):
+    """The value each action is ranked by (Section 3.2.3)."""
+    if rule == "mev":  # closed-form maximum expected value (μ + √(μ² + 4σ²))/2, Lemma 1
+        return gaussian_mev_argmax(mu, jnp.exp(0.5 * log_var))
+    if rule == "logvar":  # μ + β log σ²
+        return mu + beta * log_var
+    return mu
+
+
+def kl_loss(mu, var, mu_tgt, var_tgt):
+    """D_KL(N(μ, σ²) ‖ N(μ_tgt, σ²_tgt)), Algorithm 1 line 15 (online first, target second)."""
+    return 0.5 * (jnp.log(var_tgt / var) + var / var_tgt + jnp.square(mu - mu_tgt) / var_tgt - 1.0)
+
+
+def w2_loss(mu, var, mu_tgt, var_tgt):
+    """Squared Wasserstein-2 distance (μ - μ_tgt)² + (σ - σ_tgt)² (Section 3.2.2)."""
+    return jnp.square(mu - mu_tgt) + jnp.square(jnp.sqrt(var) - jnp.sqrt(var_tgt))
+
+
+def make(spec, cfg) -> Agent:
+    num_actions = spec.num_actions
+    net = mlp(cfg, 2 * num_actions)
+    optimiser = dqn.adam(cfg)
+    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
+    rule, beta, var_floor = cfg["action_selection"], float(cfg.get("beta", 0.0)), float(cfg["var_floor"])
+    loss_fn_of = {"kl": kl_loss, "w2": w2_loss}[cfg["loss"]]
+
+    def heads(params, obs):
+        out = net.apply(params, obs)
+        mu, log_var = out[..., :num_actions], out[..., num_actions:]
+        return mu, jnp.clip(log_var, *LOG_VAR_RANGE)
+
+    def init(key):
+        params = net.init(key, jnp.zeros(spec.obs_shape, jnp.float32))
+        return dqn.DQNState(params, params, optimiser.init(params))
+
+    def act(state, obs, key, explore):
+        greedy = jnp.argmax(action_scores(*heads(state.params, obs), rule, beta), axis=-1)
+        return dqn.epsilon_greedy(key, greedy, num_actions, epsilon) if explore else greedy.astype(jnp.int32)
+
+    def update(state, batch: Transition, key):
+        next_mu, next_log_var = heads(state.target_params, batch.next_obs)
+        next_action = jnp.argmax(next_mu, axis=-1)[:, None]
+        mu_tgt = dqn.td_target(batch.reward, batch.terminated, jnp.take_along_axis(next_mu, next_action, -1)[:, 0], gamma)
+        alive = 1.0 - batch.terminated.astype(jnp.float32)  # nothing left to be uncertain about after termination
+        var_tgt = alive * gamma**2 * jnp.exp(jnp.take_along_axis(next_log_var, next_action, -1)[:, 0])
+        mu_tgt, var_tgt = jax.lax.stop_gradient((mu_tgt, jnp.maximum(var_tgt, var_floor)))
+        taken = batch.action[:, None].astype(jnp.int32)
+
+        def loss_fn(params):
+            mu, log_var = heads(params, batch.obs)
+            mu, log_var = jnp.take_along_axis(mu, taken, -1)[:, 0], jnp.take_along_axis(log_var, taken, -1)[:, 0]
+            return jnp.mean(loss_fn_of(mu, jnp.exp(log_var), mu_tgt, var_tgt)), (mu, log_var)
+
+        (loss, (mu, log_var)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        updates, opt_state = optimiser.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        target_params = optax.incremental_update(params, state.target_params, tau)
+        metrics = {"loss": loss, "q_mean": mu.mean(), "log_var_mean": log_var.mean()}
+        return dqn.DQNState(params, target_params, opt_state), metrics
+
+    return Agent(init=init, act=act, update=update)
