@@ -20,7 +20,10 @@ def main(cfg: DictConfig) -> None:
 
     import jax
 
-    logging.getLogger("jax").setLevel(logging.WARNING)  # JAX logs its backend probing at INFO
+    from absl import logging as absl_logging
+
+    logging.getLogger("jax").setLevel(logging.WARNING)  # JAX logs its backend probing at INFO,
+    absl_logging.set_verbosity(absl_logging.WARNING)  # orbax every step of every save
 
     from possjax import ConfigError, TrainingDiverged, compose_config, train
     from possjax.devices import request_cpu_devices

@@ -281,6 +281,16 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
     return TrainResult(runner, log.episode_arrays(), log.eval_arrays(), log.update_arrays(), summary)
 
 
+def load_run(run_dir: str | Path) -> tuple[DictConfig, int, Runner, Programs]:
+    """A finished or interrupted run's config, latest checkpoint step and state (host arrays, seed axis first)."""
+    cfg = load_saved_config(run_dir)
+    step, path = checkpoint.latest(run_dir)
+    request_cpu_devices(cfg.num_seeds)
+    programs = _programs(_program_key(cfg))
+    template = jax.device_get(programs.init(seed_keys(jax.random.PRNGKey(0), cfg.num_seeds)))
+    return cfg, step, checkpoint.restore(path, template), programs
+
+
 def _meta(cfg: DictConfig) -> dict:
     return {"env": cfg.env.name, "algo": cfg.algo.name, "num_seeds": cfg.num_seeds}
 

@@ -31,7 +31,9 @@ N = 4  # rollouts (seeds) per env, vmapped
 SEED = 0
 # Seed 0 starts 5 steps before the time limit, so truncation + auto-reset is exercised.
 START_TIME = np.array([995, 0, 0, 0], np.int32)
-OBS_ATOL, OBS_RTOL = 1e-4, 1e-4
+# |our obs - Gymnasium's| bound per env: float32 round-off measured ~2e-5 (Hopper) and
+# ~2e-4 (Walker2d, joint velocities up to ~30) on these trajectories.
+OBS_ATOL = {"hopper": 1e-4, "walker2d": 5e-4}
 REW_ATOL = 5e-4
 
 GYM_IDS = {"hopper": "Hopper-v5", "walker2d": "Walker2d-v5"}
@@ -146,7 +148,7 @@ def test_observations_match_gymnasium(case):
     for j, (obs0, ref) in enumerate(case["refs"]):
         st = env.state_from(case["qpos"][j], case["qvel"][j])
         np.testing.assert_allclose(env.obs(st), obs0, atol=1e-6)
-        np.testing.assert_allclose(ours["final_obs"][j], ref["obs"], atol=OBS_ATOL, rtol=OBS_RTOL)
+        np.testing.assert_allclose(ours["final_obs"][j], ref["obs"], atol=OBS_ATOL[case["name"]], rtol=0)
         errs.append(np.abs(ours["final_obs"][j] - ref["obs"]).max())
         done = ours["terminated"][j] | ours["truncated"][j]
         # Auto-reset: the returned obs is the final one unless the episode ended.

@@ -130,7 +130,7 @@ def no_compile(monkeypatch):
 @pytest.mark.parametrize("overrides, message", [
     (["env.name=cartpol"], r"Unknown env 'cartpol'. Registered envs: .*cartpole.*stochastic_cartpole"),
     (["algo.name=dqm"], r"Unknown algo 'dqm'. Registered algos: .*dqn"),
-    (["algo.batch_size=600"], r"batch_size \(600\) is larger than algo.buffer_size \(5000\)"),
+    (["algo.batch_size=6000"], r"batch_size \(6000\) is larger than algo.buffer_size \(5000\)"),
     (["total_steps=0"], r"total_steps must be a positive integer, got 0"),
     (["num_seeds=-1"], r"num_seeds must be a positive integer"),
     (["algo.buffer_size=0"], r"algo.buffer_size must be a positive integer"),
@@ -152,7 +152,8 @@ def test_bad_resume_targets(full_run, tmp_path, no_compile):
         compose_config([f"resume={run_dir}", "algo=pdqn"])
     with pytest.raises(ConfigError, match="algo.lr was 0.001 in that run"):
         compose_config([f"resume={run_dir}", "algo.lr=0.1"])
-    foreign = small("total_steps=9000", "algo.gamma=0.5", f"resume={run_dir}")  # built by hand, not composed
+    foreign = small("total_steps=9000", "algo.gamma=0.5")  # a Python user pointing resume at another experiment
+    foreign.resume = str(run_dir)
     with pytest.raises(ConfigError, match="different experiment: algo"):
         train(None, foreign, progress=False)
     done = compose_config([f"resume={run_dir}"])

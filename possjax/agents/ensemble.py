@@ -59,7 +59,7 @@ LOG_P_MIN = -float(jnp.finfo(jnp.float32).max)
 class EnsembleState(NamedTuple):
     params: dict  # flax params, every leaf [N, ...]
     target_params: dict  # same shape
-    opt_state: optax.OptState  # one Adam state per member (leading axis N)
+    opt_state: optax.OptState  # Adam moments per member (leading axis N); see `make`
     log_p: jax.Array  # [N] log possibility weights, max 0
 
 
@@ -159,12 +159,19 @@ def make(spec, cfg) -> Agent:
     target_rule, possibility_rule = cfg.get("target", "conservative"), cfg.get("possibility_update", "ema")
     action_rule, alpha, layout = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9)), cfg.get("layout", "wide")
 
+    # Adam is elementwise, so one Adam over the stacked tree IS one Adam per member (their step counts
+    # agree, all members step together); only per-member gradient clipping needs a vmap over members.
+    # (The unvmapped form is also the one that matches dqn bit for bit at size 1.)
+    per_member = bool(cfg.get("max_grad_norm"))
+    optimiser_init = jax.vmap(optimiser.init) if per_member else optimiser.init
+    optimiser_update = jax.vmap(optimiser.update) if per_member else optimiser.update
+
     def q_values(params, x):
         return ensemble_q(net, params, x, layout)
 
     def init(key):
         params = jax.vmap(lambda k: net.init(k, jnp.zeros(spec.obs_shape, jnp.float32)))(member_keys(key, size))
-        return EnsembleState(params, params, jax.vmap(optimiser.init)(params), jnp.zeros((size,), jnp.float32))
+        return EnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32))
 
     def act(state, obs, key, explore):
         greedy = greedy_action(q_values(state.params, obs), jnp.exp(state.log_p), action_rule)
@@ -182,7 +189,7 @@ def make(spec, cfg) -> Agent:
             return losses.sum(), (losses, q, q_taken)
 
         (_, (losses, q, q_taken)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        updates, opt_state = jax.vmap(optimiser.update)(grads, state.opt_state, state.params)
+        updates, opt_state = optimiser_update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         target_params = optax.incremental_update(params, state.target_params, tau)
         log_p = update_log_possibility(state.log_p, losses, possibility_rule, alpha)

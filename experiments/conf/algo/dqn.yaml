@@ -5,8 +5,8 @@ lr: 1.0e-3
 batch_size: 256
 gamma: 0.99
 epsilon: 0.1         # ε-greedy rate
-tau: 0.005           # Polyak rate of the soft target update, per update
+tau: 0.05             # Polyak rate of the soft target update, per update
 train_every: 5       # env steps per update
-learning_starts: 1000  # env steps of random-policy warm-up before the first update
-buffer_size: 100000
+learning_starts: 1000  # env steps collected (acting with the fresh network) before the first update
+buffer_size: 20000    # small on purpose: recent data keeps CartPole from learning to drift off the track
 max_grad_norm: null   # clip the global gradient norm before Adam (null: no clipping)
