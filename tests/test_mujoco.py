@@ -191,3 +191,13 @@ def test_sparse_rewards(case):
         np.testing.assert_allclose(sp["reward"][j], expected, atol=REW_ATOL, rtol=0)
         # Dense minus sparse is exactly the healthy (and, for Hopper, control) terms.
         np.testing.assert_allclose(ours["reward"][j] - sp["reward"][j], ref["reward"] - expected, atol=1e-5)
+
+
+def test_render():
+    env, params = envs.make("walker2d")
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    try:
+        img = env.render(state, params, width=64, height=48)
+    except Exception as e:  # no OpenGL backend on this host
+        pytest.skip(f"mujoco.Renderer unavailable: {e}")
+    assert img.shape == (48, 64, 3) and img.dtype == np.uint8 and img.max() > 0

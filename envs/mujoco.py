@@ -1,0 +1,238 @@
+"""Hopper and Walker2d on MuJoCo MJX with Gymnasium's v5 semantics, and their sparse variants.
+
+Models: `envs/assets/hopper.xml` and `envs/assets/walker2d.xml` are verbatim copies of
+the MJCF files Gymnasium 1.x ships for Hopper-v5 (`hopper.xml`) and Walker2d-v5
+(`walker2d_v5.xml`, feet friction 1.9). RK4 integrator, timestep 0.002 s.
+
+One env step (identical to Gymnasium v5 with its default arguments):
+
+- the action is written to `ctrl` (MuJoCo clamps it to the actuators' ctrlrange
+  [-1, 1]) and the physics is stepped `FRAME_SKIP = 4` times, so `dt = 0.008` s;
+- observation = concat(qpos[1:], clip(qvel, -10, 10)) (v5's default
+  `exclude_current_positions_from_observation=True`): 11 floats for Hopper, 17 for
+  Walker2d;
+- reward = forward_reward_weight * x_velocity + healthy_reward * is_healthy
+  - ctrl_cost_weight * sum(action²), with x_velocity = (x_after - x_before) / dt of
+  the root x slide joint (qpos[0]), is_healthy evaluated on the state after the step
+  (v5 pays no healthy reward on the step that terminates), weights 1.0 / 1.0 / 1e-3;
+- terminated = not is_healthy, where
+  Hopper:   all(-100 < concat(qpos[2:], qvel) < 100), 0.7 < z, -0.2 < angle < 0.2;
+  Walker2d: 0.8 < z < 2.0, -1 < angle < 1;
+  (z = qpos[1], angle = qpos[2], unclipped velocities, strict inequalities);
+- truncation after 1000 steps (by `envs.core.Environment`);
+- reset: qpos = qpos0 + U(-5e-3, 5e-3), qvel = U(-5e-3, 5e-3), per component.
+
+Sparse variants (design.md), same dynamics and termination, only the reward weights
+differ (they are the env's params, so a dense and a sparse env share one compiled
+step when params are passed explicitly):
+
+- `sparse_hopper`: forward-velocity reward only (healthy reward 0, control cost 0);
+- `sparse_walker2d`: Walker2d-v5's reward minus its alive bonus, i.e. healthy reward
+  0 (v5's bonus is 1.0 * is_healthy, so this is forward reward - control cost on
+  every step, the terminating one included).
+
+Env state (`MujocoState`) is only qpos, qvel and the solver warm start
+(qacc_warmstart, carried across steps as MuJoCo C does in mjData). Everything else
+in mjx.Data is recomputed from these by `mjx.step`'s first forward pass, so each step
+rebuilds the full mjx.Data from a constant template: reset is exact and cheap (no
+forward pass) and the state pytree stays small for vmap, jnp.where auto-reset and
+replay buffers. `env.state_from(qpos, qvel)` builds a state from given positions and
+velocities (used by the fidelity tests against Gymnasium).
+
+Solver (Newton, MuJoCo's default; only the iteration caps change). MuJoCo's defaults
+(100 iterations, 50 line-search iterations) make MJX on CPU ~2x slower (design.md);
+MJX's solver still stops early at the tolerance, so a cap only costs when a state
+needs it (under vmap: when any batch member needs it). Measured with JAX x64 against
+Gymnasium's MuJoCo C (default solver), random full-range actions, fixed seeds:
+
+- Hopper: (3, 6) and (4, 8) match MuJoCo C to ~1e-14 over 60 env steps, (2, 4)
+  drifts by 1e-4 by step 30. We use (4, 8), design.md's measured setting: over 16
+  seeds x 100 steps the error stays below 1.1e-7 for 50 steps (it grows to 7e-5 by
+  step 100, long after the hopper has fallen, on 3 of 16 seeds).
+- Walker2d: (4, 8) matches on most trajectories but not all: one double-foot
+  contact needed more iterations and the state jumped by 0.13 (also in float64);
+  (3, 6) drifts by 1e-3, (2, 4) by 1e-1. (6, 12) matches to ~1e-14 on that case
+  and to 3e-7 over 16 seeds x 100 steps. We use (6, 12).
+
+In float32 (our default) round-off alone keeps MJX within ~2e-5 of MuJoCo C on
+Hopper's observations and ~2e-4 on Walker2d's (its light, low-armature legs have
+joint velocities up to ~30); rewards agree to ~1e-5, termination steps exactly
+(tests/test_mujoco.py).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import NamedTuple
+
+# Headless Linux: let mujoco.Renderer use EGL (must be chosen before mujoco is first
+# imported; an explicit MUJOCO_GL or a display wins).
+if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from envs.core import EnvSpec, Environment, TimeLimitState
+
+ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
+FRAME_SKIP = 4
+RESET_NOISE_SCALE = 5e-3
+MAX_EPISODE_STEPS = 1000
+
+# name -> (iterations, ls_iterations) of the Newton solver; see the module docstring.
+SOLVER = {
+    "hopper": (4, 8),
+    "walker2d": (6, 12),
+}
+
+
+class MujocoParams(NamedTuple):
+    """Reward weights (v5 names); dense and sparse variants differ only here."""
+
+    forward_reward_weight: float = 1.0
+    healthy_reward: float = 1.0
+    ctrl_cost_weight: float = 1e-3
+
+
+class MujocoState(NamedTuple):
+    qpos: jax.Array  # float32[nq]
+    qvel: jax.Array  # float32[nv]
+    qacc_warmstart: jax.Array  # float32[nv], solver warm start carried across steps
+
+
+class MujocoEnv(Environment):
+    """A planar MJX locomotion env with Gymnasium v5's obs, reward and termination."""
+
+    def __init__(self, name: str, xml: str, params: MujocoParams, solver: tuple[int, int] | None):
+        mj_model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml))
+        if solver is not None:
+            mj_model.opt.iterations, mj_model.opt.ls_iterations = solver
+        self.mj_model = mj_model  # MuJoCo C model (rendering, reference checks)
+        self.model = mjx.put_model(mj_model)  # constant of the env object
+        self._data0 = mjx.make_data(self.model)  # template; fields recomputed every step
+        self._init_qpos = np.asarray(mj_model.qpos0, np.float32)
+        self.dt = float(mj_model.opt.timestep) * FRAME_SKIP
+        self._params = params
+        nq, nu = mj_model.nq, mj_model.nu
+        self.spec = EnvSpec(
+            name=name,
+            obs_shape=(nq - 1 + mj_model.nv,),
+            max_episode_steps=MAX_EPISODE_STEPS,
+            action_low=(-1.0,) * nu,
+            action_high=(1.0,) * nu,
+        )
+
+    @property
+    def default_params(self) -> MujocoParams:
+        return self._params
+
+    # --- helpers --------------------------------------------------------------
+    def state_from(self, qpos, qvel) -> MujocoState:
+        """Env state (no time counter) at the given qpos / qvel, cold solver warm start."""
+        qpos = jnp.asarray(qpos, jnp.float32)
+        qvel = jnp.asarray(qvel, jnp.float32)
+        return MujocoState(qpos, qvel, jnp.zeros_like(qvel))
+
+    def obs(self, state: MujocoState) -> jax.Array:
+        return jnp.concatenate([state.qpos[1:], jnp.clip(state.qvel, -10.0, 10.0)]).astype(jnp.float32)
+
+    def is_healthy(self, state: MujocoState) -> jax.Array:
+        raise NotImplementedError
+
+    def physics(self, state: MujocoState, action: jax.Array) -> MujocoState:
+        """FRAME_SKIP MJX steps with ctrl = action."""
+        data = self._data0.replace(
+            qpos=state.qpos,
+            qvel=state.qvel,
+            qacc_warmstart=state.qacc_warmstart,
+            ctrl=jnp.asarray(action, jnp.float32),
+        )
+
+        def substep(d, _):
+            return mjx.step(self.model, d), None
+
+        data, _ = jax.lax.scan(substep, data, None, length=FRAME_SKIP)
+        return MujocoState(data.qpos, data.qvel, data.qacc_warmstart)
+
+    # --- Environment ------------------------------------------------------------
+    def reset_env(self, key, params):
+        k_pos, k_vel = jax.random.split(key)
+        nq, nv = self._init_qpos.shape[0], self.mj_model.nv
+        r = RESET_NOISE_SCALE
+        qpos = self._init_qpos + jax.random.uniform(k_pos, (nq,), jnp.float32, -r, r)
+        qvel = jax.random.uniform(k_vel, (nv,), jnp.float32, -r, r)
+        state = self.state_from(qpos, qvel)
+        return self.obs(state), state
+
+    def step_env(self, key, env_state, action, params):
+        action = jnp.asarray(action, jnp.float32)
+        next_state = self.physics(env_state, action)
+        x_velocity = (next_state.qpos[0] - env_state.qpos[0]) / self.dt
+        healthy = self.is_healthy(next_state)
+        reward = (
+            params.forward_reward_weight * x_velocity
+            + params.healthy_reward * healthy.astype(jnp.float32)
+            - params.ctrl_cost_weight * jnp.sum(jnp.square(action))
+        )
+        return self.obs(next_state), next_state, reward.astype(jnp.float32), ~healthy
+
+    def render(self, state, params=None, width: int = 480, height: int = 480, camera: str = "track"):
+        """RGB uint8 (height, width, 3) frame via mujoco.Renderer (needs an OpenGL
+        backend: set MUJOCO_GL=egl or osmesa when headless)."""
+        s = state.env_state if isinstance(state, TimeLimitState) else state
+        data = mujoco.MjData(self.mj_model)
+        data.qpos[:] = np.asarray(s.qpos, np.float64)
+        data.qvel[:] = np.asarray(s.qvel, np.float64)
+        mujoco.mj_forward(self.mj_model, data)
+        with mujoco.Renderer(self.mj_model, height=height, width=width) as renderer:
+            renderer.update_scene(data, camera=camera)
+            return renderer.render().copy()
+
+
+class Hopper(MujocoEnv):
+    """Hopper-v5 (v5 healthy_state_range, healthy_z_range, healthy_angle_range)."""
+
+    def __init__(self, name="hopper", params=MujocoParams(), solver=SOLVER["hopper"]):
+        super().__init__(name, "hopper.xml", params, solver)
+
+    def is_healthy(self, state):
+        z, angle = state.qpos[1], state.qpos[2]
+        rest = jnp.concatenate([state.qpos[2:], state.qvel])
+        healthy_state = jnp.all((-100.0 < rest) & (rest < 100.0))
+        return healthy_state & (0.7 < z) & (-0.2 < angle) & (angle < 0.2)
+
+
+class Walker2d(MujocoEnv):
+    """Walker2d-v5 (v5 healthy_z_range and healthy_angle_range)."""
+
+    def __init__(self, name="walker2d", params=MujocoParams(), solver=SOLVER["walker2d"]):
+        super().__init__(name, "walker2d.xml", params, solver)
+
+    def is_healthy(self, state):
+        z, angle = state.qpos[1], state.qpos[2]
+        return (0.8 < z) & (z < 2.0) & (-1.0 < angle) & (angle < 1.0)
+
+
+SPARSE_HOPPER_PARAMS = MujocoParams(forward_reward_weight=1.0, healthy_reward=0.0, ctrl_cost_weight=0.0)
+SPARSE_WALKER2D_PARAMS = MujocoParams(forward_reward_weight=1.0, healthy_reward=0.0, ctrl_cost_weight=1e-3)
+
+
+def make_hopper() -> Hopper:
+    return Hopper()
+
+
+def make_sparse_hopper() -> Hopper:
+    return Hopper(name="sparse_hopper", params=SPARSE_HOPPER_PARAMS)
+
+
+def make_walker2d() -> Walker2d:
+    return Walker2d()
+
+
+def make_sparse_walker2d() -> Walker2d:
+    return Walker2d(name="sparse_walker2d", params=SPARSE_WALKER2D_PARAMS)
