@@ -60,7 +60,7 @@ def labels(runs: list[Path]) -> list[str]:
     ignore = {"resume", "total_steps", "eval_every", "checkpoint_every", "log_every", "keep_checkpoints"}
     varying = sorted(k for k in set().union(*flats) if k not in ignore | {"env.name", "algo.name"}
                      and len({str(f.get(k)) for f in flats}) > 1)
-    names = [" ".join([f"{f['env.name']}/{f['algo.name']}"] + [f"{k.removeprefix('algo.')}={f.get(k)}" for k in varying])
+    names = [" ".join([f"{f['env.name']}/{f['algo.name']}"] + [f"{k.removeprefix('algo.')}={f[k]}" for k in varying if k in f])
              for f in flats]
     return [f"{n} ({r.name})" if names.count(n) > 1 else n for n, r in zip(names, runs)]
 

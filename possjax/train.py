@@ -127,15 +127,15 @@ def _programs(key: str) -> Programs:
         return Runner(agent_state, replay.init(example, algo_cfg["buffer_size"]), env_state, obs, k_loop, k_eval,
                       jnp.float32(0), jnp.int32(0))
 
-    def env_step(runner: Runner, _):
-        key, k_act, k_env = jax.random.split(runner.key, 3)
+    def env_step(runner: Runner, keys):
+        k_act, k_env = keys
         action = agent.act(runner.agent, runner.obs, k_act, True)
         obs, env_state, reward, terminated, truncated, info = env.step(k_env, runner.env_state, action, env_params)
         transition = Transition(runner.obs, action, reward, info["final_obs"], terminated, truncated)
         done = terminated | truncated
         ep_return, ep_length = runner.episode_return + reward, runner.episode_length + 1
         runner = runner._replace(
-            buffer=replay.add(runner.buffer, transition), env_state=env_state, obs=obs, key=key,
+            buffer=replay.add(runner.buffer, transition), env_state=env_state, obs=obs,
             episode_return=jnp.where(done, 0.0, ep_return), episode_length=jnp.where(done, 0, ep_length))
         return runner, (done, ep_return, ep_length)
 
@@ -146,7 +146,10 @@ def _programs(key: str) -> Programs:
         return runner._replace(agent=agent_state, key=key), metrics
 
     def iteration(runner, _, learn):
-        runner, episodes = jax.lax.scan(env_step, runner, None, length=train_every)
+        key, step_keys = jax.random.split(runner.key)
+        # All keys of the iteration's env steps in one call: RNG calls dominate tiny CPU steps.
+        step_keys = jax.random.split(step_keys, (train_every, 2))
+        runner, episodes = jax.lax.scan(env_step, runner._replace(key=key), (step_keys[:, 0], step_keys[:, 1]))
         metrics = {}
         if learn:
             runner, metrics = learn_step(runner, agent.update)

@@ -32,9 +32,9 @@ def check(spec, cfg) -> None:
 
 def epsilon_greedy(key: jax.Array, greedy_action: jax.Array, num_actions: int, epsilon: float) -> jax.Array:
     """With probability ε a uniformly random action, else the greedy one."""
-    key_explore, key_action = jax.random.split(key)
-    random_action = jax.random.randint(key_action, (), 0, num_actions)
-    return jnp.where(jax.random.uniform(key_explore) < epsilon, random_action, greedy_action).astype(jnp.int32)
+    u = jax.random.uniform(key, (2,))  # one draw for both choices: RNG calls dominate tiny CPU steps
+    random_action = jnp.minimum((u[1] * num_actions).astype(jnp.int32), num_actions - 1)
+    return jnp.where(u[0] < epsilon, random_action, greedy_action).astype(jnp.int32)
 
 
 def td_target(reward, terminated, next_value, gamma):
