@@ -41,6 +41,7 @@ model class that is much easier to fit than s' itself; `false` is the literal on
 
 from __future__ import annotations
 
+import math
 from typing import Callable, NamedTuple
 
 import jax
@@ -96,6 +97,27 @@ def check(spec, cfg) -> None:
 # ----------------------------------------------------------------- state models
 
 
+def normal(key, shape):
+    """Standard normal samples by Box-Muller: exact, and on CPU ~10x faster than
+    `jax.random.normal` (whose inverse-erf transform dominated the planning update)."""
+    size = math.prod(shape)
+    u = jax.random.uniform(key, (2, (size + 1) // 2), jnp.float32, minval=jnp.finfo(jnp.float32).tiny)
+    radius, angle = jnp.sqrt(-2.0 * jnp.log(u[0])), (2.0 * jnp.pi) * u[1]
+    return jnp.concatenate([radius * jnp.cos(angle), radius * jnp.sin(angle)])[:size].reshape(shape)
+
+
+def rowwise(fn):
+    """Apply `fn` (arrays [..., d] -> [..., *out]) on inputs flattened to [N, d]: XLA's CPU
+    matmuls are ~2x faster on 2-D operands than with several leading batch axes."""
+
+    def apply(*xs):
+        lead = xs[0].shape[:-1]
+        out = fn(*(x.reshape(-1, x.shape[-1]) for x in xs))
+        return out.reshape(*lead, *out.shape[1:])
+
+    return apply
+
+
 class StateModel(NamedTuple):
     init: Callable  # key -> params
     loss: Callable  # (params, obs[B, d], action[B, A], next_obs[B, d]) -> scalar
@@ -136,7 +158,7 @@ def state_model(spec, cfg) -> StateModel:
 
         def sample(params, obs, action, key, n):
             mean, log_std = head(params, obs, action)
-            return mean + jnp.exp(log_std) * jax.random.normal(key, (n, *mean.shape), mean.dtype)
+            return mean + jnp.exp(log_std) * normal(key, (n, *mean.shape))
 
         return StateModel(lambda key: net.init(key, example), loss, sample)
 
@@ -186,7 +208,7 @@ def zerostep_targets(neighbours, actions, successors, reward_fn, value_fn, gamma
 def ball(key, centre, radius, k):
     """k points uniform in the Euclidean ball of `radius` around each centre: [k, *centre.shape]."""
     k_dir, k_len = jax.random.split(key)
-    direction = jax.random.normal(k_dir, (k, *centre.shape), centre.dtype)
+    direction = normal(k_dir, (k, *centre.shape))
     direction = direction / jnp.maximum(jnp.linalg.norm(direction, axis=-1, keepdims=True), 1e-12)
     length = radius * jax.random.uniform(k_len, (k, *centre.shape[:-1], 1), centre.dtype) ** (1.0 / centre.shape[-1])
     return centre + length * direction
@@ -252,20 +274,28 @@ def build(spec, cfg) -> ModelBased:
         (max over samples) and all targets before the max (samples first).
         """
         s = state.ac
-        policy = lambda obs: ac.bootstrap_policy(s, obs)  # noqa: E731
-        value_fn = lambda obs: ac.target_value(s, obs)  # noqa: E731
-        rewards = lambda obs, action, nxt: reward_fn(state.reward, obs, action, nxt)  # noqa: E731
+        policy = rowwise(lambda obs: ac.bootstrap_policy(s, obs))
+        value_fn = rowwise(lambda obs: ac.target_value(s, obs)[:, None])
+        value_fn_ = lambda obs: value_fn(obs)[..., 0]  # noqa: E731
+        rewards = rowwise(lambda obs, action, nxt: reward_fn(state.reward, obs, action, nxt)[:, None])
+        rewards_ = lambda *x: rewards(*x)[..., 0]  # noqa: E731
+
+        def successors_of(obs, action, key):  # [n, *obs.shape]
+            flat = model.sample(state.model, obs.reshape(-1, obs.shape[-1]), action.reshape(-1, action.shape[-1]),
+                                key, n)
+            return flat.reshape(n, *obs.shape)
+
         if variant == "onestep":
             first_action = policy(batch.next_obs)
-            successors = model.sample(state.model, batch.next_obs, first_action, key, n)  # [n, B, d]
-            y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, policy, rewards,
-                                value_fn, gamma)
+            successors = successors_of(batch.next_obs, first_action, key)  # [n, B, d]
+            y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, policy, rewards_,
+                                value_fn_, gamma)
             return batch.obs, batch.action, y.max(0), y
         k_ball, k_model = jax.random.split(key)
         neighbours = ball(k_ball, batch.obs, float(cfg["radius"]), int(cfg["neighbours"]))  # [K, B, d]
-        actions = ac.policy(s.actor, neighbours)  # a* = μ_φ(s*), the action whose value is learned
-        successors = model.sample(state.model, neighbours, actions, k_model, n)  # [n, K, B, d]
-        y = zerostep_targets(neighbours, actions, successors, rewards, value_fn, gamma)
+        actions = rowwise(lambda obs: ac.policy(s.actor, obs))(neighbours)  # a* = μ_φ(s*), whose value is learned
+        successors = successors_of(neighbours, actions, k_model)  # [n, K, B, d]
+        y = zerostep_targets(neighbours, actions, successors, rewards_, value_fn_, gamma)
         target = y.max(0)  # [K, B]
         if cfg.get("zerostep_q_at", "neighbour") == "real":  # Algorithm 3 line 36's reading
             q_obs = jnp.broadcast_to(batch.obs, neighbours.shape)
