@@ -142,6 +142,16 @@ def test_bad_config_is_refused_before_compile(no_compile, overrides, message):
         train(jax.random.PRNGKey(0), small(*overrides), progress=False)
 
 
+@pytest.mark.parametrize("env, algo, message", [
+    ("hopper", "dqn", r"algo=dqn needs a discrete action space, but env=hopper has a continuous"),
+    ("cartpole", "ddpg", r"env=cartpole has a discrete \(2 actions\) action space"),
+    ("cartpole", "atomic", r"one-hot"),
+])
+def test_algo_that_cannot_act_in_the_env_is_refused(no_compile, env, algo, message):
+    with pytest.raises(ConfigError, match=message):
+        train(jax.random.PRNGKey(0), compose_config([f"env={env}", f"algo={algo}"]), progress=False)
+
+
 def test_bad_resume_targets(full_run, tmp_path, no_compile):
     run_dir, _ = full_run
     with pytest.raises(ConfigError, match="no such directory"):
