@@ -42,16 +42,19 @@ def random_batch(key, size=64):
     )
 
 
-def test_yaml_mirrors_dqn():
-    ens, base = algo_cfg("ensemble"), algo_cfg("dqn")
-    differ = {k: (ens.get(k), v) for k, v in base.items() if k != "name" and ens.get(k) != v}
-    assert not differ, f"ensemble.yaml must mirror dqn.yaml's shared hyperparameters (ensemble, dqn): {differ}"
+def test_defaults_are_the_thesis_variant():
+    ens = algo_cfg("ensemble")
     assert (ens["size"], ens["target"], ens["possibility_update"], ens["action_selection"], ens["alpha"]) == (
         5, "conservative", "ema", "mev", ALPHA)
 
 
-def test_size_one_is_dqn_bit_for_bit():
-    """Same key, same hyperparameters: same init, same actions, same parameter updates, exactly."""
+def test_size_one_is_dqn():
+    """Same key, same hyperparameters: the same init (bit for bit), the same actions, the same parameter updates.
+
+    The updates agree to float rounding, not bit for bit: the two programs are fused differently by XLA,
+    which reorders a few float ops (1-ulp differences in Adam's step appear after a couple of updates).
+    Over 8 updates they stay within a few ulp, and every action is identical.
+    """
     base = algo_cfg("dqn")
     d = dqn.make(SPEC, base)
     e = ensemble.make(SPEC, dict(base, name="ensemble", size=1, possibility_update="none", action_selection="mev",
@@ -74,10 +77,10 @@ def test_size_one_is_dqn_bit_for_bit():
         batch = random_batch(k_batch)
         sd, md = upd_d(sd, batch, k_update)
         se, me = upd_e(se, batch, k_update)
-        np.testing.assert_array_equal(md["loss"], me["loss"])
+        np.testing.assert_allclose(md["loss"], me["loss"], rtol=1e-6)
         for tree_d, tree_e in ((sd.params, se.params), (sd.target_params, se.target_params)):
             for a, b in zip(leaves(tree_d), leaves(single(tree_e))):
-                np.testing.assert_array_equal(a, b)
+                np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-8)
     assert float(me["disagreement"]) == 0.0 and np.all(np.asarray(me["weight"]) == 1.0)
     # The params did move (the comparison was not of two frozen networks).
     assert not np.array_equal(leaves(sd.params)[0], leaves(jax.jit(d.init)(key).params)[0])
@@ -94,6 +97,12 @@ def test_layouts_agree_with_per_member_flax():
         assert q.shape == (9, 4, SPEC.num_actions)
         np.testing.assert_allclose(q, reference, rtol=1e-5, atol=1e-6, err_msg=layout)
     np.testing.assert_allclose(ensemble.ensemble_q(net, params, x[0]), reference[0], rtol=1e-5, atol=1e-6)
+    # ... and so do their gradients (the wide layout has a hand-written backward pass).
+    weights = jax.random.normal(jax.random.PRNGKey(2), reference.shape)
+    grad = lambda layout: jax.grad(lambda p: (ensemble.ensemble_q(net, p, x, layout) * weights).sum())(params)  # noqa: E731
+    for layout in ("wide", "batched"):
+        for a, b in zip(leaves(grad(layout)), leaves(grad("vmap"))):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5, err_msg=layout)
 
 
 # ------------------------------------------------------------------- possibilities

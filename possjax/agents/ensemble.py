@@ -6,12 +6,14 @@ p_i per member (max_i p_i = 1; ignorance p = 1 at the start).
 
 Members are ONE stacked pytree: the flax MLP params of `possjax.networks.mlp`
 with a leading member axis [N, ...], so member i is `tree.map(lambda x: x[i])`.
-The forward pass never loops over members; by default (`layout=wide`) it turns
-the member axis into plain matmuls, which XLA on CPU runs far better than
-batched ones: the first layer of all members is one wide matmul
-[obs, N*hidden], every later layer one block-diagonal matmul [N*in, N*out]
-(`layout=batched` uses a per-member batched dot instead, `layout=vmap` a vmap
-of the flax module; all three agree to float rounding, see the tests).
+The forward pass never loops over members. `layout=wide` (default) turns the
+member axis into plain matmuls: the first layer of all members is one wide
+matmul [obs, N*hidden], every later layer one block-diagonal matmul
+[N*in, N*out], with a hand-written backward pass (`_matmul`) that keeps XLA's
+CPU dots in their fast form. `layout=batched` uses a per-member batched dot for
+the later layers, `layout=vmap` a vmap of the flax module. All three agree to
+float rounding (tests). Measured in the training loop on this 2-core CPU
+(heavily shared): wide ≈ vmap, both faster than batched.
 
 Options (`experiments/conf/algo/ensemble.yaml`):
 
@@ -28,9 +30,9 @@ Options (`experiments/conf/algo/ensemble.yaml`):
   (`epsilon`) on top of either when exploring.
 
 An ensemble of size 1 with `possibility_update=none`, `action_selection=mev`
-is DQN bit for bit: its member is initialised from the agent key itself, as
-`dqn` initialises its network, and every op reduces to dqn's for N = 1
-(tests/test_ensemble.py checks actions and parameter updates).
+is DQN: its member is initialised from the agent key itself, exactly as `dqn`
+initialises its network (bit for bit), it takes the same actions, and its
+parameter updates agree with dqn's to float rounding (tests/test_ensemble.py).
 """
 
 from __future__ import annotations
@@ -86,9 +88,42 @@ def member_keys(key: jax.Array, size: int) -> jax.Array:
 
 def _block_diagonal(kernel: jax.Array) -> jax.Array:
     """[N, in, out] -> [N*in, N*out] with member n's kernel in diagonal block n (zeros elsewhere)."""
+    # Built by padding and slicing rather than `kernel * eye` (whose gradient is a masked reduction that
+    # XLA on CPU ran at ~2 ms per update): per input row, each member's `out` values followed by N*out zeros,
+    # flattened and cut to N*N*out, land exactly on the block diagonal. The gradient is then a slice.
     n, d_in, d_out = kernel.shape
-    eye = jnp.eye(n, dtype=kernel.dtype)
-    return (kernel[:, :, None, :] * eye[:, None, :, None]).reshape(n * d_in, n * d_out)
+    rows = kernel.transpose(1, 0, 2)  # [in, N, out]
+    padded = jnp.pad(rows, ((0, 0), (0, 0), (0, n * d_out)))  # [in, N, (N+1)*out]
+    blocks = padded.reshape(d_in, -1)[:, : n * n * d_out].reshape(d_in, n, n, d_out)  # [in, n, m, out]: δ_nm K_n
+    return blocks.transpose(1, 0, 2, 3).reshape(n * d_in, n * d_out)
+
+
+@jax.custom_vjp
+def _matmul(x: jax.Array, w: jax.Array) -> jax.Array:
+    """x @ w, with a backward pass whose dots XLA on CPU runs as fast plain matmuls.
+
+    Autodiff's weight gradient contracts the batch axis of both operands (x^T g as
+    one dot_general with lhs_contracting_dims={0}); XLA's CPU emitter runs that
+    form far slower than a standard [M, K] @ [K, N] matmul (measured: ~2 ms of a
+    ~2.5 ms update at [640, 4]). Here the smaller operand is transposed explicitly.
+    Same numbers up to float rounding (tests/test_ensemble.py compares gradients).
+    """
+    return x @ w
+
+
+def _matmul_fwd(x, w):
+    return x @ w, (x, w)
+
+
+def _matmul_bwd(residual, g):
+    x, w = residual
+    dx = g @ w.T
+    x2, g2 = x.reshape(-1, x.shape[-1]), g.reshape(-1, g.shape[-1])
+    dw = x2.T @ g2 if x2.shape[1] <= g2.shape[1] else (g2.T @ x2).T
+    return dx, dw
+
+
+_matmul.defvjp(_matmul_fwd, _matmul_bwd)
 
 
 def ensemble_q(net, params: dict, x: jax.Array, layout: str = "wide") -> jax.Array:
@@ -98,13 +133,15 @@ def ensemble_q(net, params: dict, x: jax.Array, layout: str = "wide") -> jax.Arr
     layers = [params["params"][f"Dense_{i}"] for i in range(len(params["params"]))]
     first = layers[0]
     n, d_in, d_hidden = first["kernel"].shape
+    # A single member is a plain MLP: keep autodiff's own dots, so size 1 computes exactly what dqn does.
+    matmul = _matmul if n > 1 else jnp.matmul
     # First layer: every member reads the same x, so all of them are one [obs, N*hidden] matmul.
-    h = x @ first["kernel"].transpose(1, 0, 2).reshape(d_in, n * d_hidden) + first["bias"].reshape(-1)
+    h = matmul(x, first["kernel"].transpose(1, 0, 2).reshape(d_in, n * d_hidden)) + first["bias"].reshape(-1)
     for layer in layers[1:]:
         h = jax.nn.relu(h)
         kernel, bias = layer["kernel"], layer["bias"]
         if layout == "wide":  # h is [..., N*in]: one block-diagonal matmul
-            h = h @ _block_diagonal(kernel) + bias.reshape(-1)
+            h = matmul(h, _block_diagonal(kernel)) + bias.reshape(-1)
         else:  # "batched": h is [..., N, in], one batched dot over members
             h = h.reshape(*h.shape[:-1], n, -1)
             h = jnp.einsum("...ni,nio->...no", h, kernel) + bias
@@ -140,6 +177,8 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
 
 def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
     """The ensemble's greedy action from member Q-values q [N, A] and weights p [N]."""
+    # mev is the thesis' formula as written: with negative Q-values an almost impossible member
+    # (p_i ≈ 0) scores ≈ 0, above the others; CartPole's Q-values are positive.
     if rule == "mev":  # argmax_a max_i p_i Q_i(s, a) (4.3.1)
         return jnp.argmax(jnp.max(p[:, None] * q, axis=0)).astype(jnp.int32)
     if rule == "vote":  # p-weighted majority vote of the members' greedy actions (4.3.2)
