@@ -30,13 +30,14 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in (rows[0] if rows else {})}
 
 
-def find_runs(paths: list[str]) -> list[Path]:
+def find_runs(paths: list[str], marker: str = "metrics.csv") -> list[Path]:
+    """Run directories holding `marker`: each path is a run or a folder of runs (e.g. a multirun)."""
     runs = []
     for p in map(Path, paths):
-        found = [p] if (p / "config.yaml").is_file() else sorted(c.parent for c in p.glob("**/config.yaml"))
+        found = [p] if (p / marker).is_file() else sorted(c.parent for c in p.glob(f"**/{marker}"))
         if not found:
-            raise SystemExit(f"error: {p} holds no run (no config.yaml found under it)")
-        runs.extend(r for r in found if (r / "metrics.csv").is_file())
+            raise SystemExit(f"error: {p} holds no run with a {marker} (none has finished an episode yet?)")
+        runs.extend(found)
     return runs
 
 
@@ -103,8 +104,6 @@ def main(argv=None) -> None:
     parser.add_argument("--metric", action="append", default=[], help="also plot this updates.csv metric")
     args = parser.parse_args(argv)
     runs = find_runs(args.runs)
-    if not runs:
-        raise SystemExit("error: none of the runs has finished an episode yet (no metrics.csv)")
     out = Path(args.out) if args.out else (runs[0] / "returns.png" if len(runs) == 1 else Path("comparison.png"))
 
     panels = 1 + len(args.metric)

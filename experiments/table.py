@@ -10,19 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from experiments.plot import labels
-
-
-def find_finished(paths: list[str]) -> list[Path]:
-    runs = []
-    for p in map(Path, paths):
-        found = [p] if (p / "summary.json").is_file() else sorted(s.parent for s in p.glob("**/summary.json"))
-        if not found:
-            raise SystemExit(f"error: {p} holds no finished run (no summary.json under it)")
-        runs.extend(found)
-    return runs
+from experiments.plot import find_runs, labels
 
 
 def main(argv=None) -> None:
@@ -30,7 +19,7 @@ def main(argv=None) -> None:
     parser.add_argument("runs", nargs="+")
     parser.add_argument("--markdown", action="store_true")
     args = parser.parse_args(argv)
-    runs = find_finished(args.runs)
+    runs = find_runs(args.runs, marker="summary.json")
     rows = []
     for run, label in zip(runs, labels(runs)):
         s = json.loads((run / "summary.json").read_text())
