@@ -27,6 +27,12 @@ class ConfigError(ValueError):
     """A configuration that cannot run; raised before any compile."""
 
 
+def check_choice(cfg: dict, key: str, choices) -> None:
+    """Raise ConfigError unless `cfg[key]` is one of `choices`."""
+    if cfg.get(key) not in choices:
+        raise ConfigError(f"algo.{key} must be one of {', '.join(choices)}, got {cfg.get(key)!r}.")
+
+
 class Transition(NamedTuple):
     obs: jax.Array
     action: jax.Array

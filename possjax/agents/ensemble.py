@@ -45,7 +45,7 @@ import optax
 
 from possjax import possibility as poss
 from possjax.agents import dqn
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.networks import mlp
 
 TARGETS = ("independent", "conservative")
@@ -72,8 +72,7 @@ def check(spec, cfg) -> None:
         raise ConfigError(f"algo.size must be a positive integer (ensemble members), got {size!r}.")
     for key, allowed in (("target", TARGETS), ("possibility_update", POSSIBILITY_UPDATES),
                          ("action_selection", ACTION_SELECTIONS), ("layout", LAYOUTS)):
-        if cfg.get(key, allowed[0]) not in allowed:
-            raise ConfigError(f"algo.{key} must be one of {', '.join(allowed)}; got {cfg.get(key)!r}.")
+        check_choice(cfg, key, allowed)
     if not 0.0 <= float(cfg.get("alpha", 0.9)) < 1.0:
         raise ConfigError(f"algo.alpha (EMA floor of the possibility update) must be in [0, 1), got {cfg['alpha']}.")
 

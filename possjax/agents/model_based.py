@@ -49,7 +49,7 @@ import jax.numpy as jnp
 import optax
 
 from possjax.agents import ddpg
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.agents.ddpg import ACState
 from possjax.agents.dqn import adam
 from possjax.networks import concat, mlp
@@ -75,8 +75,7 @@ def check(spec, cfg) -> None:
     ddpg.check(spec, cfg)
     if cfg["name"] not in VARIANTS:
         raise ConfigError(f"algo.name must be one of {', '.join(VARIANTS)} for the model-based agent, got {cfg['name']!r}.")
-    if cfg["state_model"] not in STATE_MODELS:
-        raise ConfigError(f"algo.state_model must be one of {', '.join(STATE_MODELS)}, got {cfg['state_model']!r}.")
+    check_choice(cfg, "state_model", STATE_MODELS)
     plan_every, train_every = cfg["plan_every"], cfg["train_every"]
     if not isinstance(plan_every, int) or plan_every <= 0 or plan_every % train_every:
         raise ConfigError(

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import optax
 
 from possjax.agents import dqn
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.networks import mlp
 from possjax.possibility import gaussian_mev_argmax
 
@@ -24,10 +24,8 @@ LOG_VAR_RANGE = (-20.0, 20.0)  # keeps exp(log σ²) finite whatever the network
 
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
-    if cfg["action_selection"] not in ACTION_RULES:
-        raise ConfigError(f"algo.action_selection must be one of {', '.join(ACTION_RULES)}, got {cfg['action_selection']!r}.")
-    if cfg["loss"] not in LOSSES:
-        raise ConfigError(f"algo.loss must be one of {', '.join(LOSSES)}, got {cfg['loss']!r}.")
+    check_choice(cfg, "action_selection", ACTION_RULES)
+    check_choice(cfg, "loss", LOSSES)
     if not float(cfg["var_floor"]) > 0:
         raise ConfigError(f"algo.var_floor must be positive (it floors the target variance), got {cfg['var_floor']}.")
 
