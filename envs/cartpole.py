@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 from gymnax.environments.classic_control import cartpole as gx_cartpole
 
 from envs.core import EnvSpec, Environment, ObservationNoise

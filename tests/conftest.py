@@ -5,7 +5,6 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import jax  # noqa: E402
 
 from possjax.devices import request_cpu_devices  # noqa: E402
 
