@@ -266,7 +266,7 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
             steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
             num_blocks = steps // schedule.steps_per_block
             new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
-            _stop_if_diverged(step, schedule, metrics, finite, log, last_good)
+            _stop_if_diverged(step, schedule, metrics, finite, last_good)
             runner, start_step, step = new_runner, step, step + steps
             log.episodes(start_step, jax.device_get(episodes))
             if learn:
@@ -298,7 +298,7 @@ def _meta(cfg: DictConfig) -> dict:
     return {"env": cfg.env.name, "algo": cfg.algo.name, "num_seeds": cfg.num_seeds}
 
 
-def _stop_if_diverged(start_step, schedule, metrics, finite, log, last_good):
+def _stop_if_diverged(start_step, schedule, metrics, finite, last_good):
     """Raise TrainingDiverged naming the first bad step and seed; nothing of the bad chunk is saved."""
     finite = np.asarray(jax.device_get(finite))  # [seeds, blocks]: agent state and metrics all finite
     if finite.all():
@@ -308,6 +308,5 @@ def _stop_if_diverged(start_step, schedule, metrics, finite, log, last_good):
     seed, bad_step = int(seeds[first]), start_step + (int(blocks[first]) + 1) * schedule.steps_per_block
     loss = np.asarray(jax.device_get(metrics["loss"]))[seed, blocks[first]]
     kept = f"the last good checkpoint is {last_good}" if last_good else "no checkpoint had been written yet"
-    log.close()
     raise TrainingDiverged(f"Training diverged: NaN/inf in the loss or parameters at env step {bad_step} of seed "
                            f"{seed} (loss {loss}). The run stopped without saving the bad state; {kept}.")

@@ -110,10 +110,7 @@ def test_nan_stops_the_run_naming_step_and_seed_and_keeps_last_checkpoint(tmp_pa
     cfg = small("total_steps=20000", "checkpoint_every=1000", "algo.lr=1e8", "eval_every=0")
     with pytest.raises(TrainingDiverged, match=r"NaN/inf in the loss or parameters at env step \d+ of seed \d.*last good checkpoint is"):
         train(jax.random.PRNGKey(0), cfg, tmp_path, progress=False)
-    step, path = checkpoint.latest(tmp_path)
-    template = jax.device_get(train_module._programs(train_module._program_key(cfg)).init(
-        train_module.seed_keys(jax.random.PRNGKey(0), 3)))
-    restored = checkpoint.restore(path, template)
+    _, step, restored, _ = train_module.load_run(tmp_path)
     assert all(np.all(np.isfinite(x)) for x in leaves(restored.agent))
     assert step < 20000
 
