@@ -28,9 +28,9 @@ def main(argv=None) -> None:
     parser.add_argument("-o", "--override", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args(argv)
 
-    from possjax.devices import request_cpu_devices
+    from possjax.devices import prepare_cpu
 
-    request_cpu_devices(args.seeds)
+    prepare_cpu(args.seeds)
     print(f"{'env':<22}{'algo':<12}{'seeds':>6}{'steps/seed':>12}{'compile s':>11}{'env-steps/s':>14}")
     for pair in args.pairs:
         env, _, algo = pair.partition(":")

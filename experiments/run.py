@@ -26,9 +26,9 @@ def main(cfg: DictConfig) -> None:
     absl_logging.set_verbosity(absl_logging.WARNING)  # orbax every step of every save
 
     from possjax import ConfigError, TrainingDiverged, compose_config, train
-    from possjax.devices import request_cpu_devices
+    from possjax.devices import prepare_cpu
 
-    request_cpu_devices(cfg.num_seeds)  # before JAX's first computation
+    prepare_cpu(cfg.num_seeds)  # before JAX's first computation
     run_dir = HydraConfig.get().runtime.output_dir
     try:
         if cfg.resume:

@@ -1,4 +1,4 @@
-"""Where the seeds run: one XLA device per seed when the host allows it.
+"""How possjax runs on CPU hosts: one XLA device per seed, and straight-line RNG.
 
 On CPU, XLA runs one program on one core and handles vmapped (batched) small
 matmuls poorly: measured here, 3 vmapped DQN seeds on one CPU device ran slower
@@ -13,12 +13,31 @@ import jax
 from jax.sharding import Mesh
 
 
-def request_cpu_devices(n: int) -> None:
-    """Ask for `n` CPU devices; only possible before JAX's first computation."""
+def prepare_cpu(num_seeds: int) -> None:
+    """Ask for one CPU device per seed (only possible before JAX's first computation) and unroll threefry."""
     from jax._src import xla_bridge
 
     if not xla_bridge.backends_are_initialized():
-        jax.config.update("jax_num_cpu_devices", int(n))
+        jax.config.update("jax_num_cpu_devices", int(num_seeds))
+    unroll_threefry_on_cpu()
+
+
+def unroll_threefry_on_cpu() -> None:
+    """Lower JAX's threefry hash on CPU as straight-line code, as on every other platform.
+
+    On CPU JAX emits each threefry call as a 5-trip while loop (smaller HLO). Our
+    loops draw a few tiny random numbers every env step, and each draw then costs
+    ~80 loop thunks: measured, 3-seed DQN on CartPole spent a third of its time
+    there. The unrolled form computes the same bits; with it that run went from
+    ~500 to ~390 CPU-µs per iteration. If JAX's internals move, this does nothing.
+    """
+    try:
+        from jax._src.interpreters import mlir
+        from jax._src.random import threefry2x32 as threefry
+
+        mlir.register_lowering(threefry.threefry2x32_p, threefry._threefry2x32_lowering_rule, platform="cpu")
+    except (ImportError, AttributeError):
+        pass
 
 
 def seed_mesh(num_seeds: int) -> Mesh:

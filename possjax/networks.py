@@ -5,7 +5,48 @@ from __future__ import annotations
 from typing import Sequence
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
+
+
+@jax.custom_vjp
+def matmul(x: jax.Array, w: jax.Array) -> jax.Array:
+    """x [..., in] @ w [in, out], with a weight gradient XLA's CPU backend runs fast.
+
+    Autodiff's weight gradient x^T g contracts the batch axis of both operands, a
+    form XLA's CPU dot runs several times slower than a plain [M, K] @ [K, N]
+    when the output's last axis is short (measured: 50 µs against 7 µs for a DQN
+    head, 200 µs against 60 µs for a 5-member ensemble's). Then (g^T x)^T is used,
+    and an optimisation barrier stops XLA folding the transpose back into the dot.
+    Same numbers as x @ w and its autodiff gradient, up to float rounding.
+    """
+    return x @ w
+
+
+def _matmul_fwd(x, w):
+    return x @ w, (x, w)
+
+
+def _matmul_bwd(residual, g):
+    x, w = residual
+    x2, g2 = x.reshape(-1, x.shape[-1]), g.reshape(-1, g.shape[-1])
+    # XLA's CPU dot is fast when its output's last axis is the long one: pick that orientation.
+    if x2.shape[1] <= g2.shape[1]:
+        dw = x2.T @ g2
+    else:
+        dw = jax.lax.optimization_barrier(g2.T @ x2).T  # [out, in], transposed outside the dot
+    return g @ w.T, dw
+
+
+matmul.defvjp(_matmul_fwd, _matmul_bwd)
+
+
+def _dot_general(x, w, dimension_numbers, precision=None, preferred_element_type=None):
+    """`lax.dot_general` as nn.Dense calls it (contract x's last axis with w's first), via `matmul`."""
+    del precision, preferred_element_type
+    (contract_x, contract_w), batch = dimension_numbers
+    assert contract_x == (x.ndim - 1,) and contract_w == (0,) and batch == ((), ()), dimension_numbers
+    return matmul(x, w)
 
 
 class MLP(nn.Module):
@@ -18,8 +59,8 @@ class MLP(nn.Module):
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
         for _ in range(self.layers):
-            x = nn.relu(nn.Dense(self.hidden)(x))
-        return nn.Dense(self.out)(x)
+            x = nn.relu(nn.Dense(self.hidden, dot_general=_dot_general)(x))
+        return nn.Dense(self.out, dot_general=_dot_general)(x)
 
 
 def mlp(cfg: dict, out: int) -> MLP:

@@ -33,7 +33,7 @@ from possjax import buffer as replay
 from possjax import checkpoint
 from possjax.agents.base import ConfigError, Transition
 from possjax.config import check_config, check_resumable, load_saved_config
-from possjax.devices import request_cpu_devices, seed_mesh
+from possjax.devices import prepare_cpu, seed_mesh
 from possjax.logs import RunLog
 
 
@@ -162,14 +162,17 @@ def _programs(key: str) -> Programs:
         if learn and agent.plan is not None:
             runner, plan_metrics = learn_step(runner, agent.plan)
             metrics.update({f"plan_{k}": v for k, v in plan_metrics.items()})
-        # Checked after every block, so a divergence is pinned to the update that caused it.
-        finite = _finite((runner.agent, metrics))
-        return runner, (jax.tree.map(lambda x: x.reshape(-1), episodes), metrics, finite)
+        # The metrics (a few scalars) are checked after every block: bad parameters show up in the next
+        # block's loss, so a divergence is pinned to within one update. The whole agent state is checked
+        # once per chunk (see chunk_seed): per block, its dozens of reductions cost ~10% of a DQN step.
+        return runner, (jax.tree.map(lambda x: x.reshape(-1), episodes), metrics, _finite(metrics))
 
     def chunk_seed(runner, learn, num_blocks):
         runner, (episodes, metrics, finite) = jax.lax.scan(
             functools.partial(block, learn=learn), runner, None, length=num_blocks)
         episodes = jax.tree.map(lambda x: x.reshape(-1), episodes)
+        # Never save a chunk whose final state is bad, even if its last loss was still finite.
+        finite = finite.at[-1].set(finite[-1] & _finite(runner.agent))
         return runner, episodes, metrics, finite
 
     def evaluate_seed(agent_state, eval_key, step):
@@ -232,7 +235,7 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
             raise ConfigError(f"resume={cfg.resume} already reached step {resume_from[0]}; raise total_steps to train on.")
     log = RunLog(run_dir, cfg)  # refuses a run_dir that already holds a run
 
-    request_cpu_devices(cfg.num_seeds)
+    prepare_cpu(cfg.num_seeds)
     programs = _programs(_program_key(cfg))
     schedule = Schedule.of(cfg, programs.agent.plan_every)
     key = jax.random.PRNGKey(cfg.seed) if key is None else key
@@ -288,7 +291,7 @@ def load_run(run_dir: str | Path) -> tuple[DictConfig, int, Runner, Programs]:
     """A finished or interrupted run's config, latest checkpoint step and state (host arrays, seed axis first)."""
     cfg = load_saved_config(run_dir)
     step, path = checkpoint.latest(run_dir)
-    request_cpu_devices(cfg.num_seeds)
+    prepare_cpu(cfg.num_seeds)
     programs = _programs(_program_key(cfg))
     template = jax.device_get(programs.init(seed_keys(jax.random.PRNGKey(0), cfg.num_seeds)))
     return cfg, step, checkpoint.restore(path, template), programs

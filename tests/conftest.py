@@ -6,6 +6,6 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-from possjax.devices import request_cpu_devices  # noqa: E402
+from possjax.devices import prepare_cpu  # noqa: E402
 
-request_cpu_devices(3)
+prepare_cpu(3)

@@ -97,7 +97,7 @@ def test_layouts_agree_with_per_member_flax():
         assert q.shape == (9, 4, SPEC.num_actions)
         np.testing.assert_allclose(q, reference, rtol=1e-5, atol=1e-6, err_msg=layout)
     np.testing.assert_allclose(ensemble.ensemble_q(net, params, x[0]), reference[0], rtol=1e-5, atol=1e-6)
-    # ... and so do their gradients (the wide layout has a hand-written backward pass).
+    # ... and so do their gradients.
     weights = jax.random.normal(jax.random.PRNGKey(2), reference.shape)
     grad = lambda layout: jax.grad(lambda p: (ensemble.ensemble_q(net, p, x, layout) * weights).sum())(params)  # noqa: E731
     for layout in ("wide", "batched"):

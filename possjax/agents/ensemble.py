@@ -9,8 +9,8 @@ with a leading member axis [N, ...], so member i is `tree.map(lambda x: x[i])`.
 The forward pass never loops over members. `layout=wide` (default) turns the
 member axis into plain matmuls: the first layer of all members is one wide
 matmul [obs, N*hidden], every later layer one block-diagonal matmul
-[N*in, N*out], with a hand-written backward pass (`_matmul`) that keeps XLA's
-CPU dots in their fast form. `layout=batched` uses a per-member batched dot for
+[N*in, N*out], both through `possjax.networks.matmul`, whose backward pass keeps
+XLA's CPU dots in their fast form (as in every other network here). `layout=batched` uses a per-member batched dot for
 the later layers, `layout=vmap` a vmap of the flax module. All three agree to
 float rounding (tests). Measured in the training loop on this 2-core CPU
 (heavily shared): wide ≈ vmap, both faster than batched.
@@ -46,6 +46,7 @@ import optax
 from possjax import possibility as poss
 from possjax.agents import dqn
 from possjax.agents.base import Agent, ConfigError, Transition, check_choice
+from possjax import networks
 from possjax.networks import mlp
 
 TARGETS = ("independent", "conservative")
@@ -97,32 +98,6 @@ def _block_diagonal(kernel: jax.Array) -> jax.Array:
     return blocks.transpose(1, 0, 2, 3).reshape(n * d_in, n * d_out)
 
 
-@jax.custom_vjp
-def _matmul(x: jax.Array, w: jax.Array) -> jax.Array:
-    """x @ w, with a backward pass whose dots XLA on CPU runs as fast plain matmuls.
-
-    Autodiff's weight gradient contracts the batch axis of both operands (x^T g as
-    one dot_general with lhs_contracting_dims={0}); XLA's CPU emitter runs that
-    form far slower than a standard [M, K] @ [K, N] matmul (measured: ~2 ms of a
-    ~2.5 ms update at [640, 4]). Here the smaller operand is transposed explicitly.
-    Same numbers up to float rounding (tests/test_ensemble.py compares gradients).
-    """
-    return x @ w
-
-
-def _matmul_fwd(x, w):
-    return x @ w, (x, w)
-
-
-def _matmul_bwd(residual, g):
-    x, w = residual
-    dx = g @ w.T
-    x2, g2 = x.reshape(-1, x.shape[-1]), g.reshape(-1, g.shape[-1])
-    dw = x2.T @ g2 if x2.shape[1] <= g2.shape[1] else (g2.T @ x2).T
-    return dx, dw
-
-
-_matmul.defvjp(_matmul_fwd, _matmul_bwd)
 
 
 def ensemble_q(net, params: dict, x: jax.Array, layout: str = "wide") -> jax.Array:
@@ -132,15 +107,13 @@ def ensemble_q(net, params: dict, x: jax.Array, layout: str = "wide") -> jax.Arr
     layers = [params["params"][f"Dense_{i}"] for i in range(len(params["params"]))]
     first = layers[0]
     n, d_in, d_hidden = first["kernel"].shape
-    # A single member is a plain MLP: keep autodiff's own dots, so size 1 computes exactly what dqn does.
-    matmul = _matmul if n > 1 else jnp.matmul
     # First layer: every member reads the same x, so all of them are one [obs, N*hidden] matmul.
-    h = matmul(x, first["kernel"].transpose(1, 0, 2).reshape(d_in, n * d_hidden)) + first["bias"].reshape(-1)
+    h = networks.matmul(x, first["kernel"].transpose(1, 0, 2).reshape(d_in, n * d_hidden)) + first["bias"].reshape(-1)
     for layer in layers[1:]:
         h = jax.nn.relu(h)
         kernel, bias = layer["kernel"], layer["bias"]
         if layout == "wide":  # h is [..., N*in]: one block-diagonal matmul
-            h = matmul(h, _block_diagonal(kernel)) + bias.reshape(-1)
+            h = networks.matmul(h, _block_diagonal(kernel)) + bias.reshape(-1)
         else:  # "batched": h is [..., N, in], one batched dot over members
             h = h.reshape(*h.shape[:-1], n, -1)
             h = jnp.einsum("...ni,nio->...no", h, kernel) + bias

@@ -1,0 +1,43 @@
+"""The MLP's hand-written matmul backward pass equals autodiff of a plain x @ w."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from possjax.networks import MLP, matmul
+
+
+@pytest.mark.parametrize("x_shape, w_shape", [
+    ((256, 4), (4, 128)),  # in < out: the x^T g orientation
+    ((256, 128), (128, 2)),  # in > out: the barrier'd (g^T x)^T orientation
+    ((3, 7, 5), (5, 6)),  # extra leading axes are flattened into the batch
+    ((5,), (5, 3)),  # a single unbatched vector (acting)
+])
+def test_matmul_value_and_gradients_match_autodiff(x_shape, w_shape):
+    kx, kw, kg = jax.random.split(jax.random.PRNGKey(0), 3)
+    x, w = jax.random.normal(kx, x_shape), jax.random.normal(kw, w_shape)
+    cotangent = jax.random.normal(kg, (*x_shape[:-1], w_shape[1]))
+    ours, ours_vjp = jax.vjp(matmul, x, w)
+    ref, ref_vjp = jax.vjp(jnp.matmul, x, w)
+    np.testing.assert_allclose(ours, ref, rtol=1e-6, atol=1e-6)
+    for a, b in zip(jax.jit(ours_vjp)(cotangent), ref_vjp(cotangent)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_mlp_gradient_matches_plain_flax_maths():
+    net = MLP(hidden=16, layers=2, out=3)
+    params = net.init(jax.random.PRNGKey(1), jnp.zeros(4))
+    x = jax.random.normal(jax.random.PRNGKey(2), (32, 4))
+
+    def plain(p, x):  # the same network with jnp's own matmul
+        layers = [p["params"][f"Dense_{i}"] for i in range(3)]
+        for layer in layers[:-1]:
+            x = jax.nn.relu(x @ layer["kernel"] + layer["bias"])
+        return x @ layers[-1]["kernel"] + layers[-1]["bias"]
+
+    loss = lambda f: lambda p: jnp.sum(f(p, x) ** 2)  # noqa: E731
+    np.testing.assert_allclose(net.apply(params, x), plain(params, x), rtol=1e-6, atol=1e-6)
+    for a, b in zip(jax.tree.leaves(jax.jit(jax.grad(loss(net.apply)))(params)),
+                    jax.tree.leaves(jax.grad(loss(plain))(params))):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
