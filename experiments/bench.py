@@ -1,13 +1,25 @@
-"""Benchmark: `python -m experiments.bench ENV:ALGO [ENV:ALGO ...] [--steps N] [--seeds S] [-o KEY=VALUE ...]`.
+"""Benchmark: `python -m experiments.bench ENV:ALGO [ENV:ALGO ...] [--steps N] [--seeds S] [--collect] [-o KEY=VALUE ...]`.
 
 Trains each (env, algo) pair in memory (no files, no evaluation) and prints its
 compile seconds and env-steps/s: all seeds together, after compile, updates
-included. `-o` passes config overrides to every pair (e.g. `-o algo.size=5`).
+included. `--collect` also times the same compiled loop with updates switched off
+(env steps, acting, buffer writes: the cost of the environment alone) and prints
+how much the updates add on top. `-o` passes config overrides to every pair
+(e.g. `-o algo.size=5`).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import time
+
+
+def _config(env: str, algo: str, steps: int, seeds: int, overrides: list[str]):
+    import possjax
+
+    return possjax.compose_config([f"env={env}", f"algo={algo}", f"total_steps={steps}", f"num_seeds={seeds}",
+                                   "eval_every=0", "checkpoint_every=0", *overrides])
 
 
 def bench(env: str, algo: str, steps: int, seeds: int, overrides: list[str]) -> dict:
@@ -15,9 +27,32 @@ def bench(env: str, algo: str, steps: int, seeds: int, overrides: list[str]) -> 
 
     import possjax
 
-    cfg = possjax.compose_config([f"env={env}", f"algo={algo}", f"total_steps={steps}", f"num_seeds={seeds}",
-                                  "eval_every=0", "checkpoint_every=0", *overrides])
+    cfg = _config(env, algo, steps, seeds, overrides)
     return possjax.train(jax.random.PRNGKey(0), cfg, progress=False).summary
+
+
+def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[str]) -> dict:
+    """The training loop's program with updates off: compile seconds and env-steps/s (all seeds)."""
+    import jax
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    training = importlib.import_module("possjax.train")  # the module, not the `train` function
+    cfg = _config(env, algo, steps, seeds, overrides)
+    programs = training._programs(training._program_key(cfg))
+    schedule = training.Schedule.of(cfg, programs.agent.plan_every)
+    runner = programs.init(training.seed_keys(jax.random.PRNGKey(0), seeds))
+    runner = jax.device_put(runner, NamedSharding(training.seed_mesh(seeds), PartitionSpec("seed")))
+    blocks = schedule.chunk_steps // schedule.steps_per_block
+    start = time.perf_counter()
+    chunk = programs.chunk(False, blocks).lower(runner).compile()
+    compile_seconds = time.perf_counter() - start
+    runner = jax.block_until_ready(chunk(runner))[0]  # first run off the clock
+    chunks = max(1, steps // schedule.chunk_steps)
+    start = time.perf_counter()
+    for _ in range(chunks):
+        runner = jax.block_until_ready(chunk(runner))[0]
+    seconds = time.perf_counter() - start
+    return {"compile_seconds": compile_seconds, "env_steps_per_second": chunks * schedule.chunk_steps * seeds / seconds}
 
 
 def main(argv=None) -> None:
@@ -25,18 +60,28 @@ def main(argv=None) -> None:
     parser.add_argument("pairs", nargs="+", metavar="ENV:ALGO")
     parser.add_argument("--steps", type=int, default=50_000, help="env steps per seed (default 50000)")
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--collect", action="store_true", help="also time the loop without updates")
     parser.add_argument("-o", "--override", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args(argv)
 
     from possjax.devices import prepare_cpu
 
     prepare_cpu(args.seeds)
-    print(f"{'env':<22}{'algo':<12}{'seeds':>6}{'steps/seed':>12}{'compile s':>11}{'env-steps/s':>14}")
+    print(f"{'env':<22}{'algo':<12}{'mode':<10}{'seeds':>6}{'steps/seed':>12}{'compile s':>11}{'env-steps/s':>14}"
+          f"{'updates add':>13}")
     for pair in args.pairs:
         env, _, algo = pair.partition(":")
+        collect = None
+        if args.collect:
+            collect = bench_collect(env, algo, args.steps, args.seeds, args.override)
+            print(f"{env:<22}{algo:<12}{'collect':<10}{args.seeds:>6}{args.steps:>12}"
+                  f"{collect['compile_seconds']:>11.1f}{collect['env_steps_per_second']:>14,.0f}", flush=True)
         s = bench(env, algo, args.steps, args.seeds, args.override)
-        print(f"{env:<22}{algo:<12}{args.seeds:>6}{s['env_steps_per_seed']:>12}{s['compile_seconds']:>11.1f}"
-              f"{s['env_steps_per_second']:>14,.0f}", flush=True)
+        extra = ""
+        if collect:
+            extra = f"{collect['env_steps_per_second'] / s['env_steps_per_second'] - 1:>+12.0%}"
+        print(f"{env:<22}{algo:<12}{'train':<10}{args.seeds:>6}{s['env_steps_per_seed']:>12}"
+              f"{s['compile_seconds']:>11.1f}{s['env_steps_per_second']:>14,.0f}{extra}", flush=True)
 
 
 if __name__ == "__main__":
