@@ -7,6 +7,7 @@ continues an earlier run from its latest checkpoint into a new directory.
 
 from __future__ import annotations
 
+import os
 import sys
 
 import hydra
@@ -23,12 +24,15 @@ def main(cfg: DictConfig) -> None:
     from absl import logging as absl_logging
 
     logging.getLogger("jax").setLevel(logging.WARNING)  # JAX logs its backend probing at INFO,
-    absl_logging.set_verbosity(absl_logging.WARNING)  # orbax every step of every save
+    absl_logging.set_verbosity(absl_logging.WARNING)  # orbax every step of every save,
+    logging.getLogger().setLevel(logging.WARNING)  # and MJX its device on the root logger
 
     from possjax import ConfigError, TrainingDiverged, compose_config, train
     from possjax.devices import prepare_cpu
 
     prepare_cpu(cfg.num_seeds)  # before JAX's first computation
+    if cfg.get("compile_cache"):  # MJX programs take minutes to compile: compile each config once
+        jax.config.update("jax_compilation_cache_dir", os.path.expanduser(str(cfg.compile_cache)))
     run_dir = HydraConfig.get().runtime.output_dir
     try:
         if cfg.resume:

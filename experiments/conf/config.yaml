@@ -13,6 +13,7 @@ eval_episodes: 5      # greedy episodes per seed at each evaluation
 checkpoint_every: 50000  # env steps between checkpoints (0: only at the end)
 keep_checkpoints: 2   # how many of the latest checkpoints stay on disk
 resume: null          # path of an earlier run directory to continue
+compile_cache: ~/.cache/possjax/xla  # CLI only: XLA's persistent compilation cache, so a rerun or resume skips the compile (null: off)
 
 hydra:
   run:
