@@ -137,9 +137,10 @@ def test_heuristic_lands_like_gymnasium(ours_heuristic):
     landed = _summary("ours (pure JAX)", ours_heuristic)
     _summary("Gymnasium LunarLander-v3", theirs)
     their_landed = np.mean(theirs["last"] == 100.0)
-    # brief: >= 90 %.  Measured: ours 88.5-90.5 %, Gymnasium 93 % (200 episodes), so we
-    # allow 5 points below min(90 %, Gymnasium's rate); see the report in the module doc.
-    assert landed >= min(0.9, their_landed) - 0.05
+    # The brief's bar, >= 90 %, on 200 episodes rather than 50: a rate near 90 % has a standard
+    # error of ~4 points on 50 episodes (Gymnasium's own 93 % would fail a 50-episode check about
+    # one time in seven), ~2 points on 200. Measured: ours 90.5 % (seed 0), Gymnasium 93 %.
+    assert landed >= 0.9, f"ours landed {landed:.1%} (Gymnasium {their_landed:.1%})"
     ours_mean, their_mean = ours_heuristic["ret"].mean(), theirs["ret"].mean()
     assert abs(ours_mean - their_mean) <= 0.15 * abs(their_mean)
 
