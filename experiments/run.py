@@ -20,7 +20,6 @@ def main(cfg: DictConfig) -> None:
     import logging
 
     import jax
-
     from absl import logging as absl_logging
 
     logging.getLogger("jax").setLevel(logging.WARNING)  # JAX logs its backend probing at INFO,

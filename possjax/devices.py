@@ -27,9 +27,9 @@ def unroll_threefry_on_cpu() -> None:
 
     On CPU JAX emits each threefry call as a 5-trip while loop (smaller HLO). Our
     loops draw a few tiny random numbers every env step, and each draw then costs
-    ~80 loop thunks: measured, 3-seed DQN on CartPole spent a third of its time
-    there. The unrolled form computes the same bits; with it that run went from
-    ~500 to ~390 CPU-µs per iteration. If JAX's internals move, this does nothing.
+    ~80 loop thunks: measured, 3-seed DQN on CartPole spent about a quarter of
+    its time there. The unrolled form computes the same bits; with it that run
+    went from ~500 to ~390 CPU-µs per iteration. If JAX's internals move, this does nothing.
     """
     try:
         from jax._src.interpreters import mlir

@@ -36,7 +36,7 @@ def test_mlp_gradient_matches_plain_flax_maths():
             x = jax.nn.relu(x @ layer["kernel"] + layer["bias"])
         return x @ layers[-1]["kernel"] + layers[-1]["bias"]
 
-    loss = lambda f: lambda p: jnp.sum(f(p, x) ** 2)  # noqa: E731
+    loss = lambda f: lambda p: jnp.sum(f(p, x) ** 2)
     np.testing.assert_allclose(net.apply(params, x), plain(params, x), rtol=1e-6, atol=1e-6)
     for a, b in zip(jax.tree.leaves(jax.jit(jax.grad(loss(net.apply)))(params)),
                     jax.tree.leaves(jax.grad(loss(plain))(params))):

@@ -9,10 +9,10 @@ with a leading member axis [N, ...], so member i is `tree.map(lambda x: x[i])`.
 The forward pass never loops over members. `layout=wide` (default) turns the
 member axis into plain matmuls: the first layer of all members is one wide
 matmul [obs, N*hidden], every later layer one block-diagonal matmul
-[N*in, N*out], both through `possjax.networks.matmul`, whose backward pass keeps
-XLA's CPU dots in their fast form (as in every other network here). `layout=batched` uses a per-member batched dot for
-the later layers, `layout=vmap` a vmap of the flax module. All three agree to
-float rounding (tests). Measured in the training loop on this 2-core CPU
+[N*in, N*out], both through `possjax.networks.matmul` (as every network here),
+whose backward pass keeps XLA's CPU dots in their fast form. `layout=batched`
+uses a per-member batched dot for the later layers, `layout=vmap` a vmap of the
+flax module. All three agree to float rounding (tests). Measured in the training loop on this 2-core CPU
 (heavily shared): wide ≈ vmap, both faster than batched.
 
 Options (`experiments/conf/algo/ensemble.yaml`):
@@ -46,8 +46,7 @@ import optax
 from possjax import possibility as poss
 from possjax.agents import dqn
 from possjax.agents.base import Agent, ConfigError, Transition, check_choice
-from possjax import networks
-from possjax.networks import mlp
+from possjax.networks import matmul, mlp
 
 TARGETS = ("independent", "conservative")
 POSSIBILITY_UPDATES = ("bayes", "ema", "none")
@@ -98,8 +97,6 @@ def _block_diagonal(kernel: jax.Array) -> jax.Array:
     return blocks.transpose(1, 0, 2, 3).reshape(n * d_in, n * d_out)
 
 
-
-
 def ensemble_q(net, params: dict, x: jax.Array, layout: str = "wide") -> jax.Array:
     """Q-values of every member, [..., N, A], for observations x [..., obs] shared by all members."""
     if layout == "vmap":
@@ -108,12 +105,12 @@ def ensemble_q(net, params: dict, x: jax.Array, layout: str = "wide") -> jax.Arr
     first = layers[0]
     n, d_in, d_hidden = first["kernel"].shape
     # First layer: every member reads the same x, so all of them are one [obs, N*hidden] matmul.
-    h = networks.matmul(x, first["kernel"].transpose(1, 0, 2).reshape(d_in, n * d_hidden)) + first["bias"].reshape(-1)
+    h = matmul(x, first["kernel"].transpose(1, 0, 2).reshape(d_in, n * d_hidden)) + first["bias"].reshape(-1)
     for layer in layers[1:]:
         h = jax.nn.relu(h)
         kernel, bias = layer["kernel"], layer["bias"]
         if layout == "wide":  # h is [..., N*in]: one block-diagonal matmul
-            h = networks.matmul(h, _block_diagonal(kernel)) + bias.reshape(-1)
+            h = matmul(h, _block_diagonal(kernel)) + bias.reshape(-1)
         else:  # "batched": h is [..., N, in], one batched dot over members
             h = h.reshape(*h.shape[:-1], n, -1)
             h = jnp.einsum("...ni,nio->...no", h, kernel) + bias
