@@ -56,12 +56,18 @@ def _flat(cfg) -> dict:
 
 
 def labels(runs: list[Path]) -> list[str]:
-    """`env/algo` plus the config values that differ between runs."""
+    """`env/algo` plus the config values that differ between runs.
+
+    Only keys every run has count: an algo's own options (e.g. onestep's
+    `samples` beside ddpg) are already told apart by the algo's name.
+    """
     flats = [_flat(OmegaConf.load(r / "config.yaml")) for r in runs]
-    ignore = {"resume", "total_steps", "eval_every", "checkpoint_every", "log_every", "keep_checkpoints"}
-    varying = sorted(k for k in set().union(*flats) if k not in ignore | {"env.name", "algo.name"}
-                     and len({str(f.get(k)) for f in flats}) > 1)
-    names = [" ".join([f"{f['env.name']}/{f['algo.name']}"] + [f"{k.removeprefix('algo.')}={f[k]}" for k in varying if k in f])
+    ignore = {"resume", "total_steps", "eval_every", "checkpoint_every", "log_every", "keep_checkpoints",
+              "compile_cache"}
+    shared = set.intersection(*(set(f) for f in flats))
+    varying = sorted(k for k in shared if k not in ignore | {"env.name", "algo.name"}
+                     and len({str(f[k]) for f in flats}) > 1)
+    names = [" ".join([f"{f['env.name']}/{f['algo.name']}"] + [f"{k.removeprefix('algo.')}={f[k]}" for k in varying])
              for f in flats]
     return [f"{n} ({r.name})" if names.count(n) > 1 else n for n, r in zip(names, runs)]
 

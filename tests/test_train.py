@@ -211,3 +211,20 @@ def test_cli_run_and_plot(tmp_path):
                           f"hydra.run.dir={tmp_path / 'bad'}"], capture_output=True, text=True,
                          cwd=Path(__file__).parent.parent)
     assert bad.returncode == 2 and "error: algo.batch_size (10) is larger than algo.buffer_size (5)" in bad.stderr
+
+
+def test_plot_labels_name_what_differs(tmp_path):
+    from omegaconf import OmegaConf
+
+    from experiments.plot import labels
+
+    def run(name, *overrides):
+        (tmp_path / name).mkdir()
+        OmegaConf.save(compose_config(list(overrides)), tmp_path / name / "config.yaml")
+        return tmp_path / name
+
+    ddpg, onestep = run("a", "env=hopper", "algo=ddpg"), run("b", "env=hopper", "algo=onestep")
+    # onestep's own keys (samples, state_model, ...) are not differences from ddpg: the name says it.
+    assert labels([ddpg, onestep]) == ["hopper/ddpg", "hopper/onestep"]
+    quantile = run("c", "env=hopper", "algo=onestep", "algo.state_model=quantile")
+    assert labels([onestep, quantile]) == ["hopper/onestep state_model=gaussian", "hopper/onestep state_model=quantile"]
