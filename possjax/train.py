@@ -303,7 +303,7 @@ def _meta(cfg: DictConfig) -> dict:
 
 def _stop_if_diverged(start_step, schedule, metrics, finite, last_good):
     """Raise TrainingDiverged naming the first bad step and seed; nothing of the bad chunk is saved."""
-    finite = np.asarray(jax.device_get(finite))  # [seeds, blocks]: agent state and metrics all finite
+    finite = np.asarray(jax.device_get(finite))  # [seeds, blocks]: metrics finite (and, in the last block, the agent state)
     if finite.all():
         return
     seeds, blocks = np.nonzero(~finite)
