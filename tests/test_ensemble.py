@@ -86,23 +86,24 @@ def test_size_one_is_dqn():
     assert not np.array_equal(leaves(sd.params)[0], leaves(jax.jit(d.init)(key).params)[0])
 
 
-def test_layouts_agree_with_per_member_flax():
+def test_ensemble_q_is_each_member_s_own_network():
     cfg = algo_cfg("ensemble", layers=2, hidden=16, size=4)
     net = ensemble.mlp(cfg, SPEC.num_actions)
     params = jax.vmap(lambda k: net.init(k, jnp.zeros(SPEC.obs_shape)))(jax.random.split(jax.random.PRNGKey(0), 4))
+    member = lambda i: jax.tree.map(lambda p: p[i], params)  # noqa: E731
     x = jax.random.normal(jax.random.PRNGKey(1), (9, *SPEC.obs_shape))
-    reference = np.stack([net.apply(jax.tree.map(lambda p: p[i], params), x) for i in range(4)], axis=1)
-    for layout in ensemble.LAYOUTS:
-        q = ensemble.ensemble_q(net, params, x, layout)
-        assert q.shape == (9, 4, SPEC.num_actions)
-        np.testing.assert_allclose(q, reference, rtol=1e-5, atol=1e-6, err_msg=layout)
+    reference = np.stack([net.apply(member(i), x) for i in range(4)], axis=1)
+    q = ensemble.ensemble_q(net, params, x)
+    assert q.shape == (9, 4, SPEC.num_actions)
+    np.testing.assert_allclose(q, reference, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(ensemble.ensemble_q(net, params, x[0]), reference[0], rtol=1e-5, atol=1e-6)
-    # ... and so do their gradients.
+    # ... and each member's gradient is that of its own network alone.
     weights = jax.random.normal(jax.random.PRNGKey(2), reference.shape)
-    grad = lambda layout: jax.grad(lambda p: (ensemble.ensemble_q(net, p, x, layout) * weights).sum())(params)  # noqa: E731
-    for layout in ("wide", "batched"):
-        for a, b in zip(leaves(grad(layout)), leaves(grad("vmap"))):
-            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5, err_msg=layout)
+    grads = jax.grad(lambda p: (ensemble.ensemble_q(net, p, x) * weights).sum())(params)
+    for i in range(4):
+        own = jax.grad(lambda p: (net.apply(p, x) * weights[:, i]).sum())(member(i))
+        for a, b in zip(leaves(jax.tree.map(lambda g: g[i], grads)), leaves(own)):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 
 
 # ------------------------------------------------------------------- possibilities

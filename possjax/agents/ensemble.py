@@ -6,14 +6,10 @@ p_i per member (max_i p_i = 1; ignorance p = 1 at the start).
 
 Members are ONE stacked pytree: the flax MLP params of `possjax.networks.mlp`
 with a leading member axis [N, ...], so member i is `tree.map(lambda x: x[i])`.
-The forward pass never loops over members. `layout=wide` (default) turns the
-member axis into plain matmuls: the first layer of all members is one wide
-matmul [obs, N*hidden], every later layer one block-diagonal matmul
-[N*in, N*out], both through `possjax.networks.matmul` (as every network here),
-whose backward pass keeps XLA's CPU dots in their fast form. `layout=batched`
-uses a per-member batched dot for the later layers, `layout=vmap` a vmap of the
-flax module. All three agree to float rounding (tests). Measured in the training loop on this 2-core CPU
-(heavily shared): wide ≈ vmap, both faster than batched.
+The forward and backward passes are one `vmap` of the flax network over that
+axis, never a loop over members. (Measured in training on this 2-core CPU, the
+plain vmap ran ~25% faster than the block-diagonal wide matmul used before, and
+as fast as a hand-laid-out member-batched version, so it is the only form.)
 
 Options (`experiments/conf/algo/ensemble.yaml`):
 
@@ -46,12 +42,11 @@ import optax
 from possjax import possibility as poss
 from possjax.agents import dqn
 from possjax.agents.base import Agent, ConfigError, Transition, check_choice
-from possjax.networks import matmul, mlp
+from possjax.networks import mlp
 
 TARGETS = ("independent", "conservative")
 POSSIBILITY_UPDATES = ("bayes", "ema", "none")
 ACTION_SELECTIONS = ("mev", "vote")
-LAYOUTS = ("wide", "batched", "vmap")
 
 # log p never goes below this (finite, so the loop's NaN/inf check stays quiet);
 # exp of anything under about -104 is already 0 in float32.
@@ -71,7 +66,7 @@ def check(spec, cfg) -> None:
     if not isinstance(size, int) or isinstance(size, bool) or size < 1:
         raise ConfigError(f"algo.size must be a positive integer (ensemble members), got {size!r}.")
     for key, allowed in (("target", TARGETS), ("possibility_update", POSSIBILITY_UPDATES),
-                         ("action_selection", ACTION_SELECTIONS), ("layout", LAYOUTS)):
+                         ("action_selection", ACTION_SELECTIONS)):
         check_choice(cfg, key, allowed)
     if not 0.0 <= float(cfg.get("alpha", 0.9)) < 1.0:
         raise ConfigError(f"algo.alpha (EMA floor of the possibility update) must be in [0, 1), got {cfg['alpha']}.")
@@ -85,37 +80,9 @@ def member_keys(key: jax.Array, size: int) -> jax.Array:
     return key[None] if size == 1 else jax.random.split(key, size)
 
 
-def _block_diagonal(kernel: jax.Array) -> jax.Array:
-    """[N, in, out] -> [N*in, N*out] with member n's kernel in diagonal block n (zeros elsewhere)."""
-    # Built by padding and slicing rather than `kernel * eye` (whose gradient is a masked reduction that
-    # XLA on CPU ran at ~2 ms per update): per input row, each member's `out` values followed by N*out zeros,
-    # flattened and cut to N*N*out, land exactly on the block diagonal. The gradient is then a slice.
-    n, d_in, d_out = kernel.shape
-    rows = kernel.transpose(1, 0, 2)  # [in, N, out]
-    padded = jnp.pad(rows, ((0, 0), (0, 0), (0, n * d_out)))  # [in, N, (N+1)*out]
-    blocks = padded.reshape(d_in, -1)[:, : n * n * d_out].reshape(d_in, n, n, d_out)  # [in, n, m, out]: δ_nm K_n
-    return blocks.transpose(1, 0, 2, 3).reshape(n * d_in, n * d_out)
-
-
-def ensemble_q(net, params: dict, x: jax.Array, layout: str = "wide") -> jax.Array:
+def ensemble_q(net, params: dict, x: jax.Array) -> jax.Array:
     """Q-values of every member, [..., N, A], for observations x [..., obs] shared by all members."""
-    if layout == "vmap":
-        return jax.vmap(net.apply, in_axes=(0, None), out_axes=-2)(params, x)
-    layers = [params["params"][f"Dense_{i}"] for i in range(len(params["params"]))]
-    first = layers[0]
-    n, d_in, d_hidden = first["kernel"].shape
-    # First layer: every member reads the same x, so all of them are one [obs, N*hidden] matmul.
-    h = matmul(x, first["kernel"].transpose(1, 0, 2).reshape(d_in, n * d_hidden)) + first["bias"].reshape(-1)
-    for layer in layers[1:]:
-        h = jax.nn.relu(h)
-        kernel, bias = layer["kernel"], layer["bias"]
-        if layout == "wide":  # h is [..., N*in]: one block-diagonal matmul
-            h = matmul(h, _block_diagonal(kernel)) + bias.reshape(-1)
-        else:  # "batched": h is [..., N, in], one batched dot over members
-            h = h.reshape(*h.shape[:-1], n, -1)
-            h = jnp.einsum("...ni,nio->...no", h, kernel) + bias
-            h = h.reshape(*h.shape[:-2], -1)
-    return h.reshape(*h.shape[:-1], n, -1)
+    return jax.vmap(net.apply, in_axes=(0, None), out_axes=-2)(params, x)
 
 
 def ensemble_target(next_q: jax.Array, reward, terminated, gamma: float, target: str) -> jax.Array:
@@ -165,7 +132,7 @@ def make(spec, cfg) -> Agent:
     size = int(cfg["size"])
     gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
     target_rule, possibility_rule = cfg.get("target", "conservative"), cfg.get("possibility_update", "ema")
-    action_rule, alpha, layout = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9)), cfg.get("layout", "wide")
+    action_rule, alpha = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9))
 
     # Adam is elementwise, so one Adam over the stacked tree IS one Adam per member (their step counts
     # agree, all members step together); only per-member gradient clipping needs a vmap over members.
@@ -175,7 +142,7 @@ def make(spec, cfg) -> Agent:
     optimiser_update = jax.vmap(optimiser.update) if per_member else optimiser.update
 
     def q_values(params, x):
-        return ensemble_q(net, params, x, layout)
+        return ensemble_q(net, params, x)
 
     def init(key):
         params = jax.vmap(lambda k: net.init(k, jnp.zeros(spec.obs_shape, jnp.float32)))(member_keys(key, size))

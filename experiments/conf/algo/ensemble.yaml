@@ -8,5 +8,4 @@ target: conservative          # independent: y_i = r + γ max_a' Q_i⁻(s',a') (
 possibility_update: ema       # bayes: p_i ← p_i ℓ_i / max_j p_j ℓ_j, ℓ_i = exp(-L_i); ema: max(α p_i_old, bayes) (4.2); none: p = 1
 alpha: 0.9                    # EMA floor: no weight falls by more than a factor α per update
 action_selection: mev         # mev: argmax_a max_i p_i Q_i(s,a) (4.3.1); vote: p-weighted majority vote (4.3.2)
-layout: wide                  # member axis as plain matmuls (wide / block-diagonal); vmap: same numbers, about as fast; batched: 2x slower on CPU
 max_grad_norm: null   # clip each member's gradient norm before Adam (null: no clipping)
