@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import re
 from pathlib import Path
 
 import matplotlib
@@ -34,11 +35,16 @@ def find_runs(paths: list[str], marker: str = "metrics.csv") -> list[Path]:
     """Run directories holding `marker`: each path is a run or a folder of runs (e.g. a multirun)."""
     runs = []
     for p in map(Path, paths):
-        found = [p] if (p / marker).is_file() else sorted(c.parent for c in p.glob(f"**/{marker}"))
+        found = [p] if (p / marker).is_file() else sorted((c.parent for c in p.glob(f"**/{marker}")), key=_natural)
         if not found:
             raise SystemExit(f"error: {p} holds no run with a {marker} (none has finished an episode yet?)")
         runs.extend(found)
     return runs
+
+
+def _natural(path: Path) -> list:
+    """Sort key putting a multirun's job 2 before job 10."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", str(path))]
 
 
 def _flat(cfg) -> dict:
@@ -58,17 +64,18 @@ def _flat(cfg) -> dict:
 def labels(runs: list[Path]) -> list[str]:
     """`env/algo` plus the config values that differ between runs.
 
-    Only keys every run has count: an algo's own options (e.g. onestep's
-    `samples` beside ddpg) are already told apart by the algo's name.
+    A key counts when the runs that have it disagree on it, and shows only in
+    their labels: an algo's own options (onestep's `samples` beside ddpg) are
+    told apart by the algo's name, while a sweep's options still name each
+    variant when a baseline without them (dqn beside ensembles) is compared.
     """
     flats = [_flat(OmegaConf.load(r / "config.yaml")) for r in runs]
     ignore = {"resume", "total_steps", "eval_every", "checkpoint_every", "log_every", "keep_checkpoints",
-              "compile_cache"}
-    shared = set.intersection(*(set(f) for f in flats))
-    varying = sorted(k for k in shared if k not in ignore | {"env.name", "algo.name"}
-                     and len({str(f[k]) for f in flats}) > 1)
-    names = [" ".join([f"{f['env.name']}/{f['algo.name']}"] + [f"{k.removeprefix('algo.')}={f[k]}" for k in varying])
-             for f in flats]
+              "compile_cache", "env.name", "algo.name"}
+    keys = sorted(set().union(*flats) - ignore)
+    varying = [k for k in keys if len({str(f[k]) for f in flats if k in f}) > 1]
+    names = [" ".join([f"{f['env.name']}/{f['algo.name']}"]
+                      + [f"{k.removeprefix('algo.')}={f[k]}" for k in varying if k in f]) for f in flats]
     return [f"{n} ({r.name})" if names.count(n) > 1 else n for n, r in zip(names, runs)]
 
 

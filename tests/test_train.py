@@ -228,3 +228,6 @@ def test_plot_labels_name_what_differs(tmp_path):
     assert labels([ddpg, onestep]) == ["hopper/ddpg", "hopper/onestep"]
     quantile = run("c", "env=hopper", "algo=onestep", "algo.state_model=quantile")
     assert labels([onestep, quantile]) == ["hopper/onestep state_model=gaussian", "hopper/onestep state_model=quantile"]
+    # A sweep's options still name its variants beside a baseline that lacks them.
+    assert labels([ddpg, onestep, quantile]) == [
+        "hopper/ddpg", "hopper/onestep state_model=gaussian", "hopper/onestep state_model=quantile"]
