@@ -16,7 +16,7 @@ def matmul(x: jax.Array, w: jax.Array) -> jax.Array:
     Autodiff's weight gradient x^T g contracts the batch axis of both operands, a
     form XLA's CPU dot runs several times slower than a plain [M, K] @ [K, N]
     when the output's last axis is short (measured: 50 µs against 7 µs for a DQN
-    head, 200 µs against 60 µs for a 5-member ensemble's). Then (g^T x)^T is used,
+    head [128, 2]). Then (g^T x)^T is used,
     and an optimisation barrier stops XLA folding the transpose back into the dot.
     Same numbers as x @ w and its autodiff gradient, up to float rounding.
     """
