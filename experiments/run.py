@@ -12,39 +12,101 @@ import sys
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
+
+
+class OutputDirCheck(Callback):
+    """Refuse, in one line, an output folder that cannot be created, before Hydra tries (and prints a traceback)."""
+
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        self._check(config.hydra.run.dir)
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        self._check(config.hydra.sweep.dir)
+
+    @staticmethod
+    def _check(path: str) -> None:
+        existing = os.path.abspath(path)
+        while not os.path.exists(existing):
+            existing = os.path.dirname(existing)
+        if not os.access(existing, os.W_OK):
+            _exit(1, f"error: cannot write the run directory {path}: {existing} is not writable (or read-only).")
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> None:
     import logging
+    import warnings
 
     import jax
     from absl import logging as absl_logging
 
     logging.getLogger("jax").setLevel(logging.WARNING)  # JAX logs its backend probing at INFO,
-    absl_logging.set_verbosity(absl_logging.WARNING)  # orbax every step of every save,
+    absl_logging.set_verbosity(absl_logging.FATAL)  # orbax every step of a save and each thread's failure,
     logging.getLogger().setLevel(logging.WARNING)  # and MJX its device on the root logger
+    warnings.formatwarning = lambda message, *_: f"warning: {message}\n"
 
     from possjax import ConfigError, TrainingDiverged, compose_config, train
-    from possjax.devices import prepare_cpu
 
-    prepare_cpu(cfg.num_seeds)  # before JAX's first computation
     if cfg.get("compile_cache"):  # MJX programs take minutes to compile: compile each config once
         jax.config.update("jax_compilation_cache_dir", os.path.expanduser(str(cfg.compile_cache)))
     run_dir = HydraConfig.get().runtime.output_dir
     try:
-        if cfg.resume:
+        if cfg.resume:  # the saved run's config, num_seeds included, before JAX sizes its devices
             cfg = compose_config(list(HydraConfig.get().overrides.task))
-        result = train(jax.random.PRNGKey(cfg.seed), cfg, run_dir=run_dir)
+        result = train(None, cfg, run_dir=run_dir)  # key None: PRNGKey(cfg.seed), made after the devices are set up
     except (ConfigError, TrainingDiverged) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+        _remove_if_empty(run_dir)  # Hydra made it; a refused run leaves nothing behind
+        _exit(2, f"error: {err}")
+    except KeyboardInterrupt:
+        _exit(130, f"interrupted. {_what_survived(cfg, run_dir)}")
+    except OSError as err:
+        what = err.strerror or str(err)
+        what += f": {err.filename}" if err.filename and str(err.filename) not in what else ""
+        _exit(1, f"error: the run could not write its files ({what}). {_what_survived(cfg, run_dir)}")
     s = result.summary
     returns = ", ".join(f"{r:.1f}" for r in s["mean_return_last_20_episodes"])
     print(f"{s['env']}/{s['algo']}: mean return of the last 20 episodes per seed: {returns}; "
           f"{s['env_steps_per_second']:,.0f} env-steps/s after {s['compile_seconds']:.1f} s of compile. "
           f"Run directory: {run_dir}")
+
+
+def _what_survived(cfg: DictConfig, run_dir: str) -> str:
+    """Which checkpoint a stopped run can be resumed from, as a sentence."""
+    import warnings
+
+    from possjax import checkpoint
+
+    for source in (run_dir, cfg.get("resume")):
+        if source and os.path.isdir(source):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    step, path = checkpoint.latest(source)
+                except Exception:  # noqa: BLE001 - none intact there
+                    continue
+            return (f"The latest intact checkpoint is {path} (step {step}); continue with: "
+                    f"python -m experiments.run resume={source}")
+    return "No checkpoint had been written yet."
+
+
+def _remove_if_empty(path: str) -> None:
+    """Remove the run directory, and its parents inside the working directory, while they are empty."""
+    here, path = os.path.abspath(os.getcwd()), os.path.abspath(path)
+    while True:
+        try:
+            os.rmdir(path)
+        except OSError:
+            return  # not empty (it holds another run) or already gone
+        path = os.path.dirname(path)
+        if not path.startswith(here + os.sep):
+            return
+
+
+def _exit(code: int, message: str) -> None:
+    print(message, file=sys.stderr)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -1,15 +1,23 @@
-"""Saving and restoring the whole training pytree with orbax.
+"""Saving and restoring the whole training pytree with orbax, with integrity checks.
 
 A checkpoint is `RUN_DIR/checkpoints/step_<N>/` holding every leaf of the
 training state (params, target params, optimiser states, replay buffers, env
-states, PRNG keys) plus `meta.json`, written last: a directory without it was
-interrupted mid-save and is never resumed from.
+states, PRNG keys) under `state/`, plus `meta.json`: its step and the SHA-256 of
+every file under `state/`. `meta.json` is written last and atomically (temporary
+file, then rename), so a checkpoint without a readable one was interrupted
+mid-save and is never used. Before a checkpoint is used its files are hashed
+again: a damaged one (disk error, a stray write) is skipped with a warning that
+names it and the checkpoint used instead.
 """
 
 from __future__ import annotations
 
+import errno
+import hashlib
 import json
+import os
 import shutil
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -22,42 +30,138 @@ from possjax.agents.base import ConfigError
 META = "meta.json"
 
 
+class CheckpointWriteError(OSError):
+    """A checkpoint could not be written (full disk, I/O error); the earlier ones are untouched."""
+
+
+class CheckpointWarning(UserWarning):
+    """A damaged checkpoint was skipped in favour of an older intact one."""
+
+
 def checkpoint_dir(run_dir: str | Path) -> Path:
     return Path(run_dir) / "checkpoints"
 
 
 def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int) -> Path:
-    """Write `state` as the checkpoint of env step `step`; keep only the latest `keep`."""
+    """Write `state` as the checkpoint of env step `step`; keep only the latest `keep`.
+
+    If the save fails (full disk, Ctrl-C) its partial directory is removed and
+    the earlier checkpoints are left as they were.
+    """
     path = checkpoint_dir(run_dir) / f"step_{step:010d}"
     leaves = {f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(jax.device_get(state)))}
-    ocp.PyTreeCheckpointer().save(path.resolve() / "state", leaves, force=True)
-    (path / META).write_text(json.dumps({"step": step, "num_leaves": len(leaves), **meta}, indent=1))
-    for old in completed(run_dir)[:-keep]:
-        shutil.rmtree(old[1], ignore_errors=True)
+    _check_space(run_dir, path, sum(x.nbytes for x in leaves.values()))
+    try:
+        ocp.PyTreeCheckpointer().save(path.resolve() / "state", leaves, force=True)
+        record = {"step": step, "num_leaves": len(leaves), **meta, "sha256": _digests(path / "state")}
+        _write_atomically(path / META, json.dumps(record, indent=1))
+    except BaseException as err:
+        shutil.rmtree(path, ignore_errors=True)
+        if isinstance(err, OSError) or not isinstance(err, Exception):
+            raise
+        # orbax reports a failed write (e.g. a full disk) as a ValueError from its storage layer
+        raise CheckpointWriteError(f"could not write checkpoint {path}: {str(err).splitlines()[0][:300]}") from err
+    for _, old in completed(run_dir)[:-keep]:
+        shutil.rmtree(old, ignore_errors=True)
     return path
 
 
+def _check_space(run_dir, path: Path, nbytes: int) -> None:
+    """Refuse to start a save that cannot fit: a write that fails halfway leaves orbax's threads failing noisily."""
+    checkpoint_dir(run_dir).mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(checkpoint_dir(run_dir)).free
+    needed = int(nbytes * 1.05) + (64 << 10)  # the arrays, plus orbax's metadata and some slack
+    if free < needed:
+        raise CheckpointWriteError(errno.ENOSPC, f"No space left on device for checkpoint {path} "
+                                   f"(needs about {needed >> 10} KiB, {free >> 10} KiB free)", str(path))
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _digests(state_dir: Path) -> dict[str, str]:
+    return {f.relative_to(state_dir).as_posix(): _sha256(f) for f in sorted(state_dir.rglob("*")) if f.is_file()}
+
+
+def read_meta(path: Path) -> dict | None:
+    """The checkpoint's meta.json, or None if it is missing or unreadable (an incomplete checkpoint)."""
+    try:
+        meta = json.loads((path / META).read_text())
+        int(meta["step"])
+        return meta
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def completed(run_dir: str | Path) -> list[tuple[int, Path]]:
-    """(step, path) of every fully written checkpoint, oldest first."""
+    """(step, path) of every checkpoint whose save finished (readable meta.json), oldest first."""
     found = []
     for path in checkpoint_dir(run_dir).glob("step_*"):
-        if (path / META).is_file():
-            found.append((int(json.loads((path / META).read_text())["step"]), path))
+        meta = read_meta(path)
+        if meta is not None:
+            found.append((int(meta["step"]), path))
     return sorted(found)
 
 
+def damage(path: Path) -> str | None:
+    """What is wrong with a completed checkpoint's files, or None if they are as saved.
+
+    Checkpoints written before checksums were recorded have nothing to compare
+    with and count as intact.
+    """
+    expected = (read_meta(path) or {}).get("sha256")
+    if expected is None:
+        return None
+    try:
+        actual = _digests(path / "state")
+    except OSError as err:
+        return f"its files cannot be read ({err.strerror})"
+    missing = sorted(set(expected) - set(actual))
+    if missing:
+        return f"state/{missing[0]} is missing"
+    changed = sorted(name for name in expected if actual[name] != expected[name])
+    if changed:
+        return f"state/{changed[0]} does not match its checksum"
+    return None
+
+
 def latest(run_dir: str | Path) -> tuple[int, Path]:
+    """The newest intact checkpoint; warns for each newer damaged one skipped on the way."""
     found = completed(run_dir)
     if not found:
         raise ConfigError(f"resume={run_dir}: the run has no completed checkpoint in {checkpoint_dir(run_dir)}.")
-    return found[-1]
+    skipped = []
+    for step, path in reversed(found):
+        problem = damage(path)
+        if problem is None:
+            for bad, why in skipped:
+                warnings.warn(f"checkpoint {bad} is damaged ({why}); using the older intact checkpoint {path}.",
+                              CheckpointWarning, stacklevel=2)
+            return step, path
+        skipped.append((path, problem))
+    details = "; ".join(f"{p.name}: {why}" for p, why in skipped)
+    raise ConfigError(f"resume={run_dir}: every checkpoint of the run is damaged ({details}).")
 
 
 def restore(path: Path, template: Any) -> Any:
-    """Load a checkpoint into the structure of `template`, checking every leaf's shape and dtype."""
+    """Load a checkpoint into the structure of `template` (arrays or ShapeDtypeStructs), checking shapes and dtypes."""
     leaves, treedef = jax.tree.flatten(template)
     try:
-        meta = json.loads((path / META).read_text())
+        meta = read_meta(path) or {}
         loaded = ocp.PyTreeCheckpointer().restore(path.resolve() / "state")
     except Exception as err:  # noqa: BLE001 - any failure to read means the checkpoint is unusable
         raise ConfigError(f"Checkpoint {path} is corrupt or unreadable: {type(err).__name__}: {err}") from None
@@ -66,10 +170,10 @@ def restore(path: Path, template: Any) -> Any:
     restored = []
     for i, like in enumerate(leaves):
         value = np.asarray(loaded[f"leaf_{i:05d}"])
-        if value.shape != np.shape(like) or value.dtype != np.asarray(like).dtype:
+        if value.shape != tuple(like.shape) or value.dtype != like.dtype:
             raise ConfigError(
                 f"Checkpoint {path} does not match this config: array {i} is {value.dtype}{list(value.shape)}, "
-                f"expected {np.asarray(like).dtype}{list(np.shape(like))}."
+                f"expected {like.dtype}{list(like.shape)}."
             )
         restored.append(value)
     return jax.tree.unflatten(treedef, restored)

@@ -10,6 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 import envs
 from possjax import agents
 from possjax.agents.base import ConfigError
+from possjax.validation import check_values
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "experiments" / "conf"
 
@@ -38,31 +39,14 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
     return cfg
 
 
-def _positive_int(cfg, key: str, allow_zero: bool = False) -> None:
-    value = OmegaConf.select(cfg, key)
-    ok = isinstance(value, int) and not isinstance(value, bool) and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        need = "a non-negative integer" if allow_zero else "a positive integer"
-        raise ConfigError(f"{key} must be {need}, got {value!r}.")
-
-
 def check_config(cfg: DictConfig):
     """Raise ConfigError for anything that cannot run; returns (env, env_params, algo module)."""
+    check_values(cfg)
     try:
         env, env_params = envs.make(cfg.env.name)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     algo = agents.get(cfg.algo.name)
-    for key in ("num_seeds", "total_steps", "log_every", "eval_episodes", "keep_checkpoints",
-                "algo.batch_size", "algo.buffer_size", "algo.train_every"):
-        _positive_int(cfg, key)
-    for key in ("eval_every", "checkpoint_every", "algo.learning_starts"):
-        _positive_int(cfg, key, allow_zero=True)
-    if cfg.algo.batch_size > cfg.algo.buffer_size:
-        raise ConfigError(
-            f"algo.batch_size ({cfg.algo.batch_size}) is larger than algo.buffer_size ({cfg.algo.buffer_size}); "
-            "a batch is drawn from the buffer, so it cannot be larger."
-        )
     if hasattr(algo, "check"):
         algo.check(env.spec, OmegaConf.to_container(cfg.algo, resolve=True))
     return env, env_params, algo
@@ -91,7 +75,7 @@ def resume_config(run_dir: str, overrides: Sequence[str] = ()) -> DictConfig:
         key = key.lstrip("+")
         if key in ("env", "algo"):  # a group choice: must name the saved one
             if value != cfg[key].name:
-                raise ConfigError(f"resume={run_dir} is a {key}={cfg[key].name} run; it cannot continue as {key}={value}.")
+                raise ConfigError(f"resume={run_dir} is an {key}={cfg[key].name} run; it cannot continue as {key}={value}.")
             continue
         parsed = OmegaConf.from_dotlist([f"{key}={value}"])
         new_value = OmegaConf.select(parsed, key)

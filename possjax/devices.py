@@ -5,21 +5,54 @@ matmuls poorly: measured here, 3 vmapped DQN seeds on one CPU device ran slower
 in total than a single seed. Splitting the host into one XLA CPU device per seed
 and sharding the seed axis across them (vmap still runs inside each device) ran
 2.5-3x faster. On an accelerator the seeds simply share its device(s).
+
+One seed per device is also what makes a run's numbers independent of the
+process: several seeds batched on one CPU device compile to another program
+(other fusions, another summation order in the gradients), which changed the
+output layer's gradient in the 9th digit at the first update and seed 1's
+episodes after ~17k steps. So on CPU a run always gets exactly one device per
+seed, the same program from the CLI and from Python: `import possjax` asks JAX
+for `DEFAULT_CPU_DEVICES` devices (JAX allocates them only when it starts, so
+importing possjax before the first JAX computation is enough), `train` asks for
+`num_seeds` if JAX has not started yet, and a run with more seeds than the
+process has CPU devices is refused with a message that says how to get them.
 """
 
 from __future__ import annotations
+
+import os
 
 import jax
 from jax.sharding import Mesh
 
 
-def prepare_cpu(num_seeds: int) -> None:
-    """Ask for one CPU device per seed (only possible before JAX's first computation) and unroll threefry."""
+DEFAULT_CPU_DEVICES = max(8, os.cpu_count() or 1)  # runs of up to this many seeds work however JAX was started
+
+
+def jax_started() -> bool:
     from jax._src import xla_bridge
 
-    if not xla_bridge.backends_are_initialized():
-        jax.config.update("jax_num_cpu_devices", int(num_seeds))
+    return xla_bridge.backends_are_initialized()
+
+
+def prepare_cpu(num_seeds: int) -> None:
+    """Ask for (at least) one CPU device per seed if JAX has not started yet, and unroll threefry."""
+    if not jax_started():
+        jax.config.update("jax_num_cpu_devices", max(int(num_seeds), jax.config.jax_num_cpu_devices))
     unroll_threefry_on_cpu()
+
+
+def check_devices(num_seeds: int) -> None:
+    """Refuse a CPU run whose seeds cannot each have their own device (their numbers would change)."""
+    from possjax.agents.base import ConfigError
+
+    have = len(jax.devices())
+    if jax.default_backend() == "cpu" and have < num_seeds:
+        raise ConfigError(
+            f"num_seeds={num_seeds} needs one CPU device per seed, but JAX started with {have} (it allocates them "
+            "at its first computation, which happened before possjax could ask). Call "
+            f"possjax.devices.prepare_cpu({num_seeds}) (or import possjax) before any JAX computation, or use the CLI."
+        )
 
 
 def unroll_threefry_on_cpu() -> None:
@@ -41,7 +74,10 @@ def unroll_threefry_on_cpu() -> None:
 
 
 def seed_mesh(num_seeds: int) -> Mesh:
-    """A 1-D mesh named "seed" over the largest device count dividing `num_seeds`."""
+    """A 1-D mesh named "seed": on CPU one device per seed, elsewhere the largest device count dividing `num_seeds`."""
     devices = jax.devices()
+    if jax.default_backend() == "cpu":
+        check_devices(num_seeds)
+        return Mesh(devices[:num_seeds], ("seed",))
     count = max(d for d in range(1, min(len(devices), num_seeds) + 1) if num_seeds % d == 0)
     return Mesh(devices[:count], ("seed",))

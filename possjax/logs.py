@@ -19,6 +19,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from possjax.agents.base import ConfigError
+from possjax.rundir import RunDir
 
 EPISODE_COLUMNS = ("step", "seed", "episode_return", "episode_length")
 EVAL_COLUMNS = ("step", "seed", "mean_return")
@@ -70,13 +71,14 @@ class RunLog:
     def __init__(self, run_dir: str | Path | None, cfg: DictConfig):
         self.cfg = cfg
         self.dir = Path(run_dir) if run_dir is not None else None
+        self.claim = None
         if self.dir is not None:
-            taken = [n for n in ("metrics.csv", "checkpoints", "summary.json") if (self.dir / n).exists()]
-            if taken:
-                raise ConfigError(f"Run directory {self.dir} already holds a run ({', '.join(taken)}); "
-                                  "choose a new directory (resume= reads the old one and writes a new one).")
-            self.dir.mkdir(parents=True, exist_ok=True)
-            OmegaConf.save(cfg, self.dir / "config.yaml", resolve=True)
+            self.claim = RunDir(self.dir)  # refuses a directory in use or already holding a run
+            try:
+                OmegaConf.save(cfg, self.dir / "config.yaml", resolve=True)
+            except BaseException:
+                self.claim.release()
+                raise
         path = (lambda name: self.dir / name) if self.dir is not None else (lambda name: None)
         self.episode_table = _Table(path("metrics.csv"), EPISODE_COLUMNS)
         self.eval_table = _Table(path("eval.csv"), EVAL_COLUMNS)
@@ -102,16 +104,11 @@ class RunLog:
         self.eval_table.add([{"step": step, "seed": s, "mean_return": float(np.mean(r))}
                              for s, r in enumerate(np.asarray(returns))])
 
-    def copy_history(self, old_dir: str | Path, upto_step: int) -> None:
-        """Carry an earlier run's rows up to its checkpoint into this run."""
+    def carry_over(self, history: dict[str, list[dict]]) -> None:
+        """Start this run's tables with an earlier run's rows (see `read_history`)."""
         for table, name in ((self.episode_table, "metrics.csv"), (self.eval_table, "eval.csv"),
                             (self.update_table, "updates.csv")):
-            path = Path(old_dir) / name
-            if not path.is_file():
-                continue
-            with path.open() as f:
-                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= upto_step]
-            table.add([{k: _number(v) for k, v in r.items()} for r in rows])
+            table.add(history.get(name, []))
 
     # --- progress ----------------------------------------------------------------
     def start(self, step: int, total: int, show: bool) -> None:
@@ -139,9 +136,12 @@ class RunLog:
         self.bar.set_postfix_str(f"{rate:,.0f} env-steps/s (all seeds) | return, last {RECENT} eps per seed: {recent}")
 
     def close(self) -> None:
+        """Close the progress bar and give the run directory back."""
         if self.bar is not None:
             self.bar.close()
             self.bar = None
+        if self.claim is not None:
+            self.claim.release()
 
     # --- results -----------------------------------------------------------------
     def summary(self, step: int, timing: dict) -> dict:
@@ -171,6 +171,35 @@ class RunLog:
 
     def update_arrays(self):
         return self.update_table.arrays()
+
+
+def read_history(old_dir: str | Path, upto_step: int) -> dict[str, list[dict]]:
+    """An earlier run's rows up to the checkpoint a resumed run starts from, by file name."""
+    history = {}
+    for name in ("metrics.csv", "eval.csv", "updates.csv"):
+        path = Path(old_dir) / name
+        if path.is_file():
+            history[name] = [r for r in _saved_rows(path) if r["step"] <= upto_step]
+    return history
+
+
+def _saved_rows(path: Path) -> list[dict]:
+    """The rows of an earlier run's CSV file, without a last row cut short by a crash or a full disk.
+
+    Rows are written whole and end in a newline, so text after the last newline is
+    a cut row (e.g. "...\n17" from "17310,1,..."): it is dropped. It lies past the
+    checkpoint being resumed from anyway, since rows are written before each checkpoint.
+    """
+    lines = path.read_text().split("\n")[:-1]
+    rows = []
+    for number, row in enumerate(csv.DictReader(lines), start=2):
+        try:
+            if None in row or None in row.values():
+                raise ValueError("wrong number of fields")
+            rows.append({k: _number(v) for k, v in row.items()})
+        except ValueError as err:
+            raise ConfigError(f"{path} is damaged at line {number} ({err}); it cannot be carried over.") from None
+    return rows
 
 
 def _number(text: str):

@@ -2,8 +2,8 @@
 
 Shape: `jit(shard_map(vmap(scan(block))))`. A block is `plan_every` iterations (or
 one, for agents that do not plan), an iteration is `train_every` env steps followed
-by one update. The seed axis is vmapped and sharded across devices (see
-`possjax.devices`). A Python loop over compiled chunks of blocks does progress,
+by one update. The seed axis is vmapped and sharded across devices, on CPU one
+seed per device (see `possjax.devices`). A Python loop over compiled chunks of blocks does progress,
 logging, NaN checks, evaluation and checkpointing, never anything per env step.
 
 Seeds run in lockstep, so every schedule counter (env steps, updates) is a
@@ -33,8 +33,10 @@ from possjax import buffer as replay
 from possjax import checkpoint
 from possjax.agents.base import ConfigError, Transition
 from possjax.config import check_config, check_resumable, load_saved_config
-from possjax.devices import prepare_cpu, seed_mesh
-from possjax.logs import RunLog
+from possjax.devices import check_devices, prepare_cpu, seed_mesh
+from possjax.logs import RunLog, read_history
+from possjax.rundir import refuse_if_taken
+from possjax.validation import check_values
 
 
 
@@ -93,8 +95,9 @@ class Programs(NamedTuple):
     env: Any
     agent: Any
     init: Any  # keys[num_seeds] -> Runner
-    chunk: Any  # (Runner, learn: static bool, num_blocks: static int) -> Runner, outputs
+    chunk: Any  # (learn: bool, num_blocks: int) -> jitted Runner -> (Runner, episodes, metrics, finite)
     evaluate: Any  # (agent_state, eval_key, step) -> returns[num_seeds, eval_episodes]
+    compiled: dict  # (learn, num_blocks) -> the compiled chunk, shared by every run of this config
 
 
 def _finite(tree) -> jax.Array:
@@ -195,19 +198,16 @@ def _programs(key: str) -> Programs:
         keys = jax.random.split(jax.random.fold_in(eval_key, step), cfg.eval_episodes)
         return jax.vmap(episode)(keys)
 
-    def sharded(fn, **static):
-        return jax.jit(jax.shard_map(jax.vmap(functools.partial(fn, **static)), mesh=mesh,
-                                     in_specs=P("seed"), out_specs=P("seed"), check_vma=False))
-
     @functools.lru_cache(maxsize=None)
     def chunk(learn: bool, num_blocks: int):
-        return sharded(chunk_seed, learn=learn, num_blocks=num_blocks)
+        return jax.jit(jax.shard_map(jax.vmap(functools.partial(chunk_seed, learn=learn, num_blocks=num_blocks)),
+                                     mesh=mesh, in_specs=P("seed"), out_specs=P("seed"), check_vma=False))
 
     init = jax.jit(jax.vmap(init_seed))
     evaluate = jax.jit(jax.shard_map(jax.vmap(evaluate_seed, in_axes=(0, 0, None)), mesh=mesh,
                                      in_specs=(P("seed"), P("seed"), P()), out_specs=P("seed"),
                                      check_vma=False))
-    return Programs(env, agent, init, chunk, evaluate)
+    return Programs(env, agent, init, chunk, evaluate, {})
 
 
 def seed_keys(key: jax.Array, num_seeds: int) -> jax.Array:
@@ -224,45 +224,45 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
     summary.json and checkpoints/ there; without it nothing touches the disk.
     """
     cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    check_config(cfg)  # raises ConfigError before anything is compiled or written
-    if cfg.total_steps <= cfg.algo.learning_starts:
-        raise ConfigError(f"total_steps ({cfg.total_steps}) must exceed algo.learning_starts ({cfg.algo.learning_starts}).")
-    resume_from = None
-    if cfg.resume:
-        check_resumable(load_saved_config(cfg.resume), cfg, cfg.resume)
-        resume_from = checkpoint.latest(cfg.resume)
-        if resume_from[0] >= cfg.total_steps:
-            raise ConfigError(f"resume={cfg.resume} already reached step {resume_from[0]}; raise total_steps to train on.")
-    log = RunLog(run_dir, cfg)  # refuses a run_dir that already holds a run
-
+    check_values(cfg)  # every key in range, before JAX starts (num_seeds sizes the CPU devices)
     prepare_cpu(cfg.num_seeds)
-    programs = _programs(_program_key(cfg))
-    schedule = Schedule.of(cfg, programs.agent.plan_every)
+    check_devices(cfg.num_seeds)  # on CPU one device per seed, or a clear refusal
+    check_config(cfg)  # raises ConfigError before anything is compiled or written
+    if run_dir is not None:
+        refuse_if_taken(run_dir)
+    step, last_good, history, restored = 0, None, {}, None
+    if cfg.resume:  # everything about the old run is checked before the new directory is claimed
+        check_resumable(load_saved_config(cfg.resume), cfg, cfg.resume)
+        step, last_good = _resume_point(cfg.resume)
+        if step >= cfg.total_steps:
+            raise ConfigError(f"resume={cfg.resume} already reached step {step}; raise total_steps to train on.")
+    programs = _programs(_program_key(cfg))  # traced lazily: nothing is compiled until the first chunk
     key = jax.random.PRNGKey(cfg.seed) if key is None else key
-    runner = programs.init(seed_keys(key, cfg.num_seeds))
-    step, last_good = 0, None
-    if resume_from is not None:
-        step, last_good = resume_from
-        runner = checkpoint.restore(last_good, jax.device_get(runner))
-        log.copy_history(cfg.resume, upto_step=step)
-    runner = jax.device_put(runner, jax.sharding.NamedSharding(seed_mesh(cfg.num_seeds), P("seed")))
-
-    timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
-    compiled: dict[tuple, Any] = {}
-
-    def run_chunk(runner, learn, num_blocks):
-        if (learn, num_blocks) not in compiled:
-            start = time.perf_counter()
-            compiled[learn, num_blocks] = programs.chunk(learn, num_blocks).lower(runner).compile()
-            timing["compile_seconds"] += time.perf_counter() - start
-        start = time.perf_counter()
-        out = jax.block_until_ready(compiled[learn, num_blocks](runner))
-        timing["train_seconds"] += time.perf_counter() - start
-        timing["train_env_steps"] += num_blocks * schedule.steps_per_block * cfg.num_seeds
-        return out
-
-    log.start(step, cfg.total_steps, progress)
+    if cfg.resume:
+        template = jax.eval_shape(programs.init, seed_keys(key, cfg.num_seeds))
+        restored = checkpoint.restore(last_good, template)
+        history = read_history(cfg.resume, upto_step=step)
+    log = RunLog(run_dir, cfg)  # claims run_dir: refuses one in use or already holding a run
     try:
+        schedule = Schedule.of(cfg, programs.agent.plan_every)
+        runner = programs.init(seed_keys(key, cfg.num_seeds)) if restored is None else restored
+        log.carry_over(history)
+        runner = jax.device_put(runner, jax.sharding.NamedSharding(seed_mesh(cfg.num_seeds), P("seed")))
+
+        timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
+
+        def run_chunk(runner, learn, num_blocks):
+            if (learn, num_blocks) not in programs.compiled:
+                start = time.perf_counter()
+                programs.compiled[learn, num_blocks] = programs.chunk(learn, num_blocks).lower(runner).compile()
+                timing["compile_seconds"] += time.perf_counter() - start
+            start = time.perf_counter()
+            out = jax.block_until_ready(programs.compiled[learn, num_blocks](runner))
+            timing["train_seconds"] += time.perf_counter() - start
+            timing["train_env_steps"] += num_blocks * schedule.steps_per_block * cfg.num_seeds
+            return out
+
+        log.start(step, cfg.total_steps, progress)
         while step < cfg.total_steps:
             learn = step >= schedule.warmup_steps
             steps = schedule.chunk_steps if learn else schedule.warmup_steps
@@ -280,11 +280,23 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
                     cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
                 last_good = checkpoint.save(run_dir, step, runner, _meta(cfg), cfg.keep_checkpoints)
             log.progress(step, timing)
+
+        summary = log.summary(step, timing)
     finally:
         log.close()
-
-    summary = log.summary(step, timing)
     return TrainResult(runner, log.episode_arrays(), log.eval_arrays(), log.update_arrays(), summary)
+
+
+def _resume_point(run_dir: str) -> tuple[int, Path]:
+    """The step and path of the checkpoint a resumed run continues from (the newest intact one)."""
+    try:
+        return checkpoint.latest(run_dir)
+    except ConfigError as err:
+        origin = load_saved_config(run_dir).get("resume")
+        if origin and checkpoint.completed(origin):
+            raise ConfigError(f"{err} That run continued {origin}, whose checkpoints are still there: "
+                              f"resume={origin} instead.") from None
+        raise
 
 
 def load_run(run_dir: str | Path) -> tuple[DictConfig, int, Runner, Programs]:
@@ -293,7 +305,7 @@ def load_run(run_dir: str | Path) -> tuple[DictConfig, int, Runner, Programs]:
     step, path = checkpoint.latest(run_dir)
     prepare_cpu(cfg.num_seeds)
     programs = _programs(_program_key(cfg))
-    template = jax.device_get(programs.init(seed_keys(jax.random.PRNGKey(0), cfg.num_seeds)))
+    template = jax.eval_shape(programs.init, seed_keys(jax.random.PRNGKey(0), cfg.num_seeds))
     return cfg, step, checkpoint.restore(path, template), programs
 
 

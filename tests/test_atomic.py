@@ -90,10 +90,6 @@ def test_check_accepts_configs_and_rejects_bad_ones():
         assert cfg[key] == 1
     assert yaml.safe_load((CONF / "env" / "two_state.yaml").read_text())["name"] == "two_state"
     atomic.check(env.spec, cfg)
-    with pytest.raises(ConfigError, match="atoms"):
-        atomic.check(env.spec, _cfg(atoms=1))
-    with pytest.raises(ConfigError, match="v_min"):
-        atomic.check(env.spec, _cfg(v_min=2.0, v_max=2.0))
     continuous = EnvSpec(name="pendulum", obs_shape=(3,), max_episode_steps=200, action_low=(-2.0,), action_high=(2.0,))
     with pytest.raises(ConfigError, match="discrete"):
         atomic.check(continuous, cfg)

@@ -214,9 +214,6 @@ def test_conservative_and_independent_targets_on_hand_built_case():
     ({"target": "optimistic"}, r"algo.target must be one of independent, conservative"),
     ({"possibility_update": "kalman"}, r"algo.possibility_update must be one of bayes, ema, none"),
     ({"action_selection": "softmax"}, r"algo.action_selection must be one of mev, vote"),
-    ({"size": 0}, r"algo.size must be a positive integer"),
-    ({"alpha": 1.0}, r"algo.alpha .* must be in \[0, 1\)"),
-    ({"epsilon": 3}, r"algo.epsilon must be in \[0, 1\]"),
 ])
 def test_bad_config_is_refused(change, message):
     with pytest.raises(ConfigError, match=message):

@@ -60,7 +60,6 @@ def test_trying_an_action_shrinks_its_variance_and_mev_then_explores_the_other()
 @pytest.mark.parametrize("override, message", [
     ("algo.action_selection=ucb", "action_selection must be one of mev, logvar, greedy"),
     ("algo.loss=mse", "loss must be one of kl, w2"),
-    ("algo.var_floor=0", "var_floor must be positive"),
 ])
 def test_bad_options(override, message):
     with pytest.raises(ConfigError, match=message):

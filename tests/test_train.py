@@ -131,8 +131,8 @@ def no_compile(monkeypatch):
     (["total_steps=0"], r"total_steps must be a positive integer, got 0"),
     (["num_seeds=-1"], r"num_seeds must be a positive integer"),
     (["algo.buffer_size=0"], r"algo.buffer_size must be a positive integer"),
-    (["total_steps=500"], r"total_steps \(500\) must exceed algo.learning_starts \(1000\)"),
-    (["algo.epsilon=2"], r"algo.epsilon must be in \[0, 1\]"),
+    (["total_steps=500"], r"algo.learning_starts \(1000\) must be below total_steps \(500\)"),
+    (["algo.epsilon=2"], r"algo.epsilon must be a number in \[0, 1\], got 2"),
 ])
 def test_bad_config_is_refused_before_compile(no_compile, overrides, message):
     with pytest.raises(ConfigError, match=message):
@@ -170,18 +170,13 @@ def test_bad_resume_targets(full_run, tmp_path, no_compile):
         train(None, small("total_steps=2000"), run_dir, progress=False)
 
 
-def test_corrupt_or_missing_checkpoint(full_run, tmp_path):
+def test_missing_checkpoint(full_run, tmp_path):
+    """(Damaged checkpoints: tests/test_faults.py.)"""
     import shutil
 
     run_dir, _ = full_run
     broken = tmp_path / "broken"
     shutil.copytree(run_dir, broken)
-    step, path = checkpoint.latest(broken)
-    for f in (path / "state").rglob("*"):
-        if f.is_file():
-            f.write_bytes(b"garbage")
-    with pytest.raises(ConfigError, match="corrupt or unreadable"):
-        train(None, compose_config([f"resume={broken}", "total_steps=8000"]), progress=False)
     shutil.rmtree(broken / "checkpoints")
     with pytest.raises(ConfigError, match="no completed checkpoint"):
         train(None, compose_config([f"resume={broken}", "total_steps=8000"]), progress=False)

@@ -3,6 +3,7 @@ defaults:
   - _self_
   - env: cartpole
   - algo: dqn
+  - override hydra/job_logging: stdout  # no run.log: a refused run must leave its directory empty
 
 seed: 0               # base seed: seed i of the run uses fold_in(PRNGKey(seed), i)
 num_seeds: 3          # independent seeds trained together in one compiled program
@@ -21,5 +22,9 @@ hydra:
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
     subdir: ${hydra.job.num}-${env.name}-${algo.name}
+  callbacks:
+    output_dir_check:
+      _target_: experiments.run.OutputDirCheck
+  output_subdir: null  # no .hydra/: config.yaml (written once the run owns its directory) is the record
   job:
     chdir: false

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from possjax import possibility as poss
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 
 DEFAULTS = {
     "atoms": 51,
@@ -59,22 +59,13 @@ def _cfg(cfg) -> dict:
 
 
 def check(spec, cfg) -> None:
-    """Raise ConfigError unless the env is discrete with one-hot observations and the atoms are valid."""
+    """Raise ConfigError unless the env is discrete with one-hot observations (ranges: possjax.validation)."""
     c = _cfg(cfg)
     if not spec.discrete:
         raise ConfigError(f"atomic needs a discrete-action env; {spec.name} is {spec.describe_actions()}")
     if len(spec.obs_shape) != 1 or spec.obs_shape[0] < 1:
         raise ConfigError(f"atomic needs one-hot observations of shape (num_states,); {spec.name} has {spec.obs_shape}")
-    if int(c["atoms"]) < 2:
-        raise ConfigError(f"atomic needs atoms >= 2, got {c['atoms']}")
-    if not float(c["v_min"]) < float(c["v_max"]):
-        raise ConfigError(f"atomic needs v_min < v_max, got v_min={c['v_min']}, v_max={c['v_max']}")
-    if not float(c["sigma"]) > 0:
-        raise ConfigError(f"atomic needs sigma > 0, got {c['sigma']}")
-    if not 0.0 <= float(c["alpha"]) < 1.0:
-        raise ConfigError(f"atomic needs 0 <= alpha < 1, got {c['alpha']}")
-    if c["aggregate"] not in ("sum", "max"):
-        raise ConfigError(f"atomic aggregate must be 'sum' or 'max', got {c['aggregate']!r}")
+    check_choice(c, "aggregate", ("sum", "max"))
     _check_one_hot(spec)
 
 

@@ -46,12 +46,6 @@ def check(spec, cfg) -> None:
             f"algo={cfg['name']} needs a continuous action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space. Use a discrete-action algo (dqn, pdqn, ensemble)."
         )
-    if not 0.0 < float(cfg["tau"]) <= 1.0:
-        raise ConfigError(f"algo.tau must be in (0, 1], got {cfg['tau']}.")
-    if float(cfg["noise"]) < 0.0:
-        raise ConfigError(f"algo.noise must be >= 0 (a fraction of the action range), got {cfg['noise']}.")
-    if int(cfg.get("layers", 1)) < 0:
-        raise ConfigError(f"algo.layers must be >= 0, got {cfg['layers']}.")
 
 
 def _lr_cfg(cfg, key):

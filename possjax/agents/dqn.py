@@ -24,10 +24,6 @@ def check(spec, cfg) -> None:
             f"algo={cfg['name']} needs a discrete action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space. Use a continuous-action algo (ddpg, zerostep, onestep)."
         )
-    if not 0.0 <= float(cfg["epsilon"]) <= 1.0:
-        raise ConfigError(f"algo.epsilon must be in [0, 1], got {cfg['epsilon']}.")
-    if not 0.0 < float(cfg["tau"]) <= 1.0:
-        raise ConfigError(f"algo.tau must be in (0, 1], got {cfg['tau']}.")
 
 
 def epsilon_greedy(key: jax.Array, greedy_action: jax.Array, num_actions: int, epsilon: float) -> jax.Array:

@@ -41,7 +41,7 @@ import optax
 
 from possjax import possibility as poss
 from possjax.agents import dqn
-from possjax.agents.base import Agent, ConfigError, Transition, check_choice
+from possjax.agents.base import Agent, Transition, check_choice
 from possjax.networks import mlp
 
 TARGETS = ("independent", "conservative")
@@ -62,14 +62,9 @@ class EnsembleState(NamedTuple):
 
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
-    size = cfg.get("size")
-    if not isinstance(size, int) or isinstance(size, bool) or size < 1:
-        raise ConfigError(f"algo.size must be a positive integer (ensemble members), got {size!r}.")
     for key, allowed in (("target", TARGETS), ("possibility_update", POSSIBILITY_UPDATES),
                          ("action_selection", ACTION_SELECTIONS)):
         check_choice(cfg, key, allowed)
-    if not 0.0 <= float(cfg.get("alpha", 0.9)) < 1.0:
-        raise ConfigError(f"algo.alpha (EMA floor of the possibility update) must be in [0, 1), got {cfg['alpha']}.")
 
 
 # ------------------------------------------------------------------ pure pieces

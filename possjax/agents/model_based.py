@@ -77,20 +77,12 @@ def check(spec, cfg) -> None:
         raise ConfigError(f"algo.name must be one of {', '.join(VARIANTS)} for the model-based agent, got {cfg['name']!r}.")
     check_choice(cfg, "state_model", STATE_MODELS)
     plan_every, train_every = cfg["plan_every"], cfg["train_every"]
-    if not isinstance(plan_every, int) or plan_every <= 0 or plan_every % train_every:
+    if plan_every % train_every:
         raise ConfigError(
             f"algo.plan_every ({plan_every}) must be a positive multiple of algo.train_every ({train_every}): "
             "a planning update happens after every plan_every/train_every real-transition updates.")
-    for key in ("samples", "neighbours") if cfg["name"] == "zerostep" else ("samples",):
-        if not isinstance(cfg[key], int) or cfg[key] <= 0:
-            raise ConfigError(f"algo.{key} must be a positive integer, got {cfg[key]!r}.")
     if cfg["name"] == "zerostep":
-        if float(cfg["radius"]) < 0:
-            raise ConfigError(f"algo.radius must be >= 0, got {cfg['radius']}.")
-        if cfg.get("zerostep_q_at", "neighbour") not in ("neighbour", "real"):
-            raise ConfigError(f"algo.zerostep_q_at must be 'neighbour' or 'real', got {cfg['zerostep_q_at']!r}.")
-    if cfg["state_model"] == "quantile" and not 0.0 < float(cfg["quantile_tau"]) < 0.5:
-        raise ConfigError(f"algo.quantile_tau must be in (0, 0.5), got {cfg['quantile_tau']}.")
+        check_choice(cfg, "zerostep_q_at", ("neighbour", "real"))
 
 
 # ----------------------------------------------------------------- state models

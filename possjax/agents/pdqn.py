@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import optax
 
 from possjax.agents import dqn
-from possjax.agents.base import Agent, ConfigError, Transition, check_choice
+from possjax.agents.base import Agent, Transition, check_choice
 from possjax.networks import mlp
 from possjax.possibility import gaussian_mev_argmax
 
@@ -26,8 +26,6 @@ def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
     check_choice(cfg, "action_selection", ACTION_RULES)
     check_choice(cfg, "loss", LOSSES)
-    if not float(cfg["var_floor"]) > 0:
-        raise ConfigError(f"algo.var_floor must be positive (it floors the target variance), got {cfg['var_floor']}.")
 
 
 def action_scores(mu, log_var, rule: str, beta: float = 0.0):

@@ -1,0 +1,58 @@
+"""Claiming a run directory: one run at a time writes into it, and only into a fresh one.
+
+The claim is an exclusive `flock` on `RUN_DIR/.lock`, held for the run's life and
+released by the kernel when the process dies (kill -9 included), so a crashed
+run never leaves a stale lock. Two runs started at once into the same directory
+cannot both pass: the second finds the lock taken, or (once the first has
+finished) the first run's files, and is refused before it writes anything.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+from pathlib import Path
+
+from possjax.agents.base import ConfigError
+
+LOCK = ".lock"
+RUN_FILES = ("metrics.csv", "checkpoints", "summary.json")  # their presence means the directory holds a run
+
+
+def refuse_if_taken(path: str | Path) -> None:
+    """Raise ConfigError if `path` already holds a run (checked early, and again once it is locked)."""
+    taken = [name for name in RUN_FILES if (Path(path) / name).exists()]
+    if taken:
+        raise ConfigError(f"Run directory {path} already holds a run ({', '.join(taken)}); "
+                          "choose a new directory (resume= reads the old one and writes a new one).")
+
+
+class RunDir:
+    """An exclusively held run directory; `release()` (or process exit) gives it back."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:
+            raise ConfigError(f"Cannot create the run directory {self.path}: {err.strerror}.") from None
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(self._fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(self._fd)
+            raise ConfigError(f"Run directory {self.path} is in use by another run (process {holder}); "
+                              "choose another directory.") from None
+        try:
+            refuse_if_taken(self.path)
+        except ConfigError:
+            self.release()
+            raise
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, str(os.getpid()).encode(), 0)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the flock
+            self._fd = None

@@ -1,0 +1,100 @@
+"""Every config key has a range, and a value outside it is refused before anything runs."""
+
+import copy
+import functools
+
+import jax
+import pytest
+import yaml
+from omegaconf import OmegaConf
+
+from possjax import ConfigError, compose_config, train
+from possjax.config import CONFIG_DIR
+from possjax.validation import RULES, Flag, Integer, Real, Text, check_values
+
+ALGOS = sorted(p.stem for p in (CONFIG_DIR / "algo").glob("*.yaml"))
+ENV_FOR = {"ddpg": "hopper", "zerostep": "hopper", "onestep": "hopper", "atomic": "two_state"}
+
+
+def keys_of(tree, prefix=""):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from keys_of(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}"
+
+
+@functools.lru_cache(maxsize=None)
+def default_config(algo):
+    return compose_config([f"algo={algo}", f"env={ENV_FOR.get(algo, 'cartpole')}"])
+
+
+def config_keys():
+    """Every key a user can set: config.yaml's run settings and each algo file's (defaults composed in)."""
+    keys = set()
+    for algo in ALGOS:
+        keys |= set(keys_of(OmegaConf.to_container(default_config(algo))))
+    return sorted(keys)
+
+
+def bad_values(rule):
+    """Values just outside a rule, and values of the wrong type."""
+    if isinstance(rule, Integer):
+        return ["abc", 1.5, True] + ([rule.low - 1] if rule.low is not None else [])
+    if isinstance(rule, Real):
+        out = ["abc", float("nan"), float("inf")] + ([] if rule.nullable else [None])
+        if rule.low is not None:
+            out.append(rule.low if rule.low_open else rule.low - 0.5)
+        if rule.high is not None:
+            out.append(rule.high if rule.high_open else rule.high + 0.5)
+        return out
+    if isinstance(rule, Flag):
+        return ["yes", 1]
+    assert isinstance(rule, Text)
+    return [3] + ([] if rule.nullable else [None])
+
+
+def test_every_key_of_every_config_file_has_a_rule():
+    keys = config_keys()
+    assert len(keys) > 40
+    missing = [k for k in keys if k not in RULES]
+    assert not missing, f"keys without a rule in possjax/validation.py: {missing}"
+    # and every rule is a real key (no stale rules)
+    assert not [k for k in RULES if k not in keys]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_defaults_are_accepted(algo):
+    check_values(default_config(algo))
+    for file in (CONFIG_DIR / "algo").glob("*.yaml"):  # the files parse as YAML with their comments
+        yaml.safe_load(file.read_text())
+
+
+@pytest.mark.parametrize("key", sorted(RULES))
+def test_a_value_outside_the_range_is_refused_naming_the_key(key):
+    algo = next(a for a in ALGOS if OmegaConf.select(default_config(a), key, default="<absent>") != "<absent>")
+    for value in bad_values(RULES[key]):
+        cfg = copy.deepcopy(default_config(algo))
+        OmegaConf.update(cfg, key, value)
+        with pytest.raises(ConfigError, match=rf"^{key.replace('.', r'[.]')} must be "):
+            check_values(cfg)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["algo.lr=-1"], r"algo.lr must be a number > 0, got -1"),
+    (["algo.gamma=1.5"], r"algo.gamma must be a number in \[0, 1\], got 1.5"),
+    (["algo.hidden=-5"], r"algo.hidden must be a positive integer, got -5"),
+    (["num_seeds=abc"], r"num_seeds must be a positive integer, got 'abc'"),
+    (["algo=pdqn", "algo.var_floor=0"], r"algo.var_floor must be a number > 0"),
+    (["algo=ensemble", "algo.alpha=1.0"], r"algo.alpha must be a number in \[0, 1\), got 1.0"),
+    (["env=hopper", "algo=onestep", "algo.quantile_tau=0.5"], r"algo.quantile_tau must be a number in \(0, 0.5\)"),
+    (["env=hopper", "algo=onestep", "algo.min_log_std=3"], r"algo.min_log_std \(3\) must be below algo.max_log_std"),
+    (["env=two_state", "algo=atomic", "algo.v_min=5.0"], r"algo.v_min \(5.0\) must be below algo.v_max \(5.0\)"),
+])
+def test_issue_cases_are_refused_before_any_program_is_built(monkeypatch, overrides, message):
+    import importlib
+
+    monkeypatch.setattr(importlib.import_module("possjax.train"), "_programs",
+                        lambda *_: pytest.fail("a program was built for a bad config"))
+    with pytest.raises(ConfigError, match=message):
+        train(jax.random.PRNGKey(0), compose_config(overrides), progress=False)
