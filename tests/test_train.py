@@ -65,7 +65,7 @@ def test_outputs_of_a_run(full_run):
         assert (run_dir / name).is_file(), name
     assert read(run_dir / "metrics.csv")[0] == ["step", "seed", "episode_return", "episode_length"]
     assert [s for s, _ in checkpoint.completed(run_dir)] == [4000, 6000]  # keep_checkpoints=2
-    assert result.summary["env_steps_per_seed"] == 6000 and result.summary["compile_seconds"] > 0
+    assert result.summary["env_steps_per_seed"] == 6000 and result.summary["compile_seconds"] >= 0  # 0: compiled earlier
     assert sorted(set(result.evals["step"].tolist())) == [2000, 4000, 6000]
     ep = result.episodes
     assert np.all(ep["episode_return"] == ep["episode_length"])  # CartPole pays 1 per step
