@@ -11,21 +11,21 @@ from __future__ import annotations
 import importlib
 from typing import Any, Callable
 
-from envs.core import EnvSpec, Environment, ObservationNoise, TimeLimitState
+from possjax.envs.core import EnvSpec, Environment, ObservationNoise, TimeLimitState
 
 __all__ = ["EnvSpec", "Environment", "ObservationNoise", "TimeLimitState", "make", "register", "names"]
 
 # name -> "module:factory"; the factory takes no arguments and returns an Environment.
 _REGISTRY: dict[str, str] = {
-    "cartpole": "envs.cartpole:make_cartpole",
-    "stochastic_cartpole": "envs.cartpole:make_stochastic_cartpole",
-    "lunar_lander": "envs.lunar_lander:make_lunar_lander",
-    "sparse_lunar_lander": "envs.lunar_lander:make_sparse_lunar_lander",
-    "hopper": "envs.mujoco:make_hopper",
-    "sparse_hopper": "envs.mujoco:make_sparse_hopper",
-    "walker2d": "envs.mujoco:make_walker2d",
-    "sparse_walker2d": "envs.mujoco:make_sparse_walker2d",
-    "two_state": "envs.two_state:make_two_state",
+    "cartpole": "possjax.envs.cartpole:make_cartpole",
+    "stochastic_cartpole": "possjax.envs.cartpole:make_stochastic_cartpole",
+    "lunar_lander": "possjax.envs.lunar_lander:make_lunar_lander",
+    "sparse_lunar_lander": "possjax.envs.lunar_lander:make_sparse_lunar_lander",
+    "hopper": "possjax.envs.mujoco:make_hopper",
+    "sparse_hopper": "possjax.envs.mujoco:make_sparse_hopper",
+    "walker2d": "possjax.envs.mujoco:make_walker2d",
+    "sparse_walker2d": "possjax.envs.mujoco:make_sparse_walker2d",
+    "two_state": "possjax.envs.two_state:make_two_state",
 }
 
 

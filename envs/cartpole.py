@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from gymnax.environments.classic_control import cartpole as gx_cartpole
 
-from envs.core import EnvSpec, Environment, ObservationNoise
+from possjax.envs.core import EnvSpec, Environment, ObservationNoise
 
 # design.md: StochasticCartPole corrupts the observation by N(0, 0.3²) per component.
 STOCHASTIC_OBS_STD = 0.3
@@ -38,7 +38,7 @@ class CartPole(Environment):
         return obs.astype(jnp.float32), state, jnp.float32(1.0), terminated
 
     def render(self, state, params=None):
-        from envs.render import render_cartpole
+        from possjax.envs.render import render_cartpole
 
         s = state.env_state
         return render_cartpole(float(s.x), float(s.theta))

@@ -79,7 +79,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs.core import EnvSpec, Environment
+from possjax.envs.core import EnvSpec, Environment
 
 # ---------------------------------------------------------------- constants
 FPS = 50
@@ -772,7 +772,7 @@ class LunarLander(Environment):
         return obs, state, reward.astype(jnp.float32), crashed | asleep
 
     def render(self, state, params=None) -> np.ndarray:
-        from envs.render import render_lunar_lander
+        from possjax.envs.render import render_lunar_lander
 
         s = jax.device_get(state.env_state if hasattr(state, "env_state") else state)
         return render_lunar_lander(

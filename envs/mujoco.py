@@ -77,7 +77,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs.core import EnvSpec, Environment, TimeLimitState
+from possjax.envs.core import EnvSpec, Environment, TimeLimitState
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 FRAME_SKIP = 4

@@ -66,7 +66,7 @@ def render_lunar_lander(ground_y, pos, angle, action: int = 0) -> np.ndarray:
 
     ground_y: terrain heights at the 11 chunk abscissae; pos/angle: centre of mass and
     angle of hull, legs[0], legs[1]; action: the last action, drawn as a flame."""
-    from envs import lunar_lander as ll
+    from possjax.envs import lunar_lander as ll
 
     scale = ll.SCALE
     width, height = ll.VIEWPORT_W, ll.VIEWPORT_H

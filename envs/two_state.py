@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.core import EnvSpec, Environment
+from possjax.envs.core import EnvSpec, Environment
 
 GAMMA = 0.5
 NUM_STATES = 2

@@ -16,7 +16,7 @@ import time
 import jax
 import jax.numpy as jnp
 
-import envs
+from possjax import envs
 
 
 def _random_action(key, spec):

@@ -22,7 +22,7 @@ def main(argv=None) -> None:
 
     import jax
 
-    from envs.render import save_gif
+    from possjax.envs.render import save_gif
     from possjax import ConfigError
     from possjax.train import load_run
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from experiments.plot import find_runs, labels
+from possjax.experiments.plot import find_runs, labels
 
 
 def main(argv=None) -> None:

@@ -5,8 +5,33 @@
     result = possjax.train(jax.random.PRNGKey(cfg.seed), cfg, run_dir="outputs/my_run")
 """
 
-from possjax.agents.base import ConfigError
-from possjax.config import compose_config
-from possjax.train import TrainingDiverged, TrainResult, train
+import importlib.util as _importlib_util
+import sys as _sys
+from pathlib import Path as _Path
+
+
+def _map_checkout_folders() -> None:
+    """In a checkout, `possjax.envs` and `possjax.experiments` are the envs/ and experiments/ folders
+    beside this package (an installed wheel has them inside it: pyproject.toml's package-dir).
+
+    Each is loaded once, under its possjax name only, so there is one env registry and one Hydra app.
+    """
+    root = _Path(__file__).resolve().parent.parent
+    for name in ("envs", "experiments"):
+        init = root / name / "__init__.py"
+        if (_Path(__path__[0]) / name).is_dir() or not (root / "pyproject.toml").is_file() or not init.is_file():
+            continue  # installed, or not a checkout
+        spec = _importlib_util.spec_from_file_location(f"{__name__}.{name}", init, submodule_search_locations=[str(init.parent)])
+        module = _importlib_util.module_from_spec(spec)
+        _sys.modules[spec.name] = module
+        globals()[name] = module
+        spec.loader.exec_module(module)
+
+
+_map_checkout_folders()
+
+from possjax.agents.base import ConfigError  # noqa: E402
+from possjax.config import compose_config  # noqa: E402
+from possjax.train import TrainingDiverged, TrainResult, train  # noqa: E402
 
 __all__ = ["ConfigError", "TrainResult", "TrainingDiverged", "compose_config", "train"]

@@ -7,11 +7,12 @@ from typing import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-import envs
+from possjax import envs
 from possjax import agents
+from possjax import experiments  # the package of experiments/conf/
 from possjax.agents.base import ConfigError
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "experiments" / "conf"
+CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
 
 # Keys a resumed run may change; everything else must match the run it continues.
 RESUMABLE_KEYS = {"total_steps", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume",

@@ -27,7 +27,7 @@ import numpy as np
 from jax.sharding import PartitionSpec as P
 from omegaconf import DictConfig, OmegaConf
 
-import envs
+from possjax import envs
 from possjax import agents
 from possjax import buffer as replay
 from possjax import checkpoint

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
-import envs
-from envs import two_state
-from envs.core import EnvSpec
+from possjax import envs
+from possjax.envs import two_state
+from possjax.envs.core import EnvSpec
 from possjax import possibility as poss
 from possjax.agents import ConfigError, Transition, atomic
 

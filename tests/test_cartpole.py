@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
+from possjax import envs
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
-from envs.core import EnvSpec, Environment
+from possjax import envs
+from possjax.envs.core import EnvSpec, Environment
 from possjax import ConfigError, compose_config, train
 from possjax.agents import Transition, ddpg
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-import envs
+from possjax import envs
 from possjax import ConfigError, compose_config, train
 from possjax.agents import dqn, ensemble
 from possjax.agents.base import Transition

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from gymnasium.envs.box2d.lunar_lander import heuristic as gym_heuristic
 
-import envs
-from envs import lunar_lander as ll
+from possjax import envs
+from possjax.envs import lunar_lander as ll
 
 CHUNK = 100
 MAX_STEPS = 1000
@@ -197,7 +197,7 @@ def test_render_smoke(dense, ours_random, tmp_path):
     frame = env.render(state, params)
     assert frame.shape == (400, 600, 3) and frame.dtype == np.uint8
     assert frame.std() > 10
-    from envs.render import render_cartpole, save_gif
+    from possjax.envs.render import render_cartpole, save_gif
 
     cp = render_cartpole(0.3, 0.1)
     assert cp.shape == (400, 600, 3) and cp.dtype == np.uint8 and cp.std() > 5

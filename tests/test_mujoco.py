@@ -22,9 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
-from envs.core import TimeLimitState
-from envs.mujoco import SPARSE_HOPPER_PARAMS, SPARSE_WALKER2D_PARAMS
+from possjax import envs
+from possjax.envs.core import TimeLimitState
+from possjax.envs.mujoco import SPARSE_HOPPER_PARAMS, SPARSE_WALKER2D_PARAMS
 
 T = 80  # steps per rollout
 N = 4  # rollouts (seeds) per env, vmapped

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
+from possjax import envs
 from possjax import ConfigError, compose_config
 from possjax.agents import pdqn
 from possjax.agents.base import Transition

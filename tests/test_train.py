@@ -216,7 +216,7 @@ def test_cli_run_and_plot(tmp_path):
 def test_plot_labels_name_what_differs(tmp_path):
     from omegaconf import OmegaConf
 
-    from experiments.plot import labels
+    from possjax.experiments.plot import labels
 
     def run(name, *overrides):
         (tmp_path / name).mkdir()

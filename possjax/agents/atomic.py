@@ -80,7 +80,7 @@ def check(spec, cfg) -> None:
 
 def _check_one_hot(spec) -> None:
     """Probe the registered env: its reset observation must be a float one-hot vector."""
-    import envs
+    from possjax import envs
 
     try:
         env, params = envs.make(spec.name)
