@@ -1,5 +1,6 @@
-"""Pure-JAX environments behind one functional interface (see `envs.core`).
+"""Pure-JAX environments behind one functional interface (see `possjax.envs.core`).
 
+    from possjax import envs
     env, params = envs.make("cartpole")
 
 Environments are registered by name with a factory that imports its module only

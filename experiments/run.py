@@ -1,4 +1,5 @@
-"""Command line: `python -m experiments.run env=cartpole algo=dqn [key=value ...]`.
+"""Command line: `python -m experiments.run env=cartpole algo=dqn [key=value ...]` in the checkout;
+installed, `possjax-run ...` or `python -m possjax.experiments.run ...` from any folder.
 
 Hydra builds the config from experiments/conf/ and the overrides; the run writes
 into Hydra's run directory (outputs/<env>-<algo>/<time>/). `resume=RUN_DIR`

@@ -14,7 +14,8 @@ def _map_checkout_folders() -> None:
     """In a checkout, `possjax.envs` and `possjax.experiments` are the envs/ and experiments/ folders
     beside this package (an installed wheel has them inside it: pyproject.toml's package-dir).
 
-    Each is loaded once, under its possjax name only, so there is one env registry and one Hydra app.
+    Code imports them by these names only (tests/test_packaging.py checks): a bare `import envs` from the
+    checkout's root would load the same files a second time, with a second env registry.
     """
     root = _Path(__file__).resolve().parent.parent
     for name in ("envs", "experiments"):
