@@ -24,7 +24,7 @@ hydra:
     subdir: ${hydra.job.num}-${env.name}-${algo.name}
   callbacks:
     output_dir_check:
-      _target_: experiments.run.OutputDirCheck
+      _target_: possjax.experiments.run.OutputDirCheck
   output_subdir: null  # no .hydra/: config.yaml (written once the run owns its directory) is the record
   job:
     chdir: false
