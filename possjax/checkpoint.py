@@ -12,11 +12,14 @@ names it and the checkpoint used instead.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
 import json
 import os
 import shutil
+import signal
+import threading
 import warnings
 from pathlib import Path
 from typing import Any
@@ -45,25 +48,47 @@ def checkpoint_dir(run_dir: str | Path) -> Path:
 def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int) -> Path:
     """Write `state` as the checkpoint of env step `step`; keep only the latest `keep`.
 
-    If the save fails (full disk, Ctrl-C) its partial directory is removed and
-    the earlier checkpoints are left as they were.
+    If the save fails (e.g. a full disk) its partial directory is removed and
+    the earlier checkpoints are left as they were; a Ctrl-C during the save takes
+    effect once the checkpoint is complete.
     """
     path = checkpoint_dir(run_dir) / f"step_{step:010d}"
     leaves = {f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(jax.device_get(state)))}
     _check_space(run_dir, path, sum(x.nbytes for x in leaves.values()))
-    try:
-        ocp.PyTreeCheckpointer().save(path.resolve() / "state", leaves, force=True)
-        record = {"step": step, "num_leaves": len(leaves), **meta, "sha256": _digests(path / "state")}
-        _write_atomically(path / META, json.dumps(record, indent=1))
-    except BaseException as err:
-        shutil.rmtree(path, ignore_errors=True)
-        if isinstance(err, OSError) or not isinstance(err, Exception):
-            raise
-        # orbax reports a failed write (e.g. a full disk) as a ValueError from its storage layer
-        raise CheckpointWriteError(f"could not write checkpoint {path}: {str(err).splitlines()[0][:300]}") from err
+    with _ctrl_c_after_the_save():
+        try:
+            ocp.PyTreeCheckpointer().save(path.resolve() / "state", leaves, force=True)
+            record = {"step": step, "num_leaves": len(leaves), **meta, "sha256": _digests(path / "state")}
+            _write_atomically(path / META, json.dumps(record, indent=1))
+        except BaseException as err:
+            shutil.rmtree(path, ignore_errors=True)
+            if isinstance(err, OSError) or not isinstance(err, Exception):
+                raise
+            # orbax reports a failed write (e.g. a full disk) as a ValueError from its storage layer
+            raise CheckpointWriteError(f"could not write checkpoint {path}: {str(err).splitlines()[0][:300]}") from err
     for _, old in completed(run_dir)[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
     return path
+
+
+@contextlib.contextmanager
+def _ctrl_c_after_the_save():
+    """Hold a Ctrl-C (SIGINT) that arrives during a save until the checkpoint is complete.
+
+    Interrupting orbax mid-write leaves its writer threads failing on a closed
+    event loop (tracebacks on stderr) and loses the checkpoint being written.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda *_: caught.append(True))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
 
 
 def _check_space(run_dir, path: Path, nbytes: int) -> None:

@@ -323,19 +323,24 @@ def test_read_only_output_folder(mount):
                                     "writable (or read-only)."]
 
 
-def test_ctrl_c_says_which_checkpoint_is_intact(tmp_path):
+def test_ctrl_c_during_a_save_completes_it_and_says_which_checkpoint_is_intact(tmp_path):
     run_dir = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "experiments.run", *SMALL, "eval_every=0", "total_steps=10000000",
-                             "checkpoint_every=2000", f"hydra.run.dir={run_dir}"], cwd=ROOT, env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.time() + 240
-    while not checkpoint.completed(run_dir) and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
+                             "algo.buffer_size=100000", "checkpoint_every=1000", f"hydra.run.dir={run_dir}"],
+                            cwd=ROOT, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline, saving = time.time() + 240, None
+    while saving is None and time.time() < deadline and proc.poll() is None:  # a save under way, after a first one
+        written = sorted(checkpoint.checkpoint_dir(run_dir).glob("step_*"))
+        complete = {path for _, path in checkpoint.completed(run_dir)}
+        saving = next((p for p in written if p not in complete), None) if complete else None
+        time.sleep(0.01)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130
+    assert saving is not None and proc.returncode == 130, err
+    assert len(messages(err)) == 1, err
     [message] = messages(err)
     step, path = checkpoint.latest(run_dir)
+    assert path == saving  # the save under way when Ctrl-C came was finished, not lost
     assert message == (f"interrupted. The latest intact checkpoint is {path} (step {step}); continue with: "
                        f"python -m experiments.run resume={run_dir}")
