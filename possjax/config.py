@@ -14,7 +14,7 @@ from possjax.agents.base import ConfigError
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "experiments" / "conf"
 
 # Keys a resumed run may change; everything else must match the run it continues.
-RESUMABLE_KEYS = {"total_steps", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume",
+RESUMABLE_KEYS = {"total_steps", "total_episodes", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume",
                   "compile_cache"}
 
 

@@ -216,7 +216,8 @@ def seed_keys(key: jax.Array, num_seeds: int) -> jax.Array:
 
 
 def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, progress: bool = True) -> TrainResult:
-    """Train `cfg.num_seeds` seeds of `cfg.algo` on `cfg.env` for `cfg.total_steps` env steps each.
+    """Train `cfg.num_seeds` seeds of `cfg.algo` on `cfg.env` for `cfg.total_steps` env steps each
+    (or, with `cfg.total_episodes`, until every seed has finished that many episodes).
 
     `key` seeds the run (None: `PRNGKey(cfg.seed)`; ignored when `cfg.resume`
     continues an earlier one, whose keys are in its checkpoint). With
@@ -227,12 +228,15 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
     check_config(cfg)  # raises ConfigError before anything is compiled or written
     if cfg.total_steps <= cfg.algo.learning_starts:
         raise ConfigError(f"total_steps ({cfg.total_steps}) must exceed algo.learning_starts ({cfg.algo.learning_starts}).")
-    resume_from = None
+    resume_from, budget = None, Budget.of(cfg)
     if cfg.resume:
         check_resumable(load_saved_config(cfg.resume), cfg, cfg.resume)
         resume_from = checkpoint.latest(cfg.resume)
-        if resume_from[0] >= cfg.total_steps:
+        if not budget.episodes and resume_from[0] >= cfg.total_steps:
             raise ConfigError(f"resume={cfg.resume} already reached step {resume_from[0]}; raise total_steps to train on.")
+        if budget.episodes and budget.reached(episodes_done(cfg.resume, resume_from[0], cfg.num_seeds)):
+            raise ConfigError(f"resume={cfg.resume} already finished {budget.episodes} episodes per seed; "
+                              "raise total_episodes to train on.")
     log = RunLog(run_dir, cfg)  # refuses a run_dir that already holds a run
 
     prepare_cpu(cfg.num_seeds)
@@ -261,22 +265,25 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
         timing["train_env_steps"] += num_blocks * schedule.steps_per_block * cfg.num_seeds
         return out
 
-    log.start(step, cfg.total_steps, progress)
+    counts = budget.counts(log.episode_arrays(), cfg.num_seeds)  # episodes finished per seed (carried on resume)
+    log.start(step, None if budget.episodes else cfg.total_steps, progress)
     try:
-        while step < cfg.total_steps:
+        while not budget.finished(step, counts):
             learn = step >= schedule.warmup_steps
             steps = schedule.chunk_steps if learn else schedule.warmup_steps
-            steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
+            if not budget.episodes:
+                steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
             num_blocks = steps // schedule.steps_per_block
             new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
             _stop_if_diverged(step, schedule, metrics, finite, last_good)
             runner, start_step, step = new_runner, step, step + steps
-            log.episodes(start_step, jax.device_get(episodes))
+            episodes, counts = budget.keep_first(jax.device_get(episodes), counts)
+            log.episodes(start_step, episodes)
             if learn:
                 log.updates(step, jax.device_get(metrics))
             if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
                 log.evals(step, jax.device_get(programs.evaluate(runner.agent, runner.eval_key, step)))
-            if run_dir is not None and (step >= cfg.total_steps or (
+            if run_dir is not None and (budget.finished(step, counts) or (
                     cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
                 last_good = checkpoint.save(run_dir, step, runner, _meta(cfg), cfg.keep_checkpoints)
             log.progress(step, timing)
@@ -285,6 +292,51 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
 
     summary = log.summary(step, timing)
     return TrainResult(runner, log.episode_arrays(), log.eval_arrays(), log.update_arrays(), summary)
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """When a run ends: after `total_steps` env steps per seed, or, with `total_episodes=N`, once every
+    seed has finished N episodes (seeds run in lockstep, so faster seeds run on; only each seed's
+    first N episodes are recorded)."""
+
+    total_steps: int
+    episodes: int | None
+
+    @classmethod
+    def of(cls, cfg: DictConfig) -> "Budget":
+        episodes = cfg.get("total_episodes")
+        if episodes is not None and (not isinstance(episodes, int) or isinstance(episodes, bool) or episodes <= 0):
+            raise ConfigError(f"total_episodes must be a positive integer or null, got {episodes!r}.")
+        return cls(cfg.total_steps, episodes)
+
+    def counts(self, episode_arrays: dict, num_seeds: int) -> np.ndarray:
+        seeds = episode_arrays.get("seed", np.zeros(0, int)).astype(int)
+        return np.bincount(seeds, minlength=num_seeds)[:num_seeds]
+
+    def reached(self, counts: np.ndarray) -> bool:
+        return bool(np.all(counts >= self.episodes))
+
+    def finished(self, step: int, counts: np.ndarray) -> bool:
+        return self.reached(counts) if self.episodes else step >= self.total_steps
+
+    def keep_first(self, episodes, counts: np.ndarray):
+        """Chunk episodes (done, return, length; each [seeds, steps]) with the done flags past a seed's
+        N-th episode cleared, and the new counts."""
+        done, returns, lengths = (np.asarray(x) for x in episodes)
+        if self.episodes:
+            done = done & (counts[:, None] + np.cumsum(done, axis=1) <= self.episodes)
+        return (done, returns, lengths), counts + done.sum(axis=1)
+
+
+def episodes_done(run_dir: str | Path, upto_step: int, num_seeds: int) -> np.ndarray:
+    """Episodes per seed that `run_dir`'s metrics.csv records up to env step `upto_step`."""
+    path = Path(run_dir) / "metrics.csv"
+    if not path.is_file():
+        return np.zeros(num_seeds, int)
+    m = np.atleast_2d(np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2))
+    seeds = m[m[:, 0] <= upto_step, 1].astype(int) if m.size else np.zeros(0, int)
+    return np.bincount(seeds, minlength=num_seeds)[:num_seeds]
 
 
 def load_run(run_dir: str | Path) -> tuple[DictConfig, int, Runner, Programs]:

@@ -7,6 +7,7 @@ defaults:
 seed: 0               # base seed: seed i of the run uses fold_in(PRNGKey(seed), i)
 num_seeds: 3          # independent seeds trained together in one compiled program
 total_steps: 150000   # env steps per seed
+total_episodes: null  # per seed, the thesis's budget unit: run until every seed has finished this many (total_steps is then unused); each seed keeps its first N
 log_every: 5000       # env steps per compiled chunk: progress, metrics and NaN checks happen between chunks
 eval_every: 25000     # env steps between greedy evaluations (0: never)
 eval_episodes: 5      # greedy episodes per seed at each evaluation
