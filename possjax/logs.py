@@ -82,6 +82,7 @@ class RunLog:
         self.eval_table = _Table(path("eval.csv"), EVAL_COLUMNS)
         self.update_table = _Table(path("updates.csv"))
         self.bar = None
+        self.episode_limit = None  # with an episode budget N: the summary's recent returns are of each seed's first N
 
     # --- recording -------------------------------------------------------------
     def episodes(self, start_step: int, episodes) -> None:
@@ -127,7 +128,8 @@ class RunLog:
         arrays = self.episode_table.arrays()
         if not self.episode_table.rows:
             return [float("nan")] * self.cfg.num_seeds
-        return [mean_of_last(arrays["episode_return"][arrays["seed"] == s]) for s in range(self.cfg.num_seeds)]
+        return [mean_of_last(arrays["episode_return"][arrays["seed"] == s][:self.episode_limit])
+                for s in range(self.cfg.num_seeds)]
 
     def progress(self, step: int, timing: dict) -> None:
         if self.bar is None:

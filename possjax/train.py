@@ -277,7 +277,8 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
             new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
             _stop_if_diverged(step, schedule, metrics, finite, last_good)
             runner, start_step, step = new_runner, step, step + steps
-            episodes, counts = budget.keep_first(jax.device_get(episodes), counts)
+            episodes = jax.device_get(episodes)
+            counts = counts + np.asarray(episodes[0]).sum(axis=1)
             log.episodes(start_step, episodes)
             if learn:
                 log.updates(step, jax.device_get(metrics))
@@ -290,15 +291,17 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
     finally:
         log.close()
 
+    log.episode_limit = budget.episodes  # the summary counts each seed's first N episodes only
     summary = log.summary(step, timing)
-    return TrainResult(runner, log.episode_arrays(), log.eval_arrays(), log.update_arrays(), summary)
+    return TrainResult(runner, budget.first(log.episode_arrays()), log.eval_arrays(), log.update_arrays(), summary)
 
 
 @dataclasses.dataclass(frozen=True)
 class Budget:
     """When a run ends: after `total_steps` env steps per seed, or, with `total_episodes=N`, once every
-    seed has finished N episodes (seeds run in lockstep, so faster seeds run on; only each seed's
-    first N episodes are recorded)."""
+    seed has finished N episodes. Seeds run in lockstep, so faster seeds run on: metrics.csv records
+    every episode (a resumed, longer run needs them), the summary and `TrainResult` count each seed's
+    first N."""
 
     total_steps: int
     episodes: int | None
@@ -320,13 +323,15 @@ class Budget:
     def finished(self, step: int, counts: np.ndarray) -> bool:
         return self.reached(counts) if self.episodes else step >= self.total_steps
 
-    def keep_first(self, episodes, counts: np.ndarray):
-        """Chunk episodes (done, return, length; each [seeds, steps]) with the done flags past a seed's
-        N-th episode cleared, and the new counts."""
-        done, returns, lengths = (np.asarray(x) for x in episodes)
-        if self.episodes:
-            done = done & (counts[:, None] + np.cumsum(done, axis=1) <= self.episodes)
-        return (done, returns, lengths), counts + done.sum(axis=1)
+    def first(self, episodes: dict) -> dict:
+        """Episode columns restricted to each seed's first N episodes (all of them without an episode budget)."""
+        if not self.episodes or "seed" not in episodes:
+            return episodes
+        seeds = episodes["seed"].astype(int)
+        rank = np.zeros(len(seeds), int)
+        for s in np.unique(seeds):
+            rank[seeds == s] = np.arange((seeds == s).sum())
+        return {k: v[rank < self.episodes] for k, v in episodes.items()}
 
 
 def episodes_done(run_dir: str | Path, upto_step: int, num_seeds: int) -> np.ndarray:

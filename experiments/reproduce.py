@@ -1,0 +1,417 @@
+"""Reproduce a figure of the thesis: `python -m experiments.reproduce FIGURE [scale=1.0] [out=reproduce] [envs=a,b]`.
+
+FIGURE is one of fig7_1, fig7_2, fig7_3, figB2, figB3, figB5, figB6 or `all`.
+`scale` is the fraction of the thesis's episode budget (§6.3: 5,000 episodes per
+seed, CartPole 1,000, 3 seeds); `scale.<env>=x` sets it for one env (e.g.
+`scale=0.02 scale.cartpole=1`); `envs=` keeps only some of the figure's panels.
+
+Every run of the sweep is an ordinary run directory of the normal training path
+(`possjax.train` with `total_episodes`), under `<out>/runs/<env>/<variant>/attempt_<n>/`:
+a finished run (every seed has its N episodes) is reused, also by other figures
+and smaller scales (each seed's first N episodes count); a killed one resumes
+from its latest checkpoint into the next attempt. Then it writes
+`<out>/<figure>/`: `<figure>.png` (one panel per env, as in the thesis),
+`table.md`/`table.csv` and `claims.md` (see experiments/claims.py).
+Rerunning a finished figure only redraws it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+import shutil
+import textwrap
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+THESIS_EPISODES = {"cartpole": 1000, "stochastic_cartpole": 1000}  # every other env: 5000 (§6.3)
+DEFAULT_EPISODES = 5000
+TWO_STATE_EPISODES = 1000  # Figure B.5 states no budget: 1000 ten-step episodes (10,000 updates)
+LAST = 100  # the table's statistic: mean return of each seed's last 100 episodes
+RUN_OVERRIDES = ("eval_every=0",)  # the thesis plots training returns; greedy evaluation would only cost time
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    label: str  # also names its run directory: the same label is the same config in every figure
+    overrides: tuple[str, ...]
+
+    @property
+    def slug(self) -> str:
+        return re.sub(r"[^A-Za-z0-9.=_-]+", "_", self.label).strip("_")
+
+
+@dataclasses.dataclass(frozen=True)
+class Figure:
+    name: str
+    title: str
+    envs: tuple[str, ...]
+    variants: tuple[Variant, ...]
+    metrics: tuple[str, ...] = ()  # updates.csv metrics drawn in a second row (per env)
+
+    def episodes(self, env: str, scale: float) -> int:
+        full = TWO_STATE_EPISODES if env == "two_state" else THESIS_EPISODES.get(env, DEFAULT_EPISODES)
+        return max(1, math.ceil(full * scale))
+
+
+DQN = Variant("DQN", ("algo=dqn",))
+MEV = Variant("MV-PDQN mev", ("algo=pdqn", "algo.action_selection=mev"))
+LOGVAR = tuple(Variant(f"MV-PDQN logvar b={b}", ("algo=pdqn", "algo.action_selection=logvar", f"algo.beta={b}"))
+               for b in (0.25, 0.5))
+
+
+def ensemble(target: str, update: str, rule: str) -> Variant:
+    return Variant(f"ens {target} {update} {rule}", ("algo=ensemble", f"algo.target={target}",
+                                                    f"algo.possibility_update={update}", f"algo.action_selection={rule}"))
+
+
+ENSEMBLES = tuple(ensemble(t, u, r) for t in ("independent", "conservative") for u in ("bayes", "ema", "none")
+                  for r in ("mev", "vote"))
+DDPG = Variant("DDPG", ("algo=ddpg",))
+
+
+def model_based(kind: str, model: str, radius: float = 0.01) -> Variant:
+    extra = (f"algo.radius={radius}",) if kind == "zerostep" else ()
+    eps = f" eps={radius}" if kind == "zerostep" and radius != 0.01 else ""
+    return Variant(f"{kind} {model}{eps}", (f"algo={kind}", f"algo.state_model={model}", *extra))
+
+
+DISCRETE = ("cartpole", "stochastic_cartpole", "lunar_lander", "sparse_lunar_lander")
+CONTINUOUS = ("hopper", "sparse_hopper", "walker2d", "sparse_walker2d")
+FIGURES = {f.name: f for f in (
+    Figure("fig7_1", "Figure 7.1: Mean-Variance Possibilistic DQN against DQN", DISCRETE, (DQN, MEV, *LOGVAR)),
+    Figure("fig7_2", "Figure 7.2 / B.1: the twelve Possibilistic Q-Ensemble variants and DQN", DISCRETE,
+           (DQN, *ENSEMBLES), metrics=("weight_mean", "disagreement")),
+    Figure("fig7_3", "Figure 7.3: possibilistic model-based actor-critics against DDPG (eps = 0.01)", CONTINUOUS,
+           (DDPG, *(model_based(k, m) for k in ("zerostep", "onestep") for m in ("gaussian", "quantile")))),
+    Figure("figB2", "Figure B.2: mean possibility, Bayesian vs EMA update (CartPole, 5 members, mev)", ("cartpole",),
+           tuple(ensemble("conservative", u, "mev") for u in ("bayes", "ema")), metrics=("weight_mean", "weight")),
+    Figure("figB3", "Figure B.3: ensemble disagreement, conservative vs independent target, no possibility update",
+           ("cartpole",), tuple(ensemble(t, "none", "mev") for t in ("conservative", "independent")),
+           metrics=("disagreement",)),
+    Figure("figB5", "Figure B.5: atomic possibilistic Q-learning on the two-state MDP, by kernel width sigma",
+           ("two_state",), tuple(Variant(f"atomic sigma={s}", ("algo=atomic", f"algo.sigma={s}", "log_every=500"))
+                                 for s in (0.1, 0.5, 1.0, 3.0)), metrics=("greedy_action_0",)),
+    Figure("figB6", "Figure B.6: zero-step sample radius eps = 0.01 vs 0.05", ("hopper", "sparse_hopper"),
+           (model_based("zerostep", "gaussian", 0.01), model_based("zerostep", "gaussian", 0.05))),
+)}
+
+
+# --- runs ------------------------------------------------------------------------------------------------------
+
+def run_base(out: Path, env: str, variant: Variant) -> Path:
+    return out / "runs" / env / variant.slug
+
+
+def attempts(base: Path) -> list[Path]:
+    return sorted(base.glob("attempt_*"), key=lambda p: int(p.name.split("_")[1]))
+
+
+def episodes_recorded(run: Path, num_seeds: int, upto_step: float = math.inf) -> np.ndarray:
+    from possjax.train import episodes_done
+
+    return episodes_done(run, upto_step, num_seeds)
+
+
+def is_complete(run: Path, episodes: int) -> bool:
+    """A run whose metrics (up to its latest checkpoint) hold `episodes` episodes of every seed."""
+    from possjax import checkpoint
+
+    found = checkpoint.completed(run)
+    if not found:
+        return False
+    num_seeds = int(json.loads((found[-1][1] / checkpoint.META).read_text())["num_seeds"])
+    return bool(np.all(episodes_recorded(run, num_seeds, found[-1][0]) >= episodes))
+
+
+def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print) -> Path:
+    """The latest attempt of this run once it holds `episodes` episodes per seed: reused, resumed or started."""
+    import jax
+
+    from possjax import checkpoint, compose_config, train
+
+    base = run_base(out, env, variant)
+    previous = attempts(base)
+    if previous and is_complete(previous[-1], episodes):
+        return previous[-1]
+    if previous and not checkpoint.completed(previous[-1]):  # killed before its first checkpoint: nothing to keep
+        shutil.rmtree(previous[-1])
+        previous = previous[:-1]
+    new = base / f"attempt_{int(previous[-1].name.split('_')[1]) + 1 if previous else 1}"
+    if previous:
+        cfg = compose_config([f"resume={previous[-1]}", f"total_episodes={episodes}"])
+        how = f"resuming {previous[-1]} at step {checkpoint.latest(previous[-1])[0]}"
+    else:
+        cfg = compose_config([f"env={env}", *variant.overrides, *RUN_OVERRIDES, f"total_episodes={episodes}"])
+        how = "starting"
+    log(f"[{env} / {variant.label}] {how} -> {new} ({episodes} episodes per seed)")
+    start = time.perf_counter()
+    result = train(jax.random.PRNGKey(cfg.seed), cfg, run_dir=new, progress=False)
+    wall = time.perf_counter() - start
+    _add_wall(base, wall)
+    log(f"[{env} / {variant.label}] done in {wall:.0f} s: {result.summary['env_steps_per_seed']} env steps per seed, "
+        f"{result.summary['env_steps_per_second']:,.0f} env-steps/s")
+    return new
+
+
+def _add_wall(base: Path, seconds: float) -> None:
+    path = base / "wall.json"
+    total = json.loads(path.read_text())["seconds"] if path.is_file() else 0.0
+    path.write_text(json.dumps({"seconds": total + seconds}))
+
+
+def wall_seconds(base: Path) -> float:
+    path = base / "wall.json"
+    return json.loads(path.read_text())["seconds"] if path.is_file() else float("nan")
+
+
+# --- results -----------------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class RunData:
+    """One run's first `episodes` episodes per seed and its update metrics, as numpy arrays."""
+
+    env: str
+    label: str
+    episodes: int  # the budget N
+    returns: list[np.ndarray]  # per seed, its first N episode returns (fewer if the run is short)
+    end_steps: list[int]  # per seed, the env step at which its last counted episode ended
+    updates: dict[str, np.ndarray]  # updates.csv columns (step, seed, metrics)
+    wall_seconds: float = float("nan")
+
+    @property
+    def num_seeds(self) -> int:
+        return len(self.returns)
+
+    def final(self, last: int = LAST) -> np.ndarray:
+        """Per seed: mean return of its last `last` counted episodes."""
+        return np.array([r[-last:].mean() if len(r) else np.nan for r in self.returns])
+
+    def metric(self, name: str, fraction: float = 0.1) -> np.ndarray:
+        """Per seed: an updates.csv metric averaged over the last `fraction` of its rows."""
+        seeds = self.updates["seed"].astype(int)
+        out = []
+        for s in range(self.num_seeds):
+            column = self.updates[name][seeds == s]
+            out.append(column[-max(1, int(len(column) * fraction)):].mean() if len(column) else np.nan)
+        return np.array(out)
+
+    def member_weights(self) -> np.ndarray:
+        """[seeds, members] possibility weights at the last update."""
+        cols = sorted((c for c in self.updates if re.fullmatch(r"weight_\d+", c)), key=lambda c: int(c.split("_")[1]))
+        seeds = self.updates["seed"].astype(int)
+        return np.array([[self.updates[c][seeds == s][-1] for c in cols] for s in range(self.num_seeds)])
+
+
+def load_run_data(run: Path, env: str, label: str, episodes: int) -> RunData:
+    from experiments.plot import read_csv
+
+    from omegaconf import OmegaConf
+
+    m = read_csv(run / "metrics.csv")
+    num_seeds = int(OmegaConf.load(run / "config.yaml").num_seeds)
+    returns, end_steps = [], []
+    for s in range(num_seeds):
+        mine = m["seed"] == s if m else slice(0, 0)
+        returns.append(m["episode_return"][mine][:episodes] if m else np.zeros(0))
+        steps = m["step"][mine][:episodes] if m else np.zeros(0)
+        end_steps.append(int(steps[-1]) if len(steps) else 0)
+    updates = read_csv(run / "updates.csv") if (run / "updates.csv").is_file() else {}
+    if updates and (updates["step"] >= max(end_steps)).any():
+        # the rows up to the chunk in which the last counted episode ended (a longer run's later rows do not count)
+        cutoff = updates["step"][updates["step"] >= max(end_steps)].min()
+        updates = {k: v[updates["step"] <= cutoff] for k, v in updates.items()}
+    return RunData(env, label, episodes, returns, end_steps, updates, wall_seconds(run.parent))
+
+
+def figure_data(out: Path, figure: Figure, scales: dict[str, float]) -> list[RunData]:
+    data = []
+    for env in scales:
+        for variant in figure.variants:
+            found = attempts(run_base(out, env, variant))
+            if found and (found[-1] / "metrics.csv").is_file():
+                data.append(load_run_data(found[-1], env, variant.label, figure.episodes(env, scales[env])))
+    return data
+
+
+def smoothing_window(episodes: int) -> int:
+    """Moving-average window of the figures: 50 episodes, or a tenth of the budget when that is shorter."""
+    return max(1, min(50, episodes // 10))
+
+
+def moving_average(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean of the last `window` values (fewer at the start)."""
+    c = np.cumsum(np.insert(np.asarray(x, float), 0, 0.0))
+    n = np.arange(1, len(x) + 1)
+    lo = np.maximum(n - window, 0)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def draw(figure: Figure, data: list[RunData], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = list(dict.fromkeys(d.env for d in data))
+    rows = 1 + (1 if figure.metrics else 0) * len(figure.metrics)
+    fig, axes = plt.subplots(rows, len(envs), figsize=(5.2 * len(envs), 3.6 * rows), squeeze=False)
+    for col, env in enumerate(envs):
+        ax = axes[0, col]
+        runs = [d for d in data if d.env == env]
+        window = smoothing_window(runs[0].episodes)
+        for d in runs:
+            n = min(len(r) for r in d.returns)
+            if n == 0:
+                continue
+            curves = np.array([moving_average(r[:n], window) for r in d.returns])
+            x = np.arange(1, n + 1)
+            (line,) = ax.plot(x, curves.mean(0), label=d.label, lw=1.2)
+            ax.fill_between(x, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0),
+                            color=line.get_color(), alpha=0.15)
+        ax.set(title=env, xlabel="episode", ylabel=f"return ({window}-episode moving average)")
+        for row, metric in enumerate(figure.metrics, start=1):
+            ax = axes[row, col]
+            for d in runs:
+                for name in _metric_columns(d.updates, metric):
+                    seeds = d.updates["seed"].astype(int)
+                    ys = [d.updates[name][seeds == s] for s in range(d.num_seeds)]
+                    n = min(len(y) for y in ys)
+                    if n == 0:
+                        continue
+                    ys = np.array([y[:n] for y in ys])
+                    x = d.updates["step"][seeds == 0][:n]
+                    suffix = "" if name == metric else f" {name}"
+                    (line,) = ax.plot(x, ys.mean(0), label=d.label + suffix, lw=1, marker="." if n < 5 else None)
+                    ax.fill_between(x, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), color=line.get_color(), alpha=0.15)
+            ax.set(title=f"{env}: {metric}", xlabel="env steps per seed", ylabel=metric)
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=6 if len(figure.variants) > 6 else 7)
+    fig.suptitle(textwrap.fill(f"{figure.title} — mean ± std over seeds", 60 + 40 * (len(envs) - 1)), fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _metric_columns(updates: dict, metric: str) -> list[str]:
+    return [c for c in updates if c == metric or re.fullmatch(re.escape(metric) + r"_\d+", c)]
+
+
+def table_rows(data: list[RunData]) -> list[dict]:
+    rows = []
+    for d in data:
+        final = d.final()
+        rows.append({"env": d.env, "config": d.label, "budget_episodes": d.episodes,
+                     f"return_last_{LAST}_mean": float(np.nanmean(final)), f"return_last_{LAST}_std": float(np.nanstd(final)),
+                     "per_seed": " ".join(f"{v:.1f}" for v in final),
+                     "episodes_reached": int(min(len(r) for r in d.returns)),
+                     "env_steps_per_seed": int(max(d.end_steps)), "wall_seconds": d.wall_seconds})
+    return rows
+
+
+def write_table(rows: list[dict], folder: Path) -> str:
+    import csv
+
+    if rows:
+        with (folder / "table.csv").open("w", newline="") as f:
+            writer = csv.DictWriter(f, list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    lines = [f"| env | config | return, last {LAST} episodes (mean ± std over seeds) | per seed | episodes reached / budget "
+             "| env steps per seed | wall time (s) |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['env']} | {r['config']} | {r[f'return_last_{LAST}_mean']:.1f} ± {r[f'return_last_{LAST}_std']:.1f} "
+                     f"| {r['per_seed']} | {r['episodes_reached']} / {r['budget_episodes']} | {r['env_steps_per_seed']:,} "
+                     f"| {r['wall_seconds']:.0f} |")
+    text = "\n".join(lines) + "\n"
+    (folder / "table.md").write_text(text)
+    return text
+
+
+def render(out: Path, figure: Figure, scales: dict[str, float]) -> Path:
+    """Draw the figure, the table and the claims of `figure` from the runs under `out`."""
+    from experiments import claims
+
+    folder = out / figure.name
+    folder.mkdir(parents=True, exist_ok=True)
+    data = figure_data(out, figure, scales)
+    if not data:
+        raise SystemExit(f"error: {out} holds no run of {figure.name}")
+    draw(figure, data, folder / f"{figure.name}.png")
+    write_table(table_rows(data), folder)
+    results = claims.evaluate_all(claims.for_figure(figure.name), data)
+    header = (f"# Claims of {figure.name}\n\n{figure.title}. Budget per seed: "
+              + ", ".join(f"{env} {figure.episodes(env, s)} episodes (scale {s:g})" for env, s in scales.items())
+              + f"; {data[0].num_seeds} seeds.\n\n")
+    (folder / "claims.md").write_text(header + claims.markdown(results))
+    (folder / "claims.json").write_text(json.dumps([dataclasses.asdict(r) for r in results], indent=1, default=float))
+    (folder / "scales.json").write_text(json.dumps(scales))
+    return folder
+
+
+def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs: list[str] | None = None,
+              env_scales: dict[str, float] | None = None, log=print) -> Path:
+    figure = FIGURES[name]
+    out = Path(out)
+    chosen = [e for e in figure.envs if envs is None or e in envs]
+    scales = {e: (env_scales or {}).get(e, scale) for e in chosen}
+    start = time.perf_counter()
+    for env in chosen:
+        for variant in figure.variants:
+            ensure_run(out, env, variant, figure.episodes(env, scales[env]), log=log)
+    folder = render(out, figure, scales)
+    log(f"{name}: {folder} written ({time.perf_counter() - start:.0f} s)")
+    return folder
+
+
+def parse(argv: list[str]) -> dict:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        raise SystemExit(0 if argv else 2)
+    names = list(FIGURES) if argv[0] == "all" else [argv[0]]
+    if any(n not in FIGURES for n in names):
+        raise SystemExit(f"error: unknown figure {argv[0]!r}; choose one of {', '.join(FIGURES)} or all")
+    args = {"names": names, "scale": 1.0, "out": "reproduce", "envs": None, "env_scales": {}}
+    for item in argv[1:]:
+        key, _, value = item.partition("=")
+        if key == "scale":
+            args["scale"] = float(value)
+        elif key.startswith("scale."):
+            args["env_scales"][key.split(".", 1)[1]] = float(value)
+        elif key == "out":
+            args["out"] = value
+        elif key == "envs":
+            args["envs"] = value.split(",")
+        else:
+            raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=)")
+    return args
+
+
+def main(argv=None) -> None:
+    args = parse(sys.argv[1:] if argv is None else argv)
+    import logging
+    import os
+
+    import jax
+    from absl import logging as absl_logging
+
+    from possjax.devices import prepare_cpu
+
+    logging.getLogger("jax").setLevel(logging.WARNING)
+    absl_logging.set_verbosity(absl_logging.WARNING)
+    logging.getLogger().setLevel(logging.WARNING)
+    prepare_cpu(3)  # before JAX's first computation (every figure runs 3 seeds)
+    jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/possjax/xla"))
+    for name in args["names"]:
+        reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=lambda m: print(m, flush=True))
+
+
+if __name__ == "__main__":
+    main()
