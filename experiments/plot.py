@@ -1,7 +1,8 @@
 """Plot runs: `python -m experiments.plot RUN_DIR [RUN_DIR ...] [--out FILE] [--metric NAME]`.
 
-Draws training-episode return against env steps, mean ± std across seeds, one line
-per run. Legends read `env/algo` plus whatever config values differ between the
+Draws training-episode return against env steps (`--x episodes`: against the
+episode number), smoothed by a trailing moving average over `--window` episodes
+(default 20), mean ± std across seeds, one line per run. Legends read `env/algo` plus whatever config values differ between the
 runs (so a sweep's variants are told apart). `--metric NAME` also draws a metric
 from updates.csv (e.g. `loss`, or `weight` for every `weight_i` column).
 A directory holding several runs (a Hydra multirun) counts as all of them.
@@ -79,17 +80,29 @@ def labels(runs: list[Path]) -> list[str]:
     return [f"{n} ({r.name})" if names.count(n) > 1 else n for n, r in zip(names, runs)]
 
 
-def return_curves(run: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Env-step grid and [seeds, grid] running-mean training return (last WINDOW episodes)."""
+def moving_average(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean of the last `window` values (of fewer at the start)."""
+    c = np.cumsum(np.insert(np.asarray(x, float), 0, 0.0))
+    n = np.arange(1, len(x) + 1)
+    lo = np.maximum(n - window, 0)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def return_curves(run: Path, x: str = "steps", window: int = WINDOW,
+                  episodes: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """x grid and [seeds, grid] moving-average training return (last `window` episodes).
+
+    x="steps": an env-step grid; x="episodes": episode 1, 2, ... up to the fewest any seed has
+    (or `episodes`, each seed's first N, as an episode-budget run counts them).
+    """
     m = read_csv(run / "metrics.csv")
     seeds = np.unique(m["seed"]).astype(int)
-    grid = np.linspace(m["step"].min(), m["step"].max(), GRID_POINTS)
-    curves = []
-    for s in seeds:
-        steps, returns = m["step"][m["seed"] == s], m["episode_return"][m["seed"] == s]
-        running = np.convolve(returns, np.ones(WINDOW), "full")[: len(returns)] / np.minimum(np.arange(1, len(returns) + 1), WINDOW)
-        curves.append(np.interp(grid, steps, running))
-    return grid, np.array(curves)
+    per_seed = [(m["step"][m["seed"] == s][:episodes], m["episode_return"][m["seed"] == s][:episodes]) for s in seeds]
+    if x == "episodes":
+        n = min(len(r) for _, r in per_seed)
+        return np.arange(1, n + 1), np.array([moving_average(r[:n], window) for _, r in per_seed])
+    grid = np.linspace(min(st.min() for st, _ in per_seed), max(st.max() for st, _ in per_seed), GRID_POINTS)
+    return grid, np.array([np.interp(grid, st, moving_average(r, window)) for st, r in per_seed])
 
 
 def metric_curves(run: Path, metric: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -115,6 +128,9 @@ def main(argv=None) -> None:
     parser.add_argument("runs", nargs="+", help="run directories (or folders of runs)")
     parser.add_argument("--out", help="PNG to write (default: RUN_DIR/returns.png for one run, ./comparison.png else)")
     parser.add_argument("--metric", action="append", default=[], help="also plot this updates.csv metric")
+    parser.add_argument("--x", choices=("steps", "episodes"), default="steps", help="x-axis of the return panel")
+    parser.add_argument("--window", type=int, default=WINDOW, help=f"moving-average window in episodes (default {WINDOW})")
+    parser.add_argument("--episodes", type=int, help="count only each seed's first N episodes (an episode budget)")
     args = parser.parse_args(argv)
     runs = find_runs(args.runs)
     out = Path(args.out) if args.out else (runs[0] / "returns.png" if len(runs) == 1 else Path("comparison.png"))
@@ -122,12 +138,13 @@ def main(argv=None) -> None:
     panels = 1 + len(args.metric)
     fig, axes = plt.subplots(1, panels, figsize=(7 * panels, 4.5), squeeze=False)
     for run, label in zip(runs, labels(runs)):
-        grid, curves = return_curves(run)
+        grid, curves = return_curves(run, args.x, args.window, args.episodes)
         band(axes[0, 0], grid, curves, label)
         for ax, metric in zip(axes[0, 1:], args.metric):
             for col, (steps, ys) in metric_curves(run, metric).items():
                 band(ax, steps, ys, f"{label} {col}" if col != metric else label, lw=1)
-    axes[0, 0].set(xlabel="env steps per seed", ylabel=f"training return (mean of last {WINDOW} episodes)",
+    axes[0, 0].set(xlabel="episode" if args.x == "episodes" else "env steps per seed",
+                   ylabel=f"training return ({args.window}-episode moving average)",
                    title="return: mean ± std across seeds")
     for ax, metric in zip(axes[0, 1:], args.metric):
         ax.set(xlabel="env steps per seed", ylabel=metric, title=f"{metric}: mean ± std across seeds")

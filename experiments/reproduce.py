@@ -244,19 +244,13 @@ def smoothing_window(episodes: int) -> int:
     return max(1, min(50, episodes // 10))
 
 
-def moving_average(x: np.ndarray, window: int) -> np.ndarray:
-    """Trailing mean of the last `window` values (fewer at the start)."""
-    c = np.cumsum(np.insert(np.asarray(x, float), 0, 0.0))
-    n = np.arange(1, len(x) + 1)
-    lo = np.maximum(n - window, 0)
-    return (c[n] - c[lo]) / (n - lo)
-
-
 def draw(figure: Figure, data: list[RunData], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from experiments.plot import moving_average
 
     envs = list(dict.fromkeys(d.env for d in data))
     rows = 1 + (1 if figure.metrics else 0) * len(figure.metrics)

@@ -2,6 +2,7 @@
 
 import json
 import re
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -133,9 +134,15 @@ def test_every_declared_claim_is_well_formed():
 
 # --- one small figure end to end: runs, resume, figure, table, claims, redraw only -----------------------------
 
-def test_small_figure_end_to_end(tmp_path):
-    out = tmp_path / "out"
-    folder = reproduce.reproduce("figB5", scale=0.01, out=out, log=lambda m: None)
+@pytest.fixture(scope="module")
+def small_out(tmp_path_factory):
+    """figB5 reproduced at scale 0.01 (10 episodes per seed) into a fresh folder: (out, figure folder)."""
+    out = tmp_path_factory.mktemp("reproduce")
+    return out, reproduce.reproduce("figB5", scale=0.01, out=out, log=lambda m: None)
+
+
+def test_small_figure_end_to_end(small_out):
+    out, folder = small_out
     for name in ("figB5.png", "table.md", "table.csv", "claims.md"):
         assert (folder / name).is_file(), name
     assert "atomic sigma=0.1" in (folder / "table.md").read_text()
@@ -156,3 +163,18 @@ def test_small_figure_end_to_end(tmp_path):
     data = reproduce.load_run_data(latest, "two_state", variant.label, 100)
     assert [len(r) for r in data.returns] == [100, 100, 100]
     assert json.loads((base / "wall.json").read_text())["seconds"] > 0
+
+
+def test_notebook_draws_a_reproduce_folder(small_out, monkeypatch):
+    """notebooks/thesis_figures.ipynb runs top to bottom on a tiny reproduce folder (so it cannot rot)."""
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    out, _ = small_out
+    root = Path(__file__).resolve().parent.parent
+    nb = nbformat.read(root / "notebooks" / "thesis_figures.ipynb", as_version=4)
+    monkeypatch.setenv("POSSJAX_REPRODUCE_OUT", str(out))
+    nbclient.NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(root)}}).execute()
+    shown = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert any("image/png" in o.get("data", {}) for o in shown)  # figB5 drawn
+    assert any("atomic_policy_depends_on_sigma" in o.get("data", {}).get("text/markdown", "") for o in shown)
+    assert (out / "figB5" / "claims.md").is_file()
