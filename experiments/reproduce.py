@@ -138,12 +138,16 @@ def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print) 
     base = run_base(out, env, variant)
     previous = attempts(base)
     if previous and is_complete(previous[-1], episodes):
+        if not (base / "wall.json").is_file():  # killed after its budget's checkpoint: its time up to there
+            _add_wall(base, _killed_seconds(previous[-1]))
         return previous[-1]
     if previous and not checkpoint.completed(previous[-1]):  # killed before its first checkpoint: nothing to keep
         shutil.rmtree(previous[-1])
         previous = previous[:-1]
     new = base / f"attempt_{int(previous[-1].name.split('_')[1]) + 1 if previous else 1}"
     if previous:
+        if not (previous[-1] / "summary.json").is_file():  # killed: count its time up to the checkpoint it left
+            _add_wall(base, _killed_seconds(previous[-1]))
         cfg = compose_config([f"resume={previous[-1]}", f"total_episodes={episodes}"])
         how = f"resuming {previous[-1]} at step {checkpoint.latest(previous[-1])[0]}"
     else:
@@ -159,6 +163,12 @@ def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print) 
     return new
 
 
+def _killed_seconds(run: Path) -> float:
+    from possjax import checkpoint
+
+    return checkpoint.latest(run)[1].joinpath(checkpoint.META).stat().st_mtime - (run / "config.yaml").stat().st_mtime
+
+
 def _add_wall(base: Path, seconds: float) -> None:
     path = base / "wall.json"
     total = json.loads(path.read_text())["seconds"] if path.is_file() else 0.0
@@ -166,6 +176,7 @@ def _add_wall(base: Path, seconds: float) -> None:
 
 
 def wall_seconds(base: Path) -> float:
+    """Seconds the run's attempts took (a killed attempt counts up to its latest checkpoint)."""
     path = base / "wall.json"
     return json.loads(path.read_text())["seconds"] if path.is_file() else float("nan")
 
