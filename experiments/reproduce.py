@@ -264,8 +264,11 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
     from experiments.plot import moving_average
 
     envs = list(dict.fromkeys(d.env for d in data))
-    rows = 1 + (1 if figure.metrics else 0) * len(figure.metrics)
-    fig, axes = plt.subplots(rows, len(envs), figsize=(5.2 * len(envs), 3.6 * rows), squeeze=False)
+    rows, cols = 1 + len(figure.metrics), len(envs)
+    if not figure.metrics and len(envs) == 4:  # the thesis's four envs: a 2 × 2 grid
+        rows, cols = 2, 2
+    fig, grid = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.6 * rows), squeeze=False)
+    axes = grid if figure.metrics or len(envs) != 4 else grid.reshape(1, 4)
     for col, env in enumerate(envs):
         ax = axes[0, col]
         runs = [d for d in data if d.env == env]
@@ -295,11 +298,11 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
                     (line,) = ax.plot(x, ys.mean(0), label=d.label + suffix, lw=1, marker="." if n < 5 else None)
                     ax.fill_between(x, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), color=line.get_color(), alpha=0.15)
             ax.set(title=f"{env}: {metric}", xlabel="env steps per seed", ylabel=metric)
-    for ax in axes.flat:
+    for ax in grid.flat:
         ax.grid(alpha=0.3)
         if ax.lines:
             ax.legend(fontsize=6 if len(figure.variants) > 6 else 7)
-    fig.suptitle(textwrap.fill(f"{figure.title} — mean ± std over seeds", 60 + 40 * (len(envs) - 1)), fontsize=10)
+    fig.suptitle(textwrap.fill(f"{figure.title} — mean ± std over seeds", 60 + 40 * (cols - 1)), fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
