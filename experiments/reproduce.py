@@ -399,6 +399,8 @@ def parse(argv: list[str]) -> dict:
             args["envs"] = value.split(",")
         else:
             raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=)")
+    if args["scale"] <= 0 or any(v <= 0 for v in args["env_scales"].values()):
+        raise SystemExit("error: scale must be positive (a fraction of the thesis's episode budget)")
     return args
 
 
