@@ -369,6 +369,8 @@ def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs
     figure = FIGURES[name]
     out = Path(out)
     chosen = [e for e in figure.envs if envs is None or e in envs]
+    if not chosen:
+        raise SystemExit(f"error: {name} has no env among {', '.join(envs)}; its envs are {', '.join(figure.envs)}")
     scales = {e: (env_scales or {}).get(e, scale) for e in chosen}
     start = time.perf_counter()
     for env in chosen:
