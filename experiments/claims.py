@@ -24,7 +24,8 @@ Statistics (per seed):
   early          mean return of the first 20 % of the counted episodes (speed of learning)
   spread         |final − the config's mean final| (Levene's deviation: a smaller mean = less variance across seeds)
   metric:NAME    updates.csv metric NAME averaged over the last 10 % of its rows
-  nonmax_weight  mean possibility weight of all members but the most possible one, at the last update
+  nonmax_weight  mean possibility weight of all members but the most possible one, in the last logged chunk
+                 (updates.csv averages each chunk of log_every env steps)
 """
 
 from __future__ import annotations

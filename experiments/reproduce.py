@@ -90,7 +90,7 @@ FIGURES = {f.name: f for f in (
     Figure("fig7_3", "Figure 7.3: possibilistic model-based actor-critics against DDPG (eps = 0.01)", CONTINUOUS,
            (DDPG, *(model_based(k, m) for k in ("zerostep", "onestep") for m in ("gaussian", "quantile")))),
     Figure("figB2", "Figure B.2: mean possibility, Bayesian vs EMA update (CartPole, 5 members, mev)", ("cartpole",),
-           tuple(ensemble("conservative", u, "mev") for u in ("bayes", "ema")), metrics=("weight_mean", "weight")),
+           tuple(ensemble("conservative", u, "mev") for u in ("bayes", "ema")), metrics=("weight_mean",)),
     Figure("figB3", "Figure B.3: ensemble disagreement, conservative vs independent target, no possibility update",
            ("cartpole",), tuple(ensemble(t, "none", "mev") for t in ("conservative", "independent")),
            metrics=("disagreement",)),
@@ -213,7 +213,7 @@ class RunData:
         return np.array(out)
 
     def member_weights(self) -> np.ndarray:
-        """[seeds, members] possibility weights at the last update."""
+        """[seeds, members] possibility weights of the last updates.csv row (the average over its chunk)."""
         cols = sorted((c for c in self.updates if re.fullmatch(r"weight_\d+", c)), key=lambda c: int(c.split("_")[1]))
         seeds = self.updates["seed"].astype(int)
         return np.array([[self.updates[c][seeds == s][-1] for c in cols] for s in range(self.num_seeds)])
