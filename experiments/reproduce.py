@@ -268,6 +268,8 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
     if not figure.metrics and len(envs) == 4:  # the thesis's four envs: a 2 × 2 grid
         rows, cols = 2, 2
     fig, grid = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.6 * rows), squeeze=False)
+    for ax in grid.flat:  # 13 configs in Figure 7.2: 20 colours, so no two lines of a panel share one
+        ax.set_prop_cycle(color=plt.cm.tab20.colors if len(figure.variants) > 10 else plt.cm.tab10.colors)
     axes = grid if figure.metrics or len(envs) != 4 else grid.reshape(1, 4)
     for col, env in enumerate(envs):
         ax = axes[0, col]
