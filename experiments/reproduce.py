@@ -300,6 +300,7 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
                     (line,) = ax.plot(x, ys.mean(0), label=d.label + suffix, lw=1, marker="." if n < 5 else None)
                     ax.fill_between(x, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), color=line.get_color(), alpha=0.15)
             ax.set(title=f"{env}: {metric}", xlabel="env steps per seed", ylabel=metric)
+            ax.xaxis.set_major_locator(plt.MaxNLocator(5))
     for ax in grid.flat:
         ax.grid(alpha=0.3)
         if ax.lines:
