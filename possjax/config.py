@@ -16,7 +16,7 @@ from possjax.validation import check_values
 CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
 
 # Keys a resumed run may change; everything else must match the run it continues.
-RESUMABLE_KEYS = {"total_steps", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume",
+RESUMABLE_KEYS = {"total_steps", "total_episodes", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume",
                   "compile_cache"}
 
 

@@ -216,12 +216,14 @@ def seed_keys(key: jax.Array, num_seeds: int) -> jax.Array:
 
 
 def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, progress: bool = True) -> TrainResult:
-    """Train `cfg.num_seeds` seeds of `cfg.algo` on `cfg.env` for `cfg.total_steps` env steps each.
+    """Train `cfg.num_seeds` seeds of `cfg.algo` on `cfg.env` for `cfg.total_steps` env steps each
+    (or, with `cfg.total_episodes`, until every seed has finished that many episodes).
 
     `key` seeds the run (None: `PRNGKey(cfg.seed)`; ignored when `cfg.resume`
     continues an earlier one, whose keys are in its checkpoint). With
     `run_dir`, the run writes config.yaml, metrics.csv, eval.csv, updates.csv,
     summary.json and checkpoints/ there; without it nothing touches the disk.
+    Everything is checked before `run_dir` is claimed (created and locked).
     """
     cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     check_values(cfg)  # every key in range, before JAX starts (num_seeds sizes the CPU devices)
@@ -230,18 +232,21 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
     check_config(cfg)  # raises ConfigError before anything is compiled or written
     if run_dir is not None:
         refuse_if_taken(run_dir)
+    budget = Budget.of(cfg)
     step, last_good, history, restored = 0, None, {}, None
     if cfg.resume:  # everything about the old run is checked before the new directory is claimed
         check_resumable(load_saved_config(cfg.resume), cfg, cfg.resume)
         step, last_good = _resume_point(cfg.resume)
-        if step >= cfg.total_steps:
+        history = read_history(cfg.resume, upto_step=step)
+        if not budget.episodes and step >= cfg.total_steps:
             raise ConfigError(f"resume={cfg.resume} already reached step {step}; raise total_steps to train on.")
+        if budget.episodes and budget.reached(budget.counts(history.get("metrics.csv", []), cfg.num_seeds)):
+            raise ConfigError(f"resume={cfg.resume} already finished {budget.episodes} episodes per seed; "
+                              "raise total_episodes to train on.")
     programs = _programs(_program_key(cfg))  # traced lazily: nothing is compiled until the first chunk
     key = jax.random.PRNGKey(cfg.seed) if key is None else key
     if cfg.resume:
-        template = jax.eval_shape(programs.init, seed_keys(key, cfg.num_seeds))
-        restored = checkpoint.restore(last_good, template)
-        history = read_history(cfg.resume, upto_step=step)
+        restored = checkpoint.restore(last_good, jax.eval_shape(programs.init, seed_keys(key, cfg.num_seeds)))
     log = RunLog(run_dir, cfg)  # claims run_dir: refuses one in use or already holding a run
     try:
         schedule = Schedule.of(cfg, programs.agent.plan_every)
@@ -262,29 +267,71 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
             timing["train_env_steps"] += num_blocks * schedule.steps_per_block * cfg.num_seeds
             return out
 
-        log.start(step, cfg.total_steps, progress)
-        while step < cfg.total_steps:
+        counts = budget.counts(history.get("metrics.csv", []), cfg.num_seeds)  # episodes finished per seed
+        log.start(step, None if budget.episodes else cfg.total_steps, progress)
+        while not budget.finished(step, counts):
             learn = step >= schedule.warmup_steps
             steps = schedule.chunk_steps if learn else schedule.warmup_steps
-            steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
+            if not budget.episodes:
+                steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
             num_blocks = steps // schedule.steps_per_block
             new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
             _stop_if_diverged(step, schedule, metrics, finite, last_good)
             runner, start_step, step = new_runner, step, step + steps
-            log.episodes(start_step, jax.device_get(episodes))
+            episodes = jax.device_get(episodes)
+            counts = counts + np.asarray(episodes[0]).sum(axis=1)
+            log.episodes(start_step, episodes)
             if learn:
                 log.updates(step, jax.device_get(metrics))
             if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
                 log.evals(step, jax.device_get(programs.evaluate(runner.agent, runner.eval_key, step)))
-            if run_dir is not None and (step >= cfg.total_steps or (
+            if run_dir is not None and (budget.finished(step, counts) or (
                     cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
                 last_good = checkpoint.save(run_dir, step, runner, _meta(cfg), cfg.keep_checkpoints)
             log.progress(step, timing)
 
+        log.episode_limit = budget.episodes  # the summary counts each seed's first N episodes only
         summary = log.summary(step, timing)
     finally:
         log.close()
-    return TrainResult(runner, log.episode_arrays(), log.eval_arrays(), log.update_arrays(), summary)
+    return TrainResult(runner, budget.first(log.episode_arrays()), log.eval_arrays(), log.update_arrays(), summary)
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """When a run ends: after `total_steps` env steps per seed, or, with `total_episodes=N`, once every
+    seed has finished N episodes. Seeds run in lockstep, so faster seeds run on: metrics.csv records
+    every episode (a resumed, longer run needs them), the summary and `TrainResult` count each seed's
+    first N."""
+
+    total_steps: int
+    episodes: int | None
+
+    @classmethod
+    def of(cls, cfg: DictConfig) -> "Budget":
+        return cls(cfg.total_steps, cfg.get("total_episodes"))  # ranges: possjax.validation
+
+    @staticmethod
+    def counts(rows: list[dict], num_seeds: int) -> np.ndarray:
+        """Episodes per seed in metrics.csv rows."""
+        seeds = np.array([int(r["seed"]) for r in rows], int)
+        return np.bincount(seeds, minlength=num_seeds)[:num_seeds]
+
+    def reached(self, counts: np.ndarray) -> bool:
+        return bool(np.all(counts >= self.episodes))
+
+    def finished(self, step: int, counts: np.ndarray) -> bool:
+        return self.reached(counts) if self.episodes else step >= self.total_steps
+
+    def first(self, episodes: dict) -> dict:
+        """Episode columns restricted to each seed's first N episodes (all of them without an episode budget)."""
+        if not self.episodes or "seed" not in episodes:
+            return episodes
+        seeds = episodes["seed"].astype(int)
+        rank = np.zeros(len(seeds), int)
+        for s in np.unique(seeds):
+            rank[seeds == s] = np.arange((seeds == s).sum())
+        return {k: v[rank < self.episodes] for k, v in episodes.items()}
 
 
 def _resume_point(run_dir: str) -> tuple[int, Path]:

@@ -22,12 +22,15 @@ _MISSING = object()
 @dataclass(frozen=True)
 class Integer:
     low: int | None = None  # inclusive
+    nullable: bool = False
 
     def describe(self) -> str:
         return {None: "an integer", 0: "a non-negative integer", 1: "a positive integer"}.get(
-            self.low, f"an integer >= {self.low}")
+            self.low, f"an integer >= {self.low}") + (" or null" if self.nullable else "")
 
     def problem(self, value) -> str | None:
+        if value is None and self.nullable:
+            return None
         if not isinstance(value, int) or isinstance(value, bool) or (self.low is not None and value < self.low):
             return self.describe()
         return None
@@ -92,7 +95,8 @@ RULES = {
     # run settings (config.yaml)
     "seed": Integer(),
     "num_seeds": POSITIVE,
-    "total_steps": POSITIVE,
+    "total_steps": POSITIVE,  # with total_episodes: unused
+    "total_episodes": Integer(1, nullable=True),  # null: the run is budgeted in total_steps
     "log_every": POSITIVE,
     "eval_every": COUNT,  # 0: never evaluate
     "eval_episodes": POSITIVE,

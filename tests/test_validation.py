@@ -40,7 +40,7 @@ def config_keys():
 def bad_values(rule):
     """Values just outside a rule, and values of the wrong type."""
     if isinstance(rule, Integer):
-        return ["abc", 1.5, True] + ([rule.low - 1] if rule.low is not None else [])
+        return ["abc", 1.5, True] + ([rule.low - 1] if rule.low is not None else []) + ([] if rule.nullable else [None])
     if isinstance(rule, Real):
         out = ["abc", float("nan"), float("inf")] + ([] if rule.nullable else [None])
         if rule.low is not None:
