@@ -127,6 +127,7 @@ RULES = {
     "algo.v_min": Real(),
     "algo.v_max": Real(),
     "algo.sigma": RATE,
+    "algo.kappa": Real(),  # weight of the members' disagreement: negative values (pessimism) are meaningful
     # model-based parts
     "algo.noise": Real(0.0),
     "algo.target_actor": Flag(),

@@ -75,6 +75,23 @@ def member_keys(key: jax.Array, size: int) -> jax.Array:
     return key[None] if size == 1 else jax.random.split(key, size)
 
 
+def init_members(net, spec, key: jax.Array, size: int) -> dict:
+    """Stacked params [N, ...] of `size` members of `net`, each from its own key (`member_keys`)."""
+    return jax.vmap(lambda k: net.init(k, jnp.zeros(spec.obs_shape, jnp.float32)))(member_keys(key, size))
+
+
+def member_optimiser(optimiser, cfg):
+    """(init, update) of one optimiser per member over the stacked params.
+
+    Adam is elementwise, so one Adam over the stacked tree IS one Adam per member (their step counts
+    agree, all members step together); only per-member gradient clipping needs a vmap over members.
+    (The unvmapped form is also the one that matches dqn bit for bit at size 1.)
+    """
+    if cfg.get("max_grad_norm"):
+        return jax.vmap(optimiser.init), jax.vmap(optimiser.update)
+    return optimiser.init, optimiser.update
+
+
 def ensemble_q(net, params: dict, x: jax.Array) -> jax.Array:
     """Q-values of every member, [..., N, A], for observations x [..., obs] shared by all members."""
     return jax.vmap(net.apply, in_axes=(0, None), out_axes=-2)(params, x)
@@ -129,18 +146,13 @@ def make(spec, cfg) -> Agent:
     target_rule, possibility_rule = cfg.get("target", "conservative"), cfg.get("possibility_update", "ema")
     action_rule, alpha = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9))
 
-    # Adam is elementwise, so one Adam over the stacked tree IS one Adam per member (their step counts
-    # agree, all members step together); only per-member gradient clipping needs a vmap over members.
-    # (The unvmapped form is also the one that matches dqn bit for bit at size 1.)
-    per_member = bool(cfg.get("max_grad_norm"))
-    optimiser_init = jax.vmap(optimiser.init) if per_member else optimiser.init
-    optimiser_update = jax.vmap(optimiser.update) if per_member else optimiser.update
+    optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)
 
     def q_values(params, x):
         return ensemble_q(net, params, x)
 
     def init(key):
-        params = jax.vmap(lambda k: net.init(k, jnp.zeros(spec.obs_shape, jnp.float32)))(member_keys(key, size))
+        params = init_members(net, spec, key, size)
         return EnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32))
 
     def act(state, obs, key, explore):

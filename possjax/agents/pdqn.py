@@ -47,18 +47,42 @@ def w2_loss(mu, var, mu_tgt, var_tgt):
     return jnp.square(mu - mu_tgt) + jnp.square(jnp.sqrt(var) - jnp.sqrt(var_tgt))
 
 
+LOSS_FNS = {"kl": kl_loss, "w2": w2_loss}
+
+
+def split_heads(out, num_actions: int):
+    """(μ, log σ²) [..., A] from a network output [..., 2A]; log σ² clipped to LOG_VAR_RANGE."""
+    mu, log_var = out[..., :num_actions], out[..., num_actions:]
+    return mu, jnp.clip(log_var, *LOG_VAR_RANGE)
+
+
+def take(x, action):
+    """x[..., a] for actions [...] (the value of the chosen action along the last axis)."""
+    return jnp.take_along_axis(x, action[..., None].astype(jnp.int32), -1)[..., 0]
+
+
+def mv_target(next_mu, next_log_var, reward, terminated, gamma: float, var_floor: float):
+    """MV-PDQN targets μ_tgt = r + γ μ⁻(s', a'), σ²_tgt = max(γ² σ²⁻(s', a'), floor), gradients stopped.
+
+    `next_mu`, `next_log_var` are the target heads already taken at a'; reward and terminated broadcast
+    against them (e.g. [B, 1] against an ensemble's [B, N]).
+    """
+    mu_tgt = dqn.td_target(reward, terminated, next_mu, gamma)
+    alive = 1.0 - terminated.astype(jnp.float32)  # nothing left to be uncertain about after termination
+    var_tgt = alive * gamma**2 * jnp.exp(next_log_var)
+    return jax.lax.stop_gradient((mu_tgt, jnp.maximum(var_tgt, var_floor)))
+
+
 def make(spec, cfg) -> Agent:
     num_actions = spec.num_actions
     net = mlp(cfg, 2 * num_actions)
     optimiser = dqn.adam(cfg)
     gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
     rule, beta, var_floor = cfg["action_selection"], float(cfg.get("beta", 0.0)), float(cfg["var_floor"])
-    loss_fn_of = {"kl": kl_loss, "w2": w2_loss}[cfg["loss"]]
+    loss_fn_of = LOSS_FNS[cfg["loss"]]
 
     def heads(params, obs):
-        out = net.apply(params, obs)
-        mu, log_var = out[..., :num_actions], out[..., num_actions:]
-        return mu, jnp.clip(log_var, *LOG_VAR_RANGE)
+        return split_heads(net.apply(params, obs), num_actions)
 
     def init(key):
         params = net.init(key, jnp.zeros(spec.obs_shape, jnp.float32))
@@ -70,16 +94,13 @@ def make(spec, cfg) -> Agent:
 
     def update(state, batch: Transition, key):
         next_mu, next_log_var = heads(state.target_params, batch.next_obs)
-        next_action = jnp.argmax(next_mu, axis=-1)[:, None]
-        mu_tgt = dqn.td_target(batch.reward, batch.terminated, jnp.take_along_axis(next_mu, next_action, -1)[:, 0], gamma)
-        alive = 1.0 - batch.terminated.astype(jnp.float32)  # nothing left to be uncertain about after termination
-        var_tgt = alive * gamma**2 * jnp.exp(jnp.take_along_axis(next_log_var, next_action, -1)[:, 0])
-        mu_tgt, var_tgt = jax.lax.stop_gradient((mu_tgt, jnp.maximum(var_tgt, var_floor)))
-        taken = batch.action[:, None].astype(jnp.int32)
+        next_action = jnp.argmax(next_mu, axis=-1)
+        mu_tgt, var_tgt = mv_target(take(next_mu, next_action), take(next_log_var, next_action), batch.reward,
+                                    batch.terminated, gamma, var_floor)
 
         def loss_fn(params):
             mu, log_var = heads(params, batch.obs)
-            mu, log_var = jnp.take_along_axis(mu, taken, -1)[:, 0], jnp.take_along_axis(log_var, taken, -1)[:, 0]
+            mu, log_var = take(mu, batch.action), take(log_var, batch.action)
             return jnp.mean(loss_fn_of(mu, jnp.exp(log_var), mu_tgt, var_tgt)), (mu, log_var)
 
         (loss, (mu, log_var)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)

@@ -1,0 +1,180 @@
+"""Possibilistic ensemble of mean–variance networks (thesis Chapter 8, future work).
+
+"The mean–variance network would model aleatoric uncertainty, while epistemic
+uncertainty could be captured by the ensemble." N members i = 1..N (`size`), each
+an MV-PDQN network (Section 3.2) with heads μ_i(s, a) and log σ²_i(s, a), read as
+the Gaussian possibility f_i(q | s, a) = exp(-(q - μ_i)²/2σ_i²), and a possibility
+weight p_i over members (max_i p_i = 1, ignorance p = 1 at the start), as in
+Chapter 4. Members are one stacked pytree and one vmap, as in `ensemble`.
+
+Targets (`target`), for a transition (s, a, r, s'):
+
+* `independent`: a'_i = argmax_a' μ_i⁻(s', a'), μ_tgt,i = r + γ μ_i⁻(s', a'_i),
+  σ²_tgt,i = γ² σ²_i⁻(s', a'_i) (Algorithm 1 per member);
+* `conservative`: a' = argmax_a' min_j μ_j⁻(s', a'), μ_tgt = r + γ min_j μ_j⁻(s', a')
+  shared, σ²_tgt,i = γ² σ²_i⁻(s', a') (the 4.1.2 target on the means).
+
+σ²_tgt is 0 past termination and floored at `var_floor`; with
+`variance_scaling=count` it is first divided by 1 + N̂(s, a) (`possjax.counts`).
+Each member minimises the MV-PDQN loss (`loss`: kl or w2, `pdqn.LOSS_FNS`).
+
+Possibility update (`possibility_update`: bayes / ema / none, the Chapter 4 code,
+`ensemble.update_log_possibility`) with the likelihood of the targets under
+member i taken as the possibility that the member's distribution and the
+target's describe the same return, i.e. the height of their intersection:
+
+    ℓ_i = sup_q min(f_i(q | s, a), f_tgt,i(q)) = exp(-(μ_i - μ_tgt,i)² / 2(σ_i + σ_tgt,i)²),
+
+combined over the batch as in Chapter 4, L_i = mean_B (μ_i - μ_tgt,i)²/2(σ_i + σ_tgt,i)²
+and ℓ_i = exp(-L_i). A member is not judged only on its mean: one that
+claims a tight σ_i around a wrong μ_i loses possibility faster than one whose
+wider σ_i admits the target.
+
+Action rule (`action_selection=disagreement`):
+
+    Q̄(s, a) = m(s, a) + κ d(s, a),   m = Σ_i p_i μ_i / Σ_i p_i,
+    d² = Σ_i p_i (μ_i - m)² / Σ_i p_i,
+
+a = argmax_a Q̄(s, a), ε-greedy on top when exploring; `mean` is κ = 0. Why:
+the spread d of the plausible members' means is epistemic — it is there because
+the members have not seen enough data to agree, and it shrinks as they are
+trained on the same targets — so it is the optimism that should drive
+exploration and that vanishes once the pair is known. σ_i is aleatoric — the
+return's own spread, which no amount of data removes — so it is deliberately
+absent from Q̄: the thesis's MEV (μ + √(μ² + 4σ²))/2 grows with σ and so keeps
+sending MV-PDQN towards noisy actions in stochastic environments (Chapter 7's
+StochasticCartPole result, Chapter 8's diagnosis). The weights p_i enter both m
+and d, so impossible members neither pull the value nor inflate the bonus. m + κd
+is shift-invariant (adding c to every return adds c to every Q̄), unlike
+max_i p_i Q_i (4.3.1) or the MEV, which depend on where 0 is.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from possjax.agents import dqn, ensemble, pdqn
+from possjax.agents.base import Agent, Transition, check_choice
+from possjax.networks import mlp
+
+TARGETS = ("independent", "conservative")
+ACTION_SELECTIONS = ("disagreement", "mean")
+
+
+class MVEnsembleState(NamedTuple):
+    params: dict  # flax params of the MV network, every leaf [N, ...]
+    target_params: dict
+    opt_state: optax.OptState
+    log_p: jax.Array  # [N] log possibility weights, max 0
+
+
+def check(spec, cfg) -> None:
+    dqn.check(spec, cfg)
+    for key, allowed in (("target", TARGETS), ("possibility_update", ensemble.POSSIBILITY_UPDATES),
+                         ("action_selection", ACTION_SELECTIONS), ("loss", pdqn.LOSSES)):
+        check_choice(cfg, key, allowed)
+
+
+# ------------------------------------------------------------------ pure pieces
+
+
+def consistency_loss(mu, var, mu_tgt, var_tgt):
+    """-log sup_q min(f(q; μ, σ²), f(q; μ_tgt, σ²_tgt)) = (μ - μ_tgt)² / 2(σ + σ_tgt)² for Gaussian possibilities."""
+    return jnp.square(mu - mu_tgt) / (2.0 * jnp.square(jnp.sqrt(var) + jnp.sqrt(var_tgt)))
+
+
+def member_targets(next_mu, next_log_var, reward, terminated, gamma: float, var_floor: float, target: str):
+    """(μ_tgt, σ²_tgt), each [B, N] ([B, 1] for a conservative μ_tgt), from target heads [B, N, A]."""
+    if target == "conservative":
+        pessimistic = next_mu.min(axis=-2)  # [B, A]: min_j μ_j⁻(s', ·)
+        action = jnp.argmax(pessimistic, axis=-1)[:, None]  # [B, 1], shared by the members
+        next_value = pdqn.take(pessimistic[:, None, :], action)
+    elif target == "independent":
+        action = jnp.argmax(next_mu, axis=-1)  # [B, N]
+        next_value = pdqn.take(next_mu, action)
+    else:
+        raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
+    return pdqn.mv_target(next_value, pdqn.take(next_log_var, action), reward[:, None], terminated[:, None],
+                          gamma, var_floor)
+
+
+def weighted_spread(mu, p):
+    """p-weighted mean m and spread d of member means mu [..., N, A] under weights p [N]: each [..., A]."""
+    w = (p / p.sum())[:, None]
+    m = jnp.sum(w * mu, axis=-2)
+    d = jnp.sqrt(jnp.sum(w * jnp.square(mu - m[..., None, :]), axis=-2))
+    return m, d
+
+
+def action_scores(mu, p, rule: str, kappa: float):
+    """Q̄(s, a) of every action from member means mu [N, A] and weights p [N] (see the module docstring)."""
+    m, d = weighted_spread(mu, p)
+    if rule == "disagreement":
+        return m + kappa * d
+    if rule == "mean":
+        return m
+    raise ValueError(f"action_selection must be one of {ACTION_SELECTIONS}, got {rule!r}")
+
+
+# ------------------------------------------------------------------------ agent
+
+
+def make(spec, cfg) -> Agent:
+    num_actions = spec.num_actions
+    net = mlp(cfg, 2 * num_actions)
+    optimiser_init, optimiser_update = ensemble.member_optimiser(dqn.adam(cfg), cfg)
+    size = int(cfg["size"])
+    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
+    var_floor, loss_fn_of = float(cfg["var_floor"]), pdqn.LOSS_FNS[cfg["loss"]]
+    target_rule, possibility_rule, alpha = cfg["target"], cfg["possibility_update"], float(cfg["alpha"])
+    action_rule, kappa = cfg["action_selection"], float(cfg["kappa"])
+
+    def heads(params, x):
+        return pdqn.split_heads(ensemble.ensemble_q(net, params, x), num_actions)  # each [..., N, A]
+
+    def init(key):
+        params = ensemble.init_members(net, spec, key, size)
+        return MVEnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32))
+
+    def act(state, obs, key, explore):
+        mu, _ = heads(state.params, obs)
+        greedy = jnp.argmax(action_scores(mu, jnp.exp(state.log_p), action_rule, kappa)).astype(jnp.int32)
+        return dqn.epsilon_greedy(key, greedy, num_actions, epsilon) if explore else greedy
+
+    def update(state, batch: Transition, key):
+        next_mu, next_log_var = heads(state.target_params, batch.next_obs)  # [B, N, A]
+        mu_tgt, var_tgt = member_targets(next_mu, next_log_var, batch.reward, batch.terminated, gamma, var_floor,
+                                         target_rule)
+        taken = batch.action[:, None]  # [B, 1]: the same action for every member
+
+        def loss_fn(params):
+            mu, log_var = heads(params, batch.obs)
+            mu_a, log_var_a = pdqn.take(mu, taken), pdqn.take(log_var, taken)  # [B, N]
+            losses = jnp.mean(loss_fn_of(mu_a, jnp.exp(log_var_a), mu_tgt, var_tgt), axis=0)  # [N]
+            # Members' params are disjoint, so the gradient of the sum is each member's own gradient.
+            return losses.sum(), (losses, mu, mu_a, log_var_a)
+
+        (_, (losses, mu, mu_a, log_var_a)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        updates, opt_state = optimiser_update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        target_params = optax.incremental_update(params, state.target_params, tau)
+        # Likelihood of the targets before the gradient step, as in Algorithm 2.
+        neg_log_lik = jnp.mean(consistency_loss(mu_a, jnp.exp(log_var_a), mu_tgt, var_tgt), axis=0)  # [N]
+        log_p = ensemble.update_log_possibility(state.log_p, neg_log_lik, possibility_rule, alpha)
+        weight = jnp.exp(log_p)
+        metrics = {
+            "loss": losses.mean(),
+            "q_mean": mu_a.mean(),
+            "log_var_mean": log_var_a.mean(),
+            "weight": weight,
+            "weight_mean": weight.mean(),
+            "disagreement": weighted_spread(mu, jnp.exp(state.log_p))[1].mean(),  # epistemic: d, batch and actions
+            "aleatoric": jnp.exp(0.5 * log_var_a).mean(),  # σ_i(s, a) of the taken actions
+        }
+        return MVEnsembleState(params, target_params, opt_state, log_p), metrics
+
+    return Agent(init=init, act=act, update=update)

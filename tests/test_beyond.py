@@ -1,0 +1,118 @@
+"""Beyond the thesis (issue 15): the ensemble of mean–variance networks, count-scaled variance,
+resampling impossible members, and the true maximum expected value; each against brute force or a
+closed form, plus one learning test."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+import envs
+from possjax import ConfigError, compose_config, train
+from possjax.agents import mv_ensemble
+from possjax.agents.base import Transition
+
+SPEC = envs.make("cartpole")[0].spec
+GRID = np.linspace(-30.0, 30.0, 600_001)  # step 1e-4
+
+
+def algo_cfg(name, *overrides):
+    return OmegaConf.to_container(compose_config([f"algo={name}", *overrides]).algo, resolve=True)
+
+
+def gaussian(q, mu, sigma):
+    return np.exp(-((q - mu) ** 2) / (2 * sigma**2))
+
+
+# ------------------------------------------------------------ 1. ensemble of mean–variance networks
+
+
+@pytest.mark.parametrize("mu, var, mu_tgt, var_tgt", [(0.0, 1.0, 2.0, 0.25), (3.0, 0.01, -1.0, 4.0), (1.0, 2.0, 1.0, 2.0)])
+def test_member_likelihood_is_the_height_of_the_intersection(mu, var, mu_tgt, var_tgt):
+    height = np.max(np.minimum(gaussian(GRID, mu, np.sqrt(var)), gaussian(GRID, mu_tgt, np.sqrt(var_tgt))))
+    loss = float(mv_ensemble.consistency_loss(mu, var, mu_tgt, var_tgt))
+    np.testing.assert_allclose(np.exp(-loss), height, rtol=1e-4, atol=1e-6)
+
+
+def test_action_rule_rewards_disagreement_not_aleatoric_variance_and_is_shift_invariant():
+    mu = jnp.array([[1.0, 0.0, 0.5], [1.0, 2.0, 0.5], [1.0, 1.0, 0.5]])  # [N=3, A=3]
+    p = jnp.array([1.0, 0.5, 0.25])
+    w = np.asarray(p) / np.sum(p)
+    m = w @ np.asarray(mu)
+    d = np.sqrt(w @ (np.asarray(mu) - m) ** 2)
+    np.testing.assert_allclose(mv_ensemble.action_scores(mu, p, "disagreement", 2.0), m + 2.0 * d, rtol=1e-6)
+    np.testing.assert_allclose(mv_ensemble.action_scores(mu, p, "mean", 2.0), m, rtol=1e-6)
+    np.testing.assert_allclose(mv_ensemble.action_scores(mu - 100.0, p, "disagreement", 2.0), m + 2.0 * d - 100.0,
+                               rtol=1e-5)
+    # Action 0: all members agree on 1; action 1: they disagree around a lower weighted mean.
+    assert int(jnp.argmax(mv_ensemble.action_scores(mu, p, "mean", 0.0))) == 0
+    assert int(jnp.argmax(mv_ensemble.action_scores(mu, p, "disagreement", 2.0))) == 1
+    # An impossible member neither moves the value nor adds to the bonus.
+    p0 = jnp.array([1.0, 0.0, 1.0])
+    np.testing.assert_allclose(mv_ensemble.action_scores(mu, p0, "disagreement", 2.0),
+                               mv_ensemble.action_scores(mu[::2], p0[::2], "disagreement", 2.0), rtol=1e-6)
+    # The agent acts on the means only: a member's σ (aleatoric) never enters the rule.
+    cfg = algo_cfg("mv_ensemble", "algo.epsilon=0")
+    agent = mv_ensemble.make(SPEC, cfg)
+    state = agent.init(jax.random.PRNGKey(0))
+    obs = jnp.ones(SPEC.obs_shape)
+    kernel = state.params["params"]["Dense_1"]["kernel"]  # [N, hidden, 2A]; the last A outputs are log σ²
+    noisy = state._replace(params={"params": {**state.params["params"], "Dense_1": {
+        **state.params["params"]["Dense_1"], "kernel": kernel.at[..., SPEC.num_actions:].mul(50.0)}}})
+    assert int(agent.act(state, obs, jax.random.PRNGKey(1), False)) == int(agent.act(noisy, obs, jax.random.PRNGKey(1), False))
+
+
+def test_targets_independent_and_conservative_on_a_hand_built_case():
+    next_mu = jnp.array([[[1.0, 3.0], [2.0, 0.0]]])  # [B=1, N=2, A=2]
+    next_log_var = jnp.log(jnp.array([[[0.5, 2.0], [1.0, 4.0]]]))
+    reward, terminated, g = jnp.array([1.0]), jnp.array([False]), 0.5
+    mu_i, var_i = mv_ensemble.member_targets(next_mu, next_log_var, reward, terminated, g, 1e-2, "independent")
+    np.testing.assert_allclose(mu_i, [[1 + g * 3.0, 1 + g * 2.0]])
+    np.testing.assert_allclose(var_i, [[g**2 * 2.0, g**2 * 1.0]], rtol=1e-6)
+    # min_j μ_j = [1, 0] -> a' = 0 for both, μ_tgt = 1 + g·1; each member's own σ² at a'.
+    mu_c, var_c = mv_ensemble.member_targets(next_mu, next_log_var, reward, terminated, g, 1e-2, "conservative")
+    np.testing.assert_allclose(mu_c, [[1 + g * 1.0]])
+    np.testing.assert_allclose(var_c, [[g**2 * 0.5, g**2 * 1.0]], rtol=1e-6)
+    _, var_t = mv_ensemble.member_targets(next_mu, next_log_var, reward, jnp.array([True]), g, 1e-2, "independent")
+    np.testing.assert_allclose(var_t, [[1e-2, 1e-2]])  # nothing left past termination: the floor
+
+
+def test_a_member_far_from_the_targets_loses_possibility():
+    cfg = algo_cfg("mv_ensemble", "algo.possibility_update=bayes", "algo.size=3")
+    agent = mv_ensemble.make(SPEC, cfg)
+    state = agent.init(jax.random.PRNGKey(0))
+    # Member 2's mean head is shifted far away by its output bias.
+    bias = state.params["params"]["Dense_1"]["bias"]
+    params = {"params": {**state.params["params"], "Dense_1": {**state.params["params"]["Dense_1"],
+                                                                "bias": bias.at[2, :SPEC.num_actions].add(50.0)}}}
+    state = state._replace(params=params)
+    k = jax.random.split(jax.random.PRNGKey(1), 3)
+    batch = Transition(obs=jax.random.normal(k[0], (32, 4)), action=jax.random.randint(k[1], (32,), 0, 2),
+                       reward=jnp.ones(32), next_obs=jax.random.normal(k[2], (32, 4)),
+                       terminated=jnp.ones(32, bool), truncated=jnp.zeros(32, bool))
+    new, metrics = jax.jit(agent.update)(state, batch, jax.random.PRNGKey(2))
+    weight = np.exp(np.asarray(new.log_p))
+    assert weight.max() == 1.0 and weight[2] < 1e-3 and weight[:2].min() > 0.1
+    assert {"loss", "weight_mean", "disagreement", "aleatoric"} <= set(metrics)
+
+
+@pytest.mark.parametrize("change, message", [
+    ("algo.target=pessimistic", "target must be one of independent, conservative"),
+    ("algo.action_selection=mev", "action_selection must be one of disagreement, mean"),
+    ("algo.loss=mse", "loss must be one of kl, w2"),
+])
+def test_mv_ensemble_bad_options(change, message):
+    with pytest.raises(ConfigError, match=message):
+        mv_ensemble.check(SPEC, algo_cfg("mv_ensemble", change))
+
+
+def test_mv_ensemble_learns_cartpole():
+    """6,000 steps on CartPole, one seed: it beats a random policy (about 22 per episode) by far."""
+    cfg = compose_config(["env=cartpole", "algo=mv_ensemble", "total_steps=6000", "num_seeds=1", "log_every=2000",
+                          "eval_every=0", "algo.learning_starts=500"])
+    result = train(jax.random.PRNGKey(0), cfg, None, progress=False)
+    final = np.asarray(result.summary["mean_return_last_20_episodes"])
+    assert final.min() > 60, final
+    u = result.updates
+    assert np.all(np.isfinite(u["loss"])) and np.all(u["disagreement"] > 0) and np.all(u["aleatoric"] > 0)
