@@ -52,3 +52,21 @@ def lookup(counts: jax.Array, proj: jax.Array, obs: jax.Array, action: jax.Array
 def variance_scale(n) -> jax.Array:
     """1 / (1 + N̂): the variance of a mean of N̂ draws is σ²/N̂; +1 keeps an unvisited pair's σ² as it is."""
     return 1.0 / (1.0 + jnp.asarray(n))
+
+
+def batch_scaler(spec, cfg):
+    """For `variance_scaling=count`: (empty table, step); None for `none`.
+
+    step(counts, obs [B, ...], action [B]) -> (counts, 1/(1 + N̂(s_b, a_b)) [B]): the batch is counted
+    first (each sample weighs `train_every / batch_size`, see the module docstring), then looked up.
+    """
+    if cfg.get("variance_scaling", "none") == "none":
+        return None
+    bits, weight = int(cfg["count_bits"]), float(cfg["train_every"]) / float(cfg["batch_size"])
+    proj = projection(int(np.prod(spec.obs_shape)), bits)
+
+    def step(counts, obs, action):
+        counts = add(counts, proj, obs, action, weight)
+        return counts, variance_scale(lookup(counts, proj, obs, action))
+
+    return table(bits, spec.num_actions), step

@@ -127,6 +127,7 @@ RULES = {
     "algo.v_min": Real(),
     "algo.v_max": Real(),
     "algo.sigma": RATE,
+    "algo.count_bits": Integer(1),  # the pseudo-count table has 2^count_bits rows per action
     "algo.kappa": Real(),  # weight of the members' disagreement: negative values (pessimism) are meaningful
     # model-based parts
     "algo.noise": Real(0.0),
@@ -147,6 +148,8 @@ RULES = {
     "algo.state_model": Text(),
     "algo.aggregate": Text(),
     "algo.zerostep_q_at": Text(),
+    "algo.variance_scaling": Text(),
+    "algo.sigma_scaling": Text(),
 }
 
 # Pairs that must be ordered: (smaller, larger, strict, why).

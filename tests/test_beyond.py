@@ -116,3 +116,93 @@ def test_mv_ensemble_learns_cartpole():
     assert final.min() > 60, final
     u = result.updates
     assert np.all(np.isfinite(u["loss"])) and np.all(u["disagreement"] > 0) and np.all(u["aleatoric"] > 0)
+
+
+# ------------------------------------------------------------------------- 2. count-scaled variance
+
+
+def test_pseudo_counts_match_a_brute_force_histogram():
+    from possjax import counts
+
+    bits, obs = 5, np.asarray(jax.random.normal(jax.random.PRNGKey(0), (200, 4)))
+    proj = counts.projection(4, bits)
+    assert proj.shape == (4, bits) and np.array_equal(proj, counts.projection(4, bits))  # fixed, not per run
+    signs = (obs @ np.asarray(proj)) > 0
+    expected_bucket = (signs * (2 ** np.arange(bits))).sum(-1)
+    np.testing.assert_array_equal(counts.bucket(proj, jnp.asarray(obs)), expected_bucket)
+    action = np.arange(200) % 2
+    table = counts.add(counts.table(bits, 2), proj, jnp.asarray(obs), jnp.asarray(action), 0.5)
+    hist = np.zeros((2**bits, 2))
+    np.add.at(hist, (expected_bucket, action), 0.5)
+    np.testing.assert_allclose(table, hist)
+    np.testing.assert_allclose(counts.lookup(table, proj, jnp.asarray(obs), jnp.asarray(action)),
+                               hist[expected_bucket, action])
+    # The same observation scaled keeps its bucket (SimHash is a direction hash); the table size is fixed.
+    np.testing.assert_array_equal(counts.bucket(proj, jnp.asarray(3 * obs)), expected_bucket)
+    assert table.shape == (32, 2)
+
+
+def test_count_scaled_target_variance_is_sigma2_over_one_plus_visits():
+    """A batch of one repeated (s, a): after k updates N̂ = k · train_every, and the KL loss uses the target
+    variance max(γ²σ²⁻(s', a') / (1 + N̂), floor), recomputed here by hand from the target heads."""
+    from possjax.agents import dqn, pdqn
+
+    cfg = algo_cfg("pdqn", "algo.variance_scaling=count", "algo.batch_size=16", "algo.var_floor=1e-6")
+    agent, net = pdqn.make(SPEC, cfg), pdqn.mlp(cfg, 2 * SPEC.num_actions)
+    state = agent.init(jax.random.PRNGKey(0))
+    assert isinstance(state, pdqn.CountedState)
+    assert isinstance(pdqn.make(SPEC, algo_cfg("pdqn")).init(jax.random.PRNGKey(0)), dqn.DQNState)  # none: as before
+    obs, next_obs = jnp.full((16, 4), 0.1), jnp.full((16, 4), 0.2)
+    batch = Transition(obs=obs, action=jnp.ones(16, jnp.int32), reward=jnp.ones(16), next_obs=next_obs,
+                       terminated=jnp.zeros(16, bool), truncated=jnp.zeros(16, bool))
+    update = jax.jit(agent.update)
+    g, every = cfg["gamma"], cfg["train_every"]
+    for k in range(1, 4):
+        mu, log_var = pdqn.split_heads(net.apply(state.params, obs[0]), 2)
+        next_mu, next_log_var = pdqn.split_heads(net.apply(state.target_params, next_obs[0]), 2)
+        a_next = int(jnp.argmax(next_mu))
+        var_tgt = max(g**2 * float(jnp.exp(next_log_var[a_next])) / (1 + k * every), 1e-6)
+        expected = float(pdqn.kl_loss(mu[1], jnp.exp(log_var[1]), 1 + g * next_mu[a_next], var_tgt))
+        state, metrics = update(state, batch, jax.random.PRNGKey(k))
+        assert float(state.counts.sum()) == pytest.approx(k * every)
+        np.testing.assert_allclose(float(metrics["loss"]), expected, rtol=1e-4)
+
+
+def test_mv_ensemble_counts_scale_each_member_target():
+    cfg = algo_cfg("mv_ensemble", "algo.variance_scaling=count")
+    agent = mv_ensemble.make(SPEC, cfg)
+    state = agent.init(jax.random.PRNGKey(0))
+    batch = Transition(obs=jnp.ones((8, 4)), action=jnp.zeros(8, jnp.int32), reward=jnp.ones(8),
+                       next_obs=jnp.ones((8, 4)), terminated=jnp.zeros(8, bool), truncated=jnp.zeros(8, bool))
+    state, _ = jax.jit(agent.update)(state, batch, jax.random.PRNGKey(1))
+    # each sample weighs train_every / batch_size; all 8 share one (bucket, action)
+    total = 8 * cfg["train_every"] / cfg["batch_size"]
+    assert float(state.counts.sum()) == pytest.approx(total) and float(state.counts.max()) == pytest.approx(total)
+    next_mu = jnp.zeros((2, 3, 2))
+    next_log_var = jnp.zeros((2, 3, 2))  # σ²⁻ = 1 everywhere
+    _, var = mv_ensemble.member_targets(next_mu, next_log_var, jnp.ones(2), jnp.zeros(2, bool), 0.5, 1e-6,
+                                        "independent", jnp.array([1.0, 0.1]))
+    np.testing.assert_allclose(var, [[0.25] * 3, [0.025] * 3], rtol=1e-6)
+
+
+def test_atomic_count_scaled_kernel_width_against_the_plain_update():
+    from possjax import possibility as poss
+    from possjax.agents import atomic
+
+    spec = envs.make("two_state")[0].spec
+    cfg = algo_cfg("atomic", "algo.sigma_scaling=count")
+    parts = atomic.build(spec, cfg)
+    state = parts.init_with(jax.random.PRNGKey(0))
+    s_obs, next_obs = jax.nn.one_hot(0, spec.obs_shape[0]), jax.nn.one_hot(1, spec.obs_shape[0])
+    tr = Transition(obs=s_obs[None], action=jnp.array([1]), reward=jnp.array([1.0]), next_obs=next_obs[None],
+                    terminated=jnp.array([False]), truncated=jnp.array([False]))
+    p = np.ones((spec.obs_shape[0], spec.num_actions, cfg["atoms"]), np.float32)
+    update = jax.jit(parts.agent.update)
+    for n in range(4):
+        state, _ = update(state, tr, jax.random.PRNGKey(n))
+        a_star = int(jnp.argmax(poss.atomic_mev(parts.atoms, p[1])))
+        p[0, 1] = poss.atomic_bellman_update(p[0, 1], p[1, a_star], parts.atoms, 1.0, cfg["gamma"],
+                                             cfg["sigma"] / np.sqrt(1 + n), cfg["alpha"])
+        np.testing.assert_allclose(state.p, p, rtol=1e-5, atol=1e-6)
+    assert float(state.counts[0, 1]) == 4 and float(state.counts.sum()) == 4
+    assert atomic.build(spec, algo_cfg("atomic")).init_with(jax.random.PRNGKey(0)).counts is None

@@ -18,7 +18,9 @@ agent state as float32 scalars, so a σ-sweep is a `vmap` over
 `init_with(key, sigma=sigmas)` in one compile.
 
 Config keys (`experiments/conf/algo/atomic.yaml`): atoms, v_min, v_max, sigma,
-alpha, epsilon, gamma, aggregate ("sum" as in the thesis, or "max").
+alpha, epsilon, gamma, aggregate ("sum" as in the thesis, or "max"), sigma_scaling ("none", or
+"count": the kernel width of an update of (s, a) is σ/√(1 + N(s, a)), N its earlier updates, so a
+well-visited pair gets a tight distribution; Chapter 8's count-scaled variance).
 """
 
 from __future__ import annotations
@@ -41,7 +43,17 @@ DEFAULTS = {
     "epsilon": 0.0,
     "gamma": 0.5,
     "aggregate": "sum",
+    "sigma_scaling": "none",
 }
+
+
+SIGMA_SCALINGS = ("none", "count")
+
+
+def count_scaled_sigma(sigma, n):
+    """Kernel width σ / √(1 + N(s, a)) of `sigma_scaling=count`: the standard error of a mean of N draws of
+    spread σ, so a well-visited pair's targets support only atoms close to them (tight distributions)."""
+    return sigma / jnp.sqrt(1.0 + n)
 
 
 class AtomicState(NamedTuple):
@@ -50,6 +62,7 @@ class AtomicState(NamedTuple):
     alpha: jax.Array  # () EMA floor factor
     epsilon: jax.Array  # () ε of ε-greedy when explore=True
     updates: jax.Array  # () int32, transitions learnt from
+    counts: jax.Array | None = None  # [S, A] visits N(s, a) learnt from, with sigma_scaling=count (else None)
 
 
 def _cfg(cfg) -> dict:
@@ -66,6 +79,7 @@ def check(spec, cfg) -> None:
     if len(spec.obs_shape) != 1 or spec.obs_shape[0] < 1:
         raise ConfigError(f"atomic needs one-hot observations of shape (num_states,); {spec.name} has {spec.obs_shape}")
     check_choice(c, "aggregate", ("sum", "max"))
+    check_choice(c, "sigma_scaling", SIGMA_SCALINGS)
     _check_one_hot(spec)
 
 
@@ -105,6 +119,7 @@ def build(spec, cfg) -> AtomicParts:
     atoms = poss.uniform_atoms(float(c["v_min"]), float(c["v_max"]), n)
     gamma = float(c["gamma"])
     aggregate = c["aggregate"]
+    count_sigma = c["sigma_scaling"] == "count"
 
     def init_with(key, sigma=c["sigma"], alpha=c["alpha"], epsilon=c["epsilon"]):
         del key  # ignorance prior: deterministic
@@ -114,6 +129,7 @@ def build(spec, cfg) -> AtomicParts:
             alpha=jnp.asarray(alpha, jnp.float32),
             epsilon=jnp.asarray(epsilon, jnp.float32),
             updates=jnp.zeros((), jnp.int32),
+            counts=jnp.zeros((num_states, num_actions), jnp.float32) if count_sigma else None,
         )
 
     def init(key):
@@ -132,9 +148,11 @@ def build(spec, cfg) -> AtomicParts:
         rand = jax.random.randint(k_act, (), 0, num_actions, jnp.int32)
         return jnp.where(jax.random.uniform(k_eps) < state.epsilon, rand, greedy)
 
-    def learn_one(p, tr: Transition, sigma, alpha):
+    def learn_one(p, tr: Transition, sigma, alpha, counts=None):
         s, s_next = jnp.argmax(tr.obs), jnp.argmax(tr.next_obs)
         a = jnp.asarray(tr.action, jnp.int32).reshape(())
+        if counts is not None:  # the width for this pair from its visits so far (σ itself on the first)
+            sigma = count_scaled_sigma(sigma, counts[s, a])
         a_star = jnp.argmax(poss.atomic_mev(atoms, p[s_next]))
         reward = jnp.asarray(tr.reward, jnp.float32).reshape(())
         discount = gamma * (1.0 - jnp.asarray(tr.terminated, jnp.float32).reshape(()))  # bootstrap on truncation
@@ -144,10 +162,20 @@ def build(spec, cfg) -> AtomicParts:
     def update(state, batch: Transition, key):
         del key
 
-        def body(p, tr):
-            return learn_one(p, tr, state.sigma, state.alpha)
+        if count_sigma:
+            def body(carry, tr):
+                p, counts = carry
+                p, delta = learn_one(p, tr, state.sigma, state.alpha, counts)
+                s, a = jnp.argmax(tr.obs), jnp.asarray(tr.action, jnp.int32).reshape(())
+                return (p, counts.at[s, a].add(1.0)), delta
 
-        p, deltas = jax.lax.scan(body, state.p, batch)
+            (p, counts), deltas = jax.lax.scan(body, (state.p, state.counts), batch)
+            state = state._replace(counts=counts)
+        else:
+            def body(p, tr):
+                return learn_one(p, tr, state.sigma, state.alpha)
+
+            p, deltas = jax.lax.scan(body, state.p, batch)
         state = state._replace(p=p, updates=state.updates + deltas.shape[0])
         qb = q_bar(state)
         metrics = {

@@ -57,6 +57,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from possjax import counts as pseudo_counts
 from possjax.agents import dqn, ensemble, pdqn
 from possjax.agents.base import Agent, Transition, check_choice
 from possjax.networks import mlp
@@ -70,12 +71,14 @@ class MVEnsembleState(NamedTuple):
     target_params: dict
     opt_state: optax.OptState
     log_p: jax.Array  # [N] log possibility weights, max 0
+    counts: jax.Array | None  # [2^count_bits, A] pseudo-counts with variance_scaling=count, else None
 
 
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
     for key, allowed in (("target", TARGETS), ("possibility_update", ensemble.POSSIBILITY_UPDATES),
-                         ("action_selection", ACTION_SELECTIONS), ("loss", pdqn.LOSSES)):
+                         ("action_selection", ACTION_SELECTIONS), ("loss", pdqn.LOSSES),
+                         ("variance_scaling", pseudo_counts.SCALINGS)):
         check_choice(cfg, key, allowed)
 
 
@@ -87,8 +90,11 @@ def consistency_loss(mu, var, mu_tgt, var_tgt):
     return jnp.square(mu - mu_tgt) / (2.0 * jnp.square(jnp.sqrt(var) + jnp.sqrt(var_tgt)))
 
 
-def member_targets(next_mu, next_log_var, reward, terminated, gamma: float, var_floor: float, target: str):
-    """(μ_tgt, σ²_tgt), each [B, N] ([B, 1] for a conservative μ_tgt), from target heads [B, N, A]."""
+def member_targets(next_mu, next_log_var, reward, terminated, gamma: float, var_floor: float, target: str,
+                   var_scale=None):
+    """(μ_tgt, σ²_tgt), each [B, N] ([B, 1] for a conservative μ_tgt), from target heads [B, N, A].
+
+    `var_scale` [B] (None: 1) multiplies σ²_tgt before the floor (`variance_scaling=count`)."""
     if target == "conservative":
         pessimistic = next_mu.min(axis=-2)  # [B, A]: min_j μ_j⁻(s', ·)
         action = jnp.argmax(pessimistic, axis=-1)[:, None]  # [B, 1], shared by the members
@@ -99,7 +105,7 @@ def member_targets(next_mu, next_log_var, reward, terminated, gamma: float, var_
     else:
         raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
     return pdqn.mv_target(next_value, pdqn.take(next_log_var, action), reward[:, None], terminated[:, None],
-                          gamma, var_floor)
+                          gamma, var_floor, None if var_scale is None else var_scale[:, None])
 
 
 def weighted_spread(mu, p):
@@ -132,13 +138,15 @@ def make(spec, cfg) -> Agent:
     var_floor, loss_fn_of = float(cfg["var_floor"]), pdqn.LOSS_FNS[cfg["loss"]]
     target_rule, possibility_rule, alpha = cfg["target"], cfg["possibility_update"], float(cfg["alpha"])
     action_rule, kappa = cfg["action_selection"], float(cfg["kappa"])
+    scaler = pseudo_counts.batch_scaler(spec, cfg)
 
     def heads(params, x):
         return pdqn.split_heads(ensemble.ensemble_q(net, params, x), num_actions)  # each [..., N, A]
 
     def init(key):
         params = ensemble.init_members(net, spec, key, size)
-        return MVEnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32))
+        return MVEnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32),
+                               None if scaler is None else scaler[0])
 
     def act(state, obs, key, explore):
         mu, _ = heads(state.params, obs)
@@ -147,8 +155,11 @@ def make(spec, cfg) -> Agent:
 
     def update(state, batch: Transition, key):
         next_mu, next_log_var = heads(state.target_params, batch.next_obs)  # [B, N, A]
+        counts, var_scale = state.counts, None
+        if scaler is not None:
+            counts, var_scale = scaler[1](state.counts, batch.obs, batch.action)
         mu_tgt, var_tgt = member_targets(next_mu, next_log_var, batch.reward, batch.terminated, gamma, var_floor,
-                                         target_rule)
+                                         target_rule, var_scale)
         taken = batch.action[:, None]  # [B, 1]: the same action for every member
 
         def loss_fn(params):
@@ -175,6 +186,6 @@ def make(spec, cfg) -> Agent:
             "disagreement": weighted_spread(mu, jnp.exp(state.log_p))[1].mean(),  # epistemic: d, batch and actions
             "aleatoric": jnp.exp(0.5 * log_var_a).mean(),  # σ_i(s, a) of the taken actions
         }
-        return MVEnsembleState(params, target_params, opt_state, log_p), metrics
+        return MVEnsembleState(params, target_params, opt_state, log_p, counts), metrics
 
     return Agent(init=init, act=act, update=update)

@@ -12,6 +12,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from typing import NamedTuple
+
+from possjax import counts as pseudo_counts
 from possjax.agents import dqn
 from possjax.agents.base import Agent, Transition, check_choice
 from possjax.networks import mlp
@@ -22,10 +25,20 @@ LOSSES = ("kl", "w2")
 LOG_VAR_RANGE = (-20.0, 20.0)  # keeps exp(log σ²) finite whatever the network outputs
 
 
+class CountedState(NamedTuple):
+    """The pdqn state with `variance_scaling=count` (with `none` it is `dqn.DQNState`, as it always was)."""
+
+    params: dict
+    target_params: dict
+    opt_state: optax.OptState
+    counts: jax.Array  # [2^count_bits, A] pseudo-counts N̂(s, a), `possjax.counts`
+
+
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
     check_choice(cfg, "action_selection", ACTION_RULES)
     check_choice(cfg, "loss", LOSSES)
+    check_choice(cfg, "variance_scaling", pseudo_counts.SCALINGS)
 
 
 def action_scores(mu, log_var, rule: str, beta: float = 0.0):
@@ -61,15 +74,18 @@ def take(x, action):
     return jnp.take_along_axis(x, action[..., None].astype(jnp.int32), -1)[..., 0]
 
 
-def mv_target(next_mu, next_log_var, reward, terminated, gamma: float, var_floor: float):
-    """MV-PDQN targets μ_tgt = r + γ μ⁻(s', a'), σ²_tgt = max(γ² σ²⁻(s', a'), floor), gradients stopped.
+def mv_target(next_mu, next_log_var, reward, terminated, gamma: float, var_floor: float, var_scale=None):
+    """MV-PDQN targets μ_tgt = r + γ μ⁻(s', a'), σ²_tgt = max(γ² σ²⁻(s', a') · scale, floor), gradients stopped.
 
     `next_mu`, `next_log_var` are the target heads already taken at a'; reward and terminated broadcast
-    against them (e.g. [B, 1] against an ensemble's [B, N]).
+    against them (e.g. [B, 1] against an ensemble's [B, N]). `var_scale` (None: 1) is the count scaling
+    1/(1 + N̂(s, a)) of `variance_scaling=count`: the better visited the pair, the tighter its target.
     """
     mu_tgt = dqn.td_target(reward, terminated, next_mu, gamma)
     alive = 1.0 - terminated.astype(jnp.float32)  # nothing left to be uncertain about after termination
     var_tgt = alive * gamma**2 * jnp.exp(next_log_var)
+    if var_scale is not None:
+        var_tgt = var_tgt * var_scale
     return jax.lax.stop_gradient((mu_tgt, jnp.maximum(var_tgt, var_floor)))
 
 
@@ -80,12 +96,15 @@ def make(spec, cfg) -> Agent:
     gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
     rule, beta, var_floor = cfg["action_selection"], float(cfg.get("beta", 0.0)), float(cfg["var_floor"])
     loss_fn_of = LOSS_FNS[cfg["loss"]]
+    scaler = pseudo_counts.batch_scaler(spec, cfg)
 
     def heads(params, obs):
         return split_heads(net.apply(params, obs), num_actions)
 
     def init(key):
         params = net.init(key, jnp.zeros(spec.obs_shape, jnp.float32))
+        if scaler is not None:
+            return CountedState(params, params, optimiser.init(params), scaler[0])
         return dqn.DQNState(params, params, optimiser.init(params))
 
     def act(state, obs, key, explore):
@@ -95,8 +114,11 @@ def make(spec, cfg) -> Agent:
     def update(state, batch: Transition, key):
         next_mu, next_log_var = heads(state.target_params, batch.next_obs)
         next_action = jnp.argmax(next_mu, axis=-1)
+        extra, var_scale = {}, None
+        if scaler is not None:
+            extra["counts"], var_scale = scaler[1](state.counts, batch.obs, batch.action)
         mu_tgt, var_tgt = mv_target(take(next_mu, next_action), take(next_log_var, next_action), batch.reward,
-                                    batch.terminated, gamma, var_floor)
+                                    batch.terminated, gamma, var_floor, var_scale)
 
         def loss_fn(params):
             mu, log_var = heads(params, batch.obs)
@@ -108,6 +130,6 @@ def make(spec, cfg) -> Agent:
         params = optax.apply_updates(state.params, updates)
         target_params = optax.incremental_update(params, state.target_params, tau)
         metrics = {"loss": loss, "q_mean": mu.mean(), "log_var_mean": log_var.mean()}
-        return dqn.DQNState(params, target_params, opt_state), metrics
+        return state._replace(params=params, target_params=target_params, opt_state=opt_state, **extra), metrics
 
     return Agent(init=init, act=act, update=update)

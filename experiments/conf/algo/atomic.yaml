@@ -13,3 +13,4 @@ train_every: 1
 batch_size: 1
 buffer_size: 1
 learning_starts: 1
+sigma_scaling: none  # none; count: kernel width σ/√(1 + N(s,a)) for a pair updated N times before

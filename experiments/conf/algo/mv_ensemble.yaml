@@ -9,3 +9,5 @@ loss: kl                      # MV-PDQN loss of each member: kl (thesis) or w2
 var_floor: 1.0e-2             # floor of the target variance (it is 0 at terminal transitions)
 action_selection: disagreement  # disagreement: argmax_a m + κ d (p-weighted mean and spread of the members' μ); mean: argmax_a m
 kappa: 1.0                    # weight κ of the members' disagreement d (epistemic) in the action rule
+variance_scaling: none        # none; count: target variance × 1/(1 + N̂(s,a)), N̂ a hashed pseudo-count (possjax/counts.py)
+count_bits: 12                # variance_scaling=count: SimHash bits, a table of 2^bits × actions counts

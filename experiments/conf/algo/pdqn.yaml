@@ -7,3 +7,5 @@ loss: kl                 # kl (the thesis's choice) or w2
 action_selection: mev    # mev: (μ + √(μ² + 4σ²))/2; logvar: μ + β log σ²; greedy: μ
 beta: 0.25               # log-variance weight for action_selection=logvar (thesis: 0.25, 0.5)
 var_floor: 1.0e-2        # floor of the target variance (it is 0 at terminal transitions)
+variance_scaling: none   # none; count: target variance × 1/(1 + N̂(s,a)), N̂ a hashed pseudo-count (possjax/counts.py)
+count_bits: 12           # variance_scaling=count: SimHash bits, a table of 2^bits × actions counts
