@@ -128,6 +128,9 @@ RULES = {
     "algo.v_max": Real(),
     "algo.sigma": RATE,
     "algo.count_bits": Integer(1),  # the pseudo-count table has 2^count_bits rows per action
+    "algo.resample_below": Real(0.0, 1.0, low_open=True, nullable=True),  # θ on the possibility; null: off
+    "algo.resample_patience": POSITIVE,
+    "algo.resample_noise": Real(0.0),  # 0: an exact copy of the best member
     "algo.kappa": Real(),  # weight of the members' disagreement: negative values (pessimism) are meaningful
     # model-based parts
     "algo.noise": Real(0.0),

@@ -206,3 +206,58 @@ def test_atomic_count_scaled_kernel_width_against_the_plain_update():
         np.testing.assert_allclose(state.p, p, rtol=1e-5, atol=1e-6)
     assert float(state.counts[0, 1]) == 4 and float(state.counts.sum()) == 4
     assert atomic.build(spec, algo_cfg("atomic")).init_with(jax.random.PRNGKey(0)).counts is None
+
+
+# ---------------------------------------------------------------- 3. resampling impossible members
+
+
+def test_resample_members_by_hand():
+    from possjax.agents import ensemble
+
+    params = {"w": jnp.arange(12.0).reshape(3, 4), "b": jnp.array([1.0, 2.0, 3.0])}
+    members = {"params": params, "target_params": jax.tree.map(lambda x: -x, params),
+               "opt_state": ({"mu": jnp.array([[1.0], [2.0], [3.0]])}, jnp.array(7))}  # a scalar leaf is shared
+    log_p = jnp.log(jnp.array([0.05, 1.0, 0.5]))  # member 0 below θ = 0.1, member 1 the best
+    state = ensemble.Resampling(jnp.zeros(3, jnp.int32), jnp.zeros((), jnp.int32))
+    for step in range(3):
+        out, new_log_p, state, fired = ensemble.resample_members(jax.random.PRNGKey(step), members, log_p, state,
+                                                                 0.1, 3, 0.0)
+        if step < 2:  # below θ for 1, then 2 updates: not yet
+            assert not fired.any() and state.below.tolist() == [step + 1, 0, 0]
+            np.testing.assert_array_equal(new_log_p, log_p)
+    assert fired.tolist() == [True, False, False] and int(state.count) == 1 and state.below.tolist() == [0, 0, 0]
+    np.testing.assert_allclose(np.exp(new_log_p), [1.0, 1.0, 0.5], rtol=1e-6)
+    np.testing.assert_array_equal(out["params"]["w"], params["w"].at[0].set(params["w"][1]))  # noise 0: a copy
+    np.testing.assert_array_equal(out["target_params"]["b"], [2.0, -2.0, -3.0])  # target = the new params
+    np.testing.assert_array_equal(out["opt_state"][0]["mu"], [[2.0], [2.0], [3.0]])
+    assert int(out["opt_state"][1]) == 7
+    # With noise: the copy is the best member plus noise of `noise` × the leaf's RMS.
+    big = {"w": jnp.stack([jnp.zeros(20000), jnp.full(20000, 2.0)])}
+    out, *_ = ensemble.resample_members(jax.random.PRNGKey(0), {"params": big, "target_params": big, "opt_state": ()},
+                                        jnp.log(jnp.array([1e-3, 1.0])), ensemble.Resampling(jnp.array([4, 0]), jnp.array(0)),
+                                        0.1, 5, 0.1)
+    diff = np.asarray(out["params"]["w"][0]) - 2.0
+    assert abs(diff.mean()) < 0.01 and diff.std() == pytest.approx(0.2, rel=0.05)
+    np.testing.assert_array_equal(out["params"]["w"][1], 2.0)
+
+
+@pytest.mark.parametrize("algo", ["ensemble", "mv_ensemble"])
+def test_an_impossible_member_is_resampled_in_the_agent(algo):
+    cfg = algo_cfg(algo, "algo.possibility_update=bayes", "algo.size=3", "algo.resample_below=0.01",
+                   "algo.resample_patience=2", "algo.resample_noise=0.0", "algo.tau=1.0")
+    agent = __import__(f"possjax.agents.{algo}", fromlist=["make"]).make(SPEC, cfg)
+    state = agent.init(jax.random.PRNGKey(0))
+    bias = state.params["params"]["Dense_1"]["bias"]
+    params = {"params": {**state.params["params"], "Dense_1": {**state.params["params"]["Dense_1"],
+                                                                "bias": bias.at[2, :SPEC.num_actions].add(50.0)}}}
+    state = state._replace(params=params, target_params=params)
+    batch = Transition(obs=jnp.ones((16, 4)), action=jnp.zeros(16, jnp.int32), reward=jnp.ones(16),
+                       next_obs=jnp.ones((16, 4)), terminated=jnp.ones(16, bool), truncated=jnp.zeros(16, bool))
+    update = jax.jit(agent.update)
+    state, m1 = update(state, batch, jax.random.PRNGKey(1))
+    assert float(m1["resamples"]) == 0 and float(m1["members_alive"]) == 2 and int(state.resampling.below[2]) == 1
+    state, m2 = update(state, batch, jax.random.PRNGKey(2))
+    assert float(m2["resamples"]) == 1 and float(m2["members_alive"]) == 3 and float(state.log_p[2]) == 0.0
+    best = int(np.argmax(np.asarray(m1["weight"])))
+    for leaf in jax.tree.leaves(state.params):
+        np.testing.assert_array_equal(leaf[2], leaf[best])

@@ -24,6 +24,10 @@ Options (`experiments/conf/algo/ensemble.yaml`):
   each member votes argmax_a Q_i(s, a) with weight p_i and the action with the
   largest total wins, ties going to the lowest action index (4.3.2). ε-greedy
   (`epsilon`) on top of either when exploring.
+* `resample_below` θ (null: off), `resample_patience`, `resample_noise`: a member
+  whose possibility stays below θ for `resample_patience` consecutive updates is
+  replaced by the most possible member plus noise, with its weight reset to 1
+  (`resample_members` says why); `resamples` and `members_alive` are logged.
 
 An ensemble of size 1 with `possibility_update=none`, `action_selection=mev`
 is DQN: its member is initialised from the agent key itself, exactly as `dqn`
@@ -53,11 +57,19 @@ ACTION_SELECTIONS = ("mev", "vote")
 LOG_P_MIN = -float(jnp.finfo(jnp.float32).max)
 
 
+class Resampling(NamedTuple):
+    """Bookkeeping of `resample_below` (see `resample_members`)."""
+
+    below: jax.Array  # [N] int32: consecutive updates each member's possibility has been below θ
+    count: jax.Array  # () int32: members re-initialised so far
+
+
 class EnsembleState(NamedTuple):
     params: dict  # flax params, every leaf [N, ...]
     target_params: dict  # same shape
     opt_state: optax.OptState  # Adam moments per member (leading axis N); see `make`
     log_p: jax.Array  # [N] log possibility weights, max 0
+    resampling: Resampling | None = None  # with resample_below set, else None (the state as it always was)
 
 
 def check(spec, cfg) -> None:
@@ -123,6 +135,67 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
     return jnp.maximum(posterior, LOG_P_MIN)
 
 
+def resample_members(key, members: dict, log_p, state: Resampling, below: float, patience: int, noise: float):
+    """Re-initialise the members whose possibility has stayed below θ = `below` for `patience` updates.
+
+    `members` holds member-stacked pytrees (leaves [N, ...]): "params", "target_params", and "opt_state"
+    (its leaves with a member axis). A resampled member i becomes the most possible member's copy plus
+    Gaussian noise of `noise` times each leaf's RMS (params and target params alike), takes over that
+    member's optimiser moments, and gets its weight reset to 1 (ignorance); the others are untouched.
+
+    Why best + noise rather than fresh parameters: the weights are a posterior over members, and
+    weight degeneracy (all but one member impossible) is what a particle filter fixes by resampling
+    from the plausible particles with jitter. A fresh initialisation has TD errors of the size of the
+    returns, so its possibility exp(-L) collapses within a few updates and it is resampled again: it
+    costs the same compute and adds no plausible hypothesis. A perturbed copy of the best member starts
+    plausible, and its noise restores the disagreement the action rules and targets feed on.
+
+    Returns (members, log_p, Resampling, fired [N] bool). Both outcomes are computed every update (no
+    cond on a vmapped predicate; see design.md), so resampling costs one noise draw per parameter.
+    """
+    count_below = jnp.where(jnp.exp(log_p) < below, state.below + 1, 0)
+    fired = count_below >= patience
+    best = jnp.argmax(log_p)
+
+    def pick(x, y):  # member i: y[i] where fired, else x[i]
+        return jnp.where(fired.reshape(-1, *([1] * (x.ndim - 1))), y, x)
+
+    leaves, treedef = jax.tree.flatten(members["params"])
+    keys = jax.random.split(key, len(leaves))
+    copies = [x[best] + noise * jnp.sqrt(jnp.mean(jnp.square(x[best]))) * jax.random.normal(k, x.shape, x.dtype)
+              for x, k in zip(leaves, keys)]
+    fresh = jax.tree.unflatten(treedef, copies)
+    out = {
+        "params": jax.tree.map(pick, members["params"], fresh),
+        "target_params": jax.tree.map(pick, members["target_params"], fresh),
+        "opt_state": jax.tree.map(lambda x: pick(x, x[best][None]) if x.ndim else x, members["opt_state"]),
+    }
+    return (out, jnp.where(fired, 0.0, log_p),
+            Resampling(jnp.where(fired, 0, count_below), state.count + fired.sum(dtype=jnp.int32)), fired)
+
+
+def resampler(cfg, size: int):
+    """For `resample_below=θ`: (initial Resampling, step); None when resample_below is null.
+
+    step(key, state, log_p) -> (state with members replaced, log_p, metrics): metrics are "resamples" (so
+    far) and "members_alive" (members with p ≥ θ after the update: what an actual shrink would keep).
+    Works on any state with params / target_params / opt_state / resampling fields.
+    """
+    if cfg.get("resample_below") is None:
+        return None
+    below, patience, noise = float(cfg["resample_below"]), int(cfg["resample_patience"]), float(cfg["resample_noise"])
+
+    def step(key, state, log_p):
+        members = {"params": state.params, "target_params": state.target_params, "opt_state": state.opt_state}
+        members, log_p, resampling, _ = resample_members(key, members, log_p, state.resampling, below, patience,
+                                                         noise)
+        metrics = {"resamples": resampling.count.astype(jnp.float32),
+                   "members_alive": jnp.sum(jnp.exp(log_p) >= below).astype(jnp.float32)}
+        return state._replace(resampling=resampling, **members), log_p, metrics
+
+    return Resampling(jnp.zeros((size,), jnp.int32), jnp.zeros((), jnp.int32)), step
+
+
 def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
     """The ensemble's greedy action from member Q-values q [N, A] and weights p [N]."""
     # mev is the thesis' formula as written: with negative Q-values an almost impossible member
@@ -147,13 +220,15 @@ def make(spec, cfg) -> Agent:
     action_rule, alpha = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9))
 
     optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)
+    resample = resampler(cfg, size)
 
     def q_values(params, x):
         return ensemble_q(net, params, x)
 
     def init(key):
         params = init_members(net, spec, key, size)
-        return EnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32))
+        return EnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32),
+                             None if resample is None else resample[0])
 
     def act(state, obs, key, explore):
         greedy = greedy_action(q_values(state.params, obs), jnp.exp(state.log_p), action_rule)
@@ -175,6 +250,9 @@ def make(spec, cfg) -> Agent:
         params = optax.apply_updates(state.params, updates)
         target_params = optax.incremental_update(params, state.target_params, tau)
         log_p = update_log_possibility(state.log_p, losses, possibility_rule, alpha)
+        state, extra = state._replace(params=params, target_params=target_params, opt_state=opt_state), {}
+        if resample is not None:
+            state, log_p, extra = resample[1](key, state, log_p)
         weight = jnp.exp(log_p)
         metrics = {
             "loss": losses.mean(),
@@ -182,7 +260,8 @@ def make(spec, cfg) -> Agent:
             "weight": weight,
             "weight_mean": weight.mean(),
             "disagreement": q.std(axis=1).mean(),  # std across members of Q(s, a), mean over batch and actions
+            **extra,
         }
-        return EnsembleState(params, target_params, opt_state, log_p), metrics
+        return state._replace(log_p=log_p), metrics
 
     return Agent(init=init, act=act, update=update)

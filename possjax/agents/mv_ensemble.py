@@ -30,6 +30,9 @@ and ℓ_i = exp(-L_i). A member is not judged only on its mean: one that
 claims a tight σ_i around a wrong μ_i loses possibility faster than one whose
 wider σ_i admits the target.
 
+Members whose possibility stays below `resample_below` are resampled as in
+`ensemble` (`ensemble.resample_members`).
+
 Action rule (`action_selection=disagreement`):
 
     Q̄(s, a) = m(s, a) + κ d(s, a),   m = Σ_i p_i μ_i / Σ_i p_i,
@@ -72,6 +75,7 @@ class MVEnsembleState(NamedTuple):
     opt_state: optax.OptState
     log_p: jax.Array  # [N] log possibility weights, max 0
     counts: jax.Array | None  # [2^count_bits, A] pseudo-counts with variance_scaling=count, else None
+    resampling: ensemble.Resampling | None  # with resample_below set, else None
 
 
 def check(spec, cfg) -> None:
@@ -139,6 +143,7 @@ def make(spec, cfg) -> Agent:
     target_rule, possibility_rule, alpha = cfg["target"], cfg["possibility_update"], float(cfg["alpha"])
     action_rule, kappa = cfg["action_selection"], float(cfg["kappa"])
     scaler = pseudo_counts.batch_scaler(spec, cfg)
+    resample = ensemble.resampler(cfg, size)
 
     def heads(params, x):
         return pdqn.split_heads(ensemble.ensemble_q(net, params, x), num_actions)  # each [..., N, A]
@@ -146,7 +151,7 @@ def make(spec, cfg) -> Agent:
     def init(key):
         params = ensemble.init_members(net, spec, key, size)
         return MVEnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32),
-                               None if scaler is None else scaler[0])
+                               None if scaler is None else scaler[0], None if resample is None else resample[0])
 
     def act(state, obs, key, explore):
         mu, _ = heads(state.params, obs)
@@ -176,6 +181,10 @@ def make(spec, cfg) -> Agent:
         # Likelihood of the targets before the gradient step, as in Algorithm 2.
         neg_log_lik = jnp.mean(consistency_loss(mu_a, jnp.exp(log_var_a), mu_tgt, var_tgt), axis=0)  # [N]
         log_p = ensemble.update_log_possibility(state.log_p, neg_log_lik, possibility_rule, alpha)
+        new = MVEnsembleState(params, target_params, opt_state, log_p, counts, state.resampling)
+        extra = {}
+        if resample is not None:
+            new, log_p, extra = resample[1](key, new, log_p)
         weight = jnp.exp(log_p)
         metrics = {
             "loss": losses.mean(),
@@ -185,7 +194,8 @@ def make(spec, cfg) -> Agent:
             "weight_mean": weight.mean(),
             "disagreement": weighted_spread(mu, jnp.exp(state.log_p))[1].mean(),  # epistemic: d, batch and actions
             "aleatoric": jnp.exp(0.5 * log_var_a).mean(),  # σ_i(s, a) of the taken actions
+            **extra,
         }
-        return MVEnsembleState(params, target_params, opt_state, log_p, counts), metrics
+        return new._replace(log_p=log_p), metrics
 
     return Agent(init=init, act=act, update=update)

@@ -9,3 +9,6 @@ possibility_update: ema       # bayes: p_i ← p_i ℓ_i / max_j p_j ℓ_j, ℓ_
 alpha: 0.9                    # EMA floor: no weight falls by more than a factor α per update
 action_selection: mev         # mev: argmax_a max_i p_i Q_i(s,a) (4.3.1); vote: p-weighted majority vote (4.3.2)
 max_grad_norm: null   # clip each member's gradient norm before Adam (null: no clipping)
+resample_below: null          # θ: a member whose possibility stays below θ ...
+resample_patience: 100        # ... for this many consecutive updates is replaced by the best member + noise, weight reset to 1 (null θ: off)
+resample_noise: 0.01          # std of that noise, relative to each parameter array's RMS
