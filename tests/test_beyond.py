@@ -261,3 +261,41 @@ def test_an_impossible_member_is_resampled_in_the_agent(algo):
     best = int(np.argmax(np.asarray(m1["weight"])))
     for leaf in jax.tree.leaves(state.params):
         np.testing.assert_array_equal(leaf[2], leaf[best])
+
+
+# ------------------------------------------------------------------ 4. the true maximum expected value
+
+CASES = [(0.0, 1.0), (0.8, 0.1), (-2.0, 0.5), (-5.0, 3.0), (3.0, 2.0), (10.0, 0.3)]
+
+
+@pytest.mark.parametrize("mu, sigma", CASES)
+def test_mev_sup_is_the_supremum_and_mev_its_maximiser_on_a_grid(mu, sigma):
+    from possjax.agents import pdqn
+
+    g = GRID * gaussian(GRID, mu, sigma)
+    log_var = jnp.log(jnp.float32(sigma**2))
+    np.testing.assert_allclose(pdqn.action_scores(jnp.float32(mu), log_var, "mev_sup"), g.max(), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(pdqn.action_scores(jnp.float32(mu), log_var, "mev"), GRID[g.argmax()], atol=2e-4)
+
+
+def test_the_rules_rank_the_issue_example_differently_and_only_relative_is_shift_invariant():
+    from possjax.agents import pdqn
+
+    mu, log_var = jnp.array([0.0, 0.8]), jnp.log(jnp.array([1.0, 0.01]))
+    brute = [np.max(GRID * gaussian(GRID, 0.0, 1.0)), np.max(GRID * gaussian(GRID, 0.8, 0.1))]
+    np.testing.assert_allclose(pdqn.action_scores(mu, log_var, "mev_sup"), brute, rtol=1e-4)
+    np.testing.assert_allclose(brute, [0.61, 0.81], atol=0.01)
+    assert int(jnp.argmax(pdqn.action_scores(mu, log_var, "mev"))) == 0  # q*: 1.00 against 0.81
+    assert int(jnp.argmax(pdqn.action_scores(mu, log_var, "mev_sup"))) == 1  # q*f(q*): 0.61 against 0.81
+    for shift in (-100.0, -3.0, 50.0):
+        shifted = [int(jnp.argmax(pdqn.action_scores(mu + shift, log_var, r))) for r in ("mev", "mev_sup")]
+        relative = pdqn.action_scores(mu + shift, log_var, "mev_sup_relative")
+        np.testing.assert_allclose(relative, pdqn.action_scores(mu, log_var, "mev_sup_relative") + shift, rtol=1e-5)
+        if shift == -100.0:
+            assert shifted == [0, 0]  # far below 0 both rank by σ alone: the wide action wins
+    # relative, by brute force: b + max_q (q - b) f(q), b = min_a μ
+    mu3, sig3 = np.array([-4.0, -3.5, -6.0]), np.array([1.0, 0.2, 2.0])
+    b = mu3.min()
+    brute = [b + np.max((GRID - b) * gaussian(GRID, m, s)) for m, s in zip(mu3, sig3)]
+    np.testing.assert_allclose(pdqn.action_scores(jnp.asarray(mu3), jnp.log(jnp.asarray(sig3**2)), "mev_sup_relative"),
+                               brute, rtol=1e-4)

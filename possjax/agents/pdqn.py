@@ -18,9 +18,9 @@ from possjax import counts as pseudo_counts
 from possjax.agents import dqn
 from possjax.agents.base import Agent, Transition, check_choice
 from possjax.networks import mlp
-from possjax.possibility import gaussian_mev_argmax
+from possjax.possibility import gaussian_mev, gaussian_mev_argmax
 
-ACTION_RULES = ("mev", "logvar", "greedy")
+ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative")
 LOSSES = ("kl", "w2")
 LOG_VAR_RANGE = (-20.0, 20.0)  # keeps exp(log σ²) finite whatever the network outputs
 
@@ -42,9 +42,26 @@ def check(spec, cfg) -> None:
 
 
 def action_scores(mu, log_var, rule: str, beta: float = 0.0):
-    """The value each action is ranked by (Section 3.2.3)."""
+    """The value each action is ranked by (Section 3.2.3); actions on the last axis.
+
+    * `mev`: Lemma 1's q* = (μ + √(μ² + 4σ²))/2, the maximiser of q·f(q), as the thesis and its code act.
+    * `mev_sup`: the maximum expected value itself, Q̄ = sup_q q·f(q) = q*·f(q*), which is what Section 3.2.3
+      (and Ê(x) = sup x·p̂(x), Section 2.1) defines. q* and q*f(q*) rank differently: (μ, σ) = (0, 1) has
+      q* = 1 but q*f(q*) ≈ 0.61, while (0.8, 0.1) has ≈ 0.81 for both.
+    * `mev_sup_relative`: the same supremum on returns measured from the state's baseline b(s) = min_a μ(s, a),
+      Q̄ = b + sup_q (q - b)·f(q). Neither q* nor q*f(q*) is shift-invariant: both are > 0 for every μ, so
+      where all returns are negative they rank actions by σ rather than by μ (sup_q q f(q) → 0⁺ as μ → -∞
+      for any σ). Measured from b(s) every action's mean is ≥ 0, the regime in which the maxitive
+      expectation reads as an optimistic value, and adding c to every return adds c to every score.
+    * `logvar`: μ + β log σ²; `greedy`: μ.
+    """
     if rule == "mev":  # closed-form maximum expected value (μ + √(μ² + 4σ²))/2, Lemma 1
         return gaussian_mev_argmax(mu, jnp.exp(0.5 * log_var))
+    if rule == "mev_sup":
+        return gaussian_mev(mu, jnp.exp(0.5 * log_var))
+    if rule == "mev_sup_relative":
+        baseline = jnp.min(mu, axis=-1, keepdims=True)
+        return baseline + gaussian_mev(mu - baseline, jnp.exp(0.5 * log_var))
     if rule == "logvar":  # μ + β log σ²
         return mu + beta * log_var
     return mu

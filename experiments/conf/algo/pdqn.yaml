@@ -4,7 +4,7 @@ defaults:
   - _self_
 name: pdqn
 loss: kl                 # kl (the thesis's choice) or w2
-action_selection: mev    # mev: (μ + √(μ² + 4σ²))/2; logvar: μ + β log σ²; greedy: μ
+action_selection: mev    # mev: q* = (μ + √(μ² + 4σ²))/2 (thesis); mev_sup: q*·f(q*), the supremum itself; mev_sup_relative: b + sup_q (q-b) f(q), b = min_a μ(s,a) (shift-invariant); logvar: μ + β log σ²; greedy: μ
 beta: 0.25               # log-variance weight for action_selection=logvar (thesis: 0.25, 0.5)
 var_floor: 1.0e-2        # floor of the target variance (it is 0 at terminal transitions)
 variance_scaling: none   # none; count: target variance × 1/(1 + N̂(s,a)), N̂ a hashed pseudo-count (possjax/counts.py)
