@@ -196,6 +196,24 @@ def resampler(cfg, size: int):
     return Resampling(jnp.zeros((size,), jnp.int32), jnp.zeros((), jnp.int32)), step
 
 
+def learn(state, grads, optimiser_update, tau: float, neg_log_lik, rule: str, alpha: float, resample, key):
+    """The end of every ensemble update, on a state with params / target_params / opt_state / log_p fields.
+
+    One optimiser step of every member, the Polyak target update, the possibility update from the
+    members' negative log-likelihoods L_i (taken before the step, as in Algorithm 2), then resampling
+    (`resampler`, or None). Returns (state, metrics: "weight", "weight_mean" and the resampling ones).
+    """
+    updates, opt_state = optimiser_update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    target_params = optax.incremental_update(params, state.target_params, tau)
+    log_p = update_log_possibility(state.log_p, neg_log_lik, rule, alpha)
+    state, metrics = state._replace(params=params, target_params=target_params, opt_state=opt_state), {}
+    if resample is not None:
+        state, log_p, metrics = resample[1](key, state, log_p)
+    weight = jnp.exp(log_p)
+    return state._replace(log_p=log_p), {"weight": weight, "weight_mean": weight.mean(), **metrics}
+
+
 def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
     """The ensemble's greedy action from member Q-values q [N, A] and weights p [N]."""
     # mev is the thesis' formula as written: with negative Q-values an almost impossible member
@@ -246,22 +264,12 @@ def make(spec, cfg) -> Agent:
             return losses.sum(), (losses, q, q_taken)
 
         (_, (losses, q, q_taken)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        updates, opt_state = optimiser_update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, updates)
-        target_params = optax.incremental_update(params, state.target_params, tau)
-        log_p = update_log_possibility(state.log_p, losses, possibility_rule, alpha)
-        state, extra = state._replace(params=params, target_params=target_params, opt_state=opt_state), {}
-        if resample is not None:
-            state, log_p, extra = resample[1](key, state, log_p)
-        weight = jnp.exp(log_p)
-        metrics = {
+        state, metrics = learn(state, grads, optimiser_update, tau, losses, possibility_rule, alpha, resample, key)
+        metrics.update({
             "loss": losses.mean(),
             "q_mean": q_taken.mean(),
-            "weight": weight,
-            "weight_mean": weight.mean(),
             "disagreement": q.std(axis=1).mean(),  # std across members of Q(s, a), mean over batch and actions
-            **extra,
-        }
-        return state._replace(log_p=log_p), metrics
+        })
+        return state, metrics
 
     return Agent(init=init, act=act, update=update)

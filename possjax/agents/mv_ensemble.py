@@ -175,27 +175,17 @@ def make(spec, cfg) -> Agent:
             return losses.sum(), (losses, mu, mu_a, log_var_a)
 
         (_, (losses, mu, mu_a, log_var_a)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        updates, opt_state = optimiser_update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, updates)
-        target_params = optax.incremental_update(params, state.target_params, tau)
         # Likelihood of the targets before the gradient step, as in Algorithm 2.
         neg_log_lik = jnp.mean(consistency_loss(mu_a, jnp.exp(log_var_a), mu_tgt, var_tgt), axis=0)  # [N]
-        log_p = ensemble.update_log_possibility(state.log_p, neg_log_lik, possibility_rule, alpha)
-        new = MVEnsembleState(params, target_params, opt_state, log_p, counts, state.resampling)
-        extra = {}
-        if resample is not None:
-            new, log_p, extra = resample[1](key, new, log_p)
-        weight = jnp.exp(log_p)
-        metrics = {
+        new, metrics = ensemble.learn(state._replace(counts=counts), grads, optimiser_update, tau, neg_log_lik,
+                                      possibility_rule, alpha, resample, key)
+        metrics.update({
             "loss": losses.mean(),
             "q_mean": mu_a.mean(),
             "log_var_mean": log_var_a.mean(),
-            "weight": weight,
-            "weight_mean": weight.mean(),
             "disagreement": weighted_spread(mu, jnp.exp(state.log_p))[1].mean(),  # epistemic: d, batch and actions
             "aleatoric": jnp.exp(0.5 * log_var_a).mean(),  # σ_i(s, a) of the taken actions
-            **extra,
-        }
-        return new._replace(log_p=log_p), metrics
+        })
+        return new, metrics
 
     return Agent(init=init, act=act, update=update)
