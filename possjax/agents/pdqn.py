@@ -4,15 +4,18 @@ The network outputs a mean μ(s, a) and a log-variance log σ²(s, a) per action
 read as the Gaussian possibility exp(-(q-μ)²/2σ²) over the return. The target
 bootstraps both: a' = argmax μ(s', ·; θ⁻), μ_tgt = r + γ μ⁻(s', a'),
 σ²_tgt = γ² σ²⁻(s', a'); at terminal transitions σ²_tgt is 0, so it is floored.
+With `variance_scaling=count` (Ch. 8) σ²_tgt is first divided by 1 + N̂(s, a), a
+hashed pseudo-count kept in the state (`possjax.counts`). The action rules are
+listed at `action_scores`.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import optax
-
-from typing import NamedTuple
 
 from possjax import counts as pseudo_counts
 from possjax.agents import dqn
