@@ -131,6 +131,11 @@ RULES = {
     "algo.v_min": Real(),
     "algo.v_max": Real(),
     "algo.sigma": RATE,
+    "algo.count_bits": Integer(1),  # the pseudo-count table has 2^count_bits rows per action
+    "algo.resample_below": Real(0.0, 1.0, low_open=True, nullable=True),  # θ on the possibility; null: off
+    "algo.resample_patience": POSITIVE,
+    "algo.resample_noise": Real(0.0),  # 0: an exact copy of the best member
+    "algo.kappa": Real(),  # weight of the members' disagreement: negative values (pessimism) are meaningful
     # model-based parts
     "algo.noise": Real(0.0),
     "algo.target_actor": Flag(),
@@ -150,6 +155,8 @@ RULES = {
     "algo.state_model": Text(),
     "algo.aggregate": Text(),
     "algo.zerostep_q_at": Text(),
+    "algo.variance_scaling": Text(),
+    "algo.sigma_scaling": Text(),
 }
 
 # Pairs that must be ordered: (smaller, larger, strict, why).

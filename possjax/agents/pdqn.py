@@ -4,34 +4,67 @@ The network outputs a mean μ(s, a) and a log-variance log σ²(s, a) per action
 read as the Gaussian possibility exp(-(q-μ)²/2σ²) over the return. The target
 bootstraps both: a' = argmax μ(s', ·; θ⁻), μ_tgt = r + γ μ⁻(s', a'),
 σ²_tgt = γ² σ²⁻(s', a'); at terminal transitions σ²_tgt is 0, so it is floored.
+With `variance_scaling=count` (Ch. 8) σ²_tgt is first divided by 1 + N̂(s, a), a
+hashed pseudo-count kept in the state (`possjax.counts`). The action rules are
+listed at `action_scores`.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
+from possjax import counts as pseudo_counts
 from possjax.agents import dqn
 from possjax.agents.base import Agent, Transition, check_choice
 from possjax.networks import mlp
-from possjax.possibility import gaussian_mev_argmax
+from possjax.possibility import gaussian_mev, gaussian_mev_argmax
 
-ACTION_RULES = ("mev", "logvar", "greedy")
+ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative")
 LOSSES = ("kl", "w2")
 LOG_VAR_RANGE = (-20.0, 20.0)  # keeps exp(log σ²) finite whatever the network outputs
+
+
+class CountedState(NamedTuple):
+    """The pdqn state with `variance_scaling=count` (with `none` it is `dqn.DQNState`, as it always was)."""
+
+    params: dict
+    target_params: dict
+    opt_state: optax.OptState
+    counts: jax.Array  # [2^count_bits, A] pseudo-counts N̂(s, a), `possjax.counts`
 
 
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
     check_choice(cfg, "action_selection", ACTION_RULES)
     check_choice(cfg, "loss", LOSSES)
+    check_choice(cfg, "variance_scaling", pseudo_counts.SCALINGS)
 
 
 def action_scores(mu, log_var, rule: str, beta: float = 0.0):
-    """The value each action is ranked by (Section 3.2.3)."""
+    """The value each action is ranked by (Section 3.2.3); actions on the last axis.
+
+    * `mev`: Lemma 1's q* = (μ + √(μ² + 4σ²))/2, the maximiser of q·f(q), as the thesis and its code act.
+    * `mev_sup`: the maximum expected value itself, Q̄ = sup_q q·f(q) = q*·f(q*), which is what Section 3.2.3
+      (and Ê(x) = sup x·p̂(x), Section 2.1) defines. q* and q*f(q*) rank differently: (μ, σ) = (0, 1) has
+      q* = 1 but q*f(q*) ≈ 0.61, while (0.8, 0.1) has ≈ 0.81 for both.
+    * `mev_sup_relative`: the same supremum on returns measured from the state's baseline b(s) = min_a μ(s, a),
+      Q̄ = b + sup_q (q - b)·f(q). Neither q* nor q*f(q*) is shift-invariant: both are > 0 for every μ, so
+      where all returns are negative they rank actions by σ rather than by μ (sup_q q f(q) → 0⁺ as μ → -∞
+      for any σ). Measured from b(s) every action's mean is ≥ 0, the regime in which the maxitive
+      expectation reads as an optimistic value, and adding c to every return adds c to every score.
+    * `logvar`: μ + β log σ²; `greedy`: μ.
+    """
     if rule == "mev":  # closed-form maximum expected value (μ + √(μ² + 4σ²))/2, Lemma 1
         return gaussian_mev_argmax(mu, jnp.exp(0.5 * log_var))
+    if rule == "mev_sup":
+        return gaussian_mev(mu, jnp.exp(0.5 * log_var))
+    if rule == "mev_sup_relative":
+        baseline = jnp.min(mu, axis=-1, keepdims=True)
+        return baseline + gaussian_mev(mu - baseline, jnp.exp(0.5 * log_var))
     if rule == "logvar":  # μ + β log σ²
         return mu + beta * log_var
     return mu
@@ -47,21 +80,51 @@ def w2_loss(mu, var, mu_tgt, var_tgt):
     return jnp.square(mu - mu_tgt) + jnp.square(jnp.sqrt(var) - jnp.sqrt(var_tgt))
 
 
+LOSS_FNS = {"kl": kl_loss, "w2": w2_loss}
+
+
+def split_heads(out, num_actions: int):
+    """(μ, log σ²) [..., A] from a network output [..., 2A]; log σ² clipped to LOG_VAR_RANGE."""
+    mu, log_var = out[..., :num_actions], out[..., num_actions:]
+    return mu, jnp.clip(log_var, *LOG_VAR_RANGE)
+
+
+def take(x, action):
+    """x[..., a] for actions [...] (the value of the chosen action along the last axis)."""
+    return jnp.take_along_axis(x, action[..., None].astype(jnp.int32), -1)[..., 0]
+
+
+def mv_target(next_mu, next_log_var, reward, terminated, gamma: float, var_floor: float, var_scale=None):
+    """MV-PDQN targets μ_tgt = r + γ μ⁻(s', a'), σ²_tgt = max(γ² σ²⁻(s', a') · scale, floor), gradients stopped.
+
+    `next_mu`, `next_log_var` are the target heads already taken at a'; reward and terminated broadcast
+    against them (e.g. [B, 1] against an ensemble's [B, N]). `var_scale` (None: 1) is the count scaling
+    1/(1 + N̂(s, a)) of `variance_scaling=count`: the better visited the pair, the tighter its target.
+    """
+    mu_tgt = dqn.td_target(reward, terminated, next_mu, gamma)
+    alive = 1.0 - terminated.astype(jnp.float32)  # nothing left to be uncertain about after termination
+    var_tgt = alive * gamma**2 * jnp.exp(next_log_var)
+    if var_scale is not None:
+        var_tgt = var_tgt * var_scale
+    return jax.lax.stop_gradient((mu_tgt, jnp.maximum(var_tgt, var_floor)))
+
+
 def make(spec, cfg) -> Agent:
     num_actions = spec.num_actions
     net = mlp(cfg, 2 * num_actions)
     optimiser = dqn.adam(cfg)
     gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
     rule, beta, var_floor = cfg["action_selection"], float(cfg.get("beta", 0.0)), float(cfg["var_floor"])
-    loss_fn_of = {"kl": kl_loss, "w2": w2_loss}[cfg["loss"]]
+    loss_fn_of = LOSS_FNS[cfg["loss"]]
+    scaler = pseudo_counts.batch_scaler(spec, cfg)
 
     def heads(params, obs):
-        out = net.apply(params, obs)
-        mu, log_var = out[..., :num_actions], out[..., num_actions:]
-        return mu, jnp.clip(log_var, *LOG_VAR_RANGE)
+        return split_heads(net.apply(params, obs), num_actions)
 
     def init(key):
         params = net.init(key, jnp.zeros(spec.obs_shape, jnp.float32))
+        if scaler is not None:
+            return CountedState(params, params, optimiser.init(params), scaler[0])
         return dqn.DQNState(params, params, optimiser.init(params))
 
     def act(state, obs, key, explore):
@@ -70,16 +133,16 @@ def make(spec, cfg) -> Agent:
 
     def update(state, batch: Transition, key):
         next_mu, next_log_var = heads(state.target_params, batch.next_obs)
-        next_action = jnp.argmax(next_mu, axis=-1)[:, None]
-        mu_tgt = dqn.td_target(batch.reward, batch.terminated, jnp.take_along_axis(next_mu, next_action, -1)[:, 0], gamma)
-        alive = 1.0 - batch.terminated.astype(jnp.float32)  # nothing left to be uncertain about after termination
-        var_tgt = alive * gamma**2 * jnp.exp(jnp.take_along_axis(next_log_var, next_action, -1)[:, 0])
-        mu_tgt, var_tgt = jax.lax.stop_gradient((mu_tgt, jnp.maximum(var_tgt, var_floor)))
-        taken = batch.action[:, None].astype(jnp.int32)
+        next_action = jnp.argmax(next_mu, axis=-1)
+        extra, var_scale = {}, None
+        if scaler is not None:
+            extra["counts"], var_scale = scaler[1](state.counts, batch.obs, batch.action)
+        mu_tgt, var_tgt = mv_target(take(next_mu, next_action), take(next_log_var, next_action), batch.reward,
+                                    batch.terminated, gamma, var_floor, var_scale)
 
         def loss_fn(params):
             mu, log_var = heads(params, batch.obs)
-            mu, log_var = jnp.take_along_axis(mu, taken, -1)[:, 0], jnp.take_along_axis(log_var, taken, -1)[:, 0]
+            mu, log_var = take(mu, batch.action), take(log_var, batch.action)
             return jnp.mean(loss_fn_of(mu, jnp.exp(log_var), mu_tgt, var_tgt)), (mu, log_var)
 
         (loss, (mu, log_var)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
@@ -87,6 +150,6 @@ def make(spec, cfg) -> Agent:
         params = optax.apply_updates(state.params, updates)
         target_params = optax.incremental_update(params, state.target_params, tau)
         metrics = {"loss": loss, "q_mean": mu.mean(), "log_var_mean": log_var.mean()}
-        return dqn.DQNState(params, target_params, opt_state), metrics
+        return state._replace(params=params, target_params=target_params, opt_state=opt_state, **extra), metrics
 
     return Agent(init=init, act=act, update=update)
