@@ -118,6 +118,19 @@ def test_mv_ensemble_learns_cartpole():
     assert np.all(np.isfinite(u["loss"])) and np.all(u["disagreement"] > 0) and np.all(u["aleatoric"] > 0)
 
 
+@pytest.mark.parametrize("overrides", [
+    ["algo=pdqn", "algo.variance_scaling=count"],
+    ["algo=ensemble", "algo.resample_below=0.01", "algo.resample_patience=10"],
+    ["algo=pdqn", "algo.action_selection=mev_sup"],
+], ids=["count_scaled_variance", "resampling", "mev_sup"])
+def test_each_option_learns_cartpole(overrides):
+    """The same bar as mv_ensemble's: 6,000 steps, one seed, far above a random policy (about 22)."""
+    cfg = compose_config(["env=cartpole", *overrides, "total_steps=6000", "num_seeds=1", "log_every=2000",
+                          "eval_every=0", "algo.learning_starts=500"])
+    result = train(jax.random.PRNGKey(0), cfg, None, progress=False)
+    final = np.asarray(result.summary["mean_return_last_20_episodes"])
+    assert final.min() > 60, final
+
 # ------------------------------------------------------------------------- 2. count-scaled variance
 
 
