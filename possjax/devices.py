@@ -11,22 +11,24 @@ process: several seeds batched on one CPU device compile to another program
 (other fusions, another summation order in the gradients), which changed the
 output layer's gradient in the 9th digit at the first update and seed 1's
 episodes after ~17k steps. So on CPU a run always gets exactly one device per
-seed, the same program from the CLI and from Python: `import possjax` asks JAX
-for `DEFAULT_CPU_DEVICES` devices (JAX allocates them only when it starts, so
-importing possjax before the first JAX computation is enough), `train` asks for
-`num_seeds` if JAX has not started yet, and a run with more seeds than the
-process has CPU devices is refused with a message that says how to get them.
+seed, the same program from the CLI and from Python: `train` asks for exactly
+`num_seeds` devices if JAX has not started yet (JAX creates them at its first
+computation), `import possjax` asks for `DEFAULT_CPU_DEVICES` in case the user
+starts JAX before calling `train`, and a run with more seeds than the process
+has CPU devices is refused with a message that says how to get them.
 """
 
 from __future__ import annotations
 
-import os
 
 import jax
 from jax.sharding import Mesh
 
 
-DEFAULT_CPU_DEVICES = max(8, os.cpu_count() or 1)  # runs of up to this many seeds work however JAX was started
+# Asked for at `import possjax`: the default num_seeds, so the README's `train(jax.random.PRNGKey(0), cfg)`, whose
+# key starts JAX before `train` can ask, gets its one device per seed. Not more: idle extra CPU devices slowed
+# 3-seed DQN by 10% (4 devices) to 27% (8 devices) on a 2-core machine.
+DEFAULT_CPU_DEVICES = 3
 
 
 def jax_started() -> bool:
@@ -36,9 +38,9 @@ def jax_started() -> bool:
 
 
 def prepare_cpu(num_seeds: int) -> None:
-    """Ask for (at least) one CPU device per seed if JAX has not started yet, and unroll threefry."""
+    """Ask for exactly one CPU device per seed if JAX has not started yet, and unroll threefry."""
     if not jax_started():
-        jax.config.update("jax_num_cpu_devices", max(int(num_seeds), jax.config.jax_num_cpu_devices))
+        jax.config.update("jax_num_cpu_devices", int(num_seeds))
     unroll_threefry_on_cpu()
 
 
@@ -49,9 +51,9 @@ def check_devices(num_seeds: int) -> None:
     have = len(jax.devices())
     if jax.default_backend() == "cpu" and have < num_seeds:
         raise ConfigError(
-            f"num_seeds={num_seeds} needs one CPU device per seed, but JAX started with {have} (it allocates them "
-            "at its first computation, which happened before possjax could ask). Call "
-            f"possjax.devices.prepare_cpu({num_seeds}) (or import possjax) before any JAX computation, or use the CLI."
+            f"num_seeds={num_seeds} needs one CPU device per seed, but JAX started with {have} (it creates them at its "
+            "first computation, here before train could ask). Pass key=None to train (it then makes "
+            f"PRNGKey(cfg.seed) itself), or call possjax.devices.prepare_cpu({num_seeds}) before any JAX computation."
         )
 
 

@@ -253,7 +253,7 @@ np.savez(sys.argv[1], *[np.asarray(x) for x in jax.tree.leaves(jax.device_get(re
 
 
 def test_numbers_do_not_depend_on_what_started_jax(tmp_path):
-    """The API in a process whose JAX started (with 3 CPU devices) before `train` = the CLI = this process."""
+    """The API in a process whose JAX started (3 CPU devices) before `train` = the CLI (3) = this process (4)."""
     overrides = [*SMALL, "num_seeds=3", "total_steps=3000", "checkpoint_every=0"]
     script = API_RUN.format(before="import jax", after="jax.config.update('jax_num_cpu_devices', 3)\n"
                             "key = jax.random.PRNGKey(5); assert len(jax.devices()) == 3", overrides=overrides)
@@ -262,7 +262,7 @@ def test_numbers_do_not_depend_on_what_started_jax(tmp_path):
     assert out.returncode == 0, out.stderr
     cli_run = cli(*overrides, f"hydra.run.dir={tmp_path / 'cli'}")
     assert cli_run.returncode == 0, cli_run.stderr
-    here = train(jax.random.PRNGKey(0), compose_config(overrides), progress=False)  # this process: 8 devices
+    here = train(jax.random.PRNGKey(0), compose_config(overrides), progress=False)  # this process: 4 devices
     api = np.load(tmp_path / "api.npz")
     for i, x in enumerate(leaves(here.state)):
         np.testing.assert_array_equal(api[f"arr_{i}"], x)
