@@ -138,6 +138,28 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("small_radius_better", ("figB6",), "§7.3, Fig. B.6",
           "ε = 0.01 significantly overperforms ε = 0.05", ("hopper", "sparse_hopper"), "final",
           r"^zerostep gaussian$", r"eps=0\.05$", ">", code_note=CODE_CUBE),
+    # --- Beyond the thesis: Chapter 8's future work, as the hypothesis that each idea helps ---
+    Claim("mv_ensemble_beats_pdqn", ("beyond_uncertainty",), "Ch. 8",
+          "maintaining an ensemble of mean–variance networks could be beneficial", ("stochastic_cartpole",), "final",
+          r"^mv-ens$", MEV, ">"),
+    Claim("mv_ensemble_beats_ensemble", ("beyond_uncertainty",), "Ch. 8",
+          "maintaining an ensemble of mean–variance networks could be beneficial", ("stochastic_cartpole",), "final",
+          r"^mv-ens$", r"^ens conservative ema mev$", ">"),
+    Claim("count_variance_helps_pdqn", ("beyond_uncertainty",), "Ch. 8",
+          "scaling the variance according to the visitation count […] tighter and more realistic uncertainty bounds",
+          ("stochastic_cartpole",), "final", r"^MV-PDQN mev count$", MEV, ">"),
+    Claim("count_variance_helps_mv_ensemble", ("beyond_uncertainty",), "Ch. 8",
+          "scaling the variance according to the visitation count […] tighter and more realistic uncertainty bounds",
+          ("stochastic_cartpole",), "final", r"^mv-ens count$", r"^mv-ens$", ">"),
+    Claim("mev_sup_vs_mev", ("beyond_mev",), "§3.2.3 (Lemma 1)",
+          "the maximum expected value (possjax: q*·π(q*), where the thesis ranks by the maximiser q*)",
+          ("lunar_lander",), "final", r"^MV-PDQN mev_sup$", MEV, "?"),
+    Claim("mev_sup_relative_vs_mev", ("beyond_mev",), "§3.2.3 (Lemma 1)",
+          "the maximum expected value, measured from a baseline b(s) = min_a μ(s, a) (shift-invariant)",
+          ("lunar_lander",), "final", r"^MV-PDQN mev_sup_relative$", MEV, "?"),
+    Claim("resampling_costs_no_return", ("beyond_resample",), "Ch. 8",
+          "since many networks become impossible, dynamically resizing the ensemble could improve computational "
+          "performance", ("cartpole",), "final", r" resample$", r"^ens conservative ema mev$", "≈"),
 )
 
 

@@ -73,6 +73,8 @@ def ensemble(target: str, update: str, rule: str) -> Variant:
 ENSEMBLES = tuple(ensemble(t, u, r) for t in ("independent", "conservative") for u in ("bayes", "ema", "none")
                   for r in ("mev", "vote"))
 DDPG = Variant("DDPG", ("algo=ddpg",))
+MV_ENSEMBLE = Variant("mv-ens", ("algo=mv_ensemble",))
+MEV_COUNT = Variant("MV-PDQN mev count", ("algo=pdqn", "algo.action_selection=mev", "algo.variance_scaling=count"))
 
 
 def model_based(kind: str, model: str, radius: float = 0.01) -> Variant:
@@ -99,6 +101,17 @@ FIGURES = {f.name: f for f in (
                                  for s in (0.1, 0.5, 1.0, 3.0)), metrics=("greedy_action_0",)),
     Figure("figB6", "Figure B.6: zero-step sample radius eps = 0.01 vs 0.05", ("hopper", "sparse_hopper"),
            (model_based("zerostep", "gaussian", 0.01), model_based("zerostep", "gaussian", 0.05))),
+    # Beyond the thesis: its Chapter 8 ideas against their thesis parents (the same labels reuse the same runs).
+    Figure("beyond_uncertainty", "Beyond the thesis: an ensemble of mean-variance networks and count-scaled variance",
+           ("stochastic_cartpole",), (MEV, ensemble("conservative", "ema", "mev"), MV_ENSEMBLE, MEV_COUNT,
+                                      Variant("mv-ens count", ("algo=mv_ensemble", "algo.variance_scaling=count")))),
+    Figure("beyond_mev", "Beyond the thesis: ranking actions by the true maximum expected value", ("lunar_lander",),
+           (MEV, *(Variant(f"MV-PDQN {rule}", ("algo=pdqn", f"algo.action_selection={rule}"))
+                   for rule in ("mev_sup", "mev_sup_relative")))),
+    Figure("beyond_resample", "Beyond the thesis: resampling impossible ensemble members", ("cartpole",),
+           (ensemble("conservative", "ema", "mev"),
+            Variant("ens conservative ema mev resample", (*ensemble("conservative", "ema", "mev").overrides,
+                                                          "algo.resample_below=0.01")))),
 )}
 
 
