@@ -20,7 +20,6 @@ has CPU devices is refused with a message that says how to get them.
 
 from __future__ import annotations
 
-
 import jax
 from jax.sharding import Mesh
 
