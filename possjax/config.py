@@ -11,7 +11,6 @@ from possjax import envs
 from possjax import agents
 from possjax import experiments  # the package of experiments/conf/
 from possjax.agents.base import ConfigError
-from possjax.validation import check_values
 
 CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
 
@@ -41,8 +40,11 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
 
 
 def check_config(cfg: DictConfig):
-    """Raise ConfigError for anything that cannot run; returns (env, env_params, algo module)."""
-    check_values(cfg)
+    """Raise ConfigError for an env or algo that cannot run; returns (env, env_params, algo module).
+
+    Values are range-checked before, by `possjax.validation.check_values` (train calls it first, before
+    JAX starts); this checks what needs the env and algo modules: names, action spaces, choices.
+    """
     try:
         env, env_params = envs.make(cfg.env.name)
     except ValueError as err:
