@@ -41,3 +41,35 @@ def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Transition:
     """`batch_size` transitions drawn uniformly, with replacement, from the filled slots."""
     index = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
     return jax.tree.map(lambda store: store[index], buffer.data)
+
+
+def capacity(buffer: ReplayBuffer) -> int:
+    return jax.tree.leaves(buffer.data)[0].shape[0]
+
+
+def recent_indices(buffer: ReplayBuffer, key: jax.Array, n: int, window: int) -> jax.Array:
+    """`n` slots drawn uniformly, with replacement, among the `window` most recently written."""
+    span = jnp.maximum(jnp.minimum(window, buffer.size), 1)
+    back = jax.random.randint(key, (n,), 1, span + 1)  # 1 = the newest transition
+    return (buffer.position - back) % capacity(buffer)
+
+
+def observed_returns(buffer: ReplayBuffer, index: jax.Array, gamma: float, horizon: int):
+    """The discounted return the buffer holds from each slot in `index` on: G = Σ_k γ^k r_{i+k} over the
+    rest of that transition's episode, at most `horizon` transitions.
+
+    One env per seed writes the ring in time order, so an episode's transitions are consecutive slots;
+    the walk stops after the first terminated or truncated transition, or at the newest one (an episode
+    still running). Returns (G, steps, last): how many transitions G sums and the slot of the last one.
+    Its tail is missing unless `buffer.data.terminated[last]`: callers that want it add γ^steps V(s_last').
+    """
+    k = jnp.arange(horizon)
+    slots = (index[:, None] + k) % capacity(buffer)  # [n, horizon]
+    available = (buffer.position - index - 1) % capacity(buffer) + 1  # slots from index to the newest
+    done = (buffer.data.terminated[slots] | buffer.data.truncated[slots]).astype(jnp.int32)
+    ended_before = jnp.cumsum(done, axis=1) - done  # episode ends strictly before step k
+    mask = (k < available[:, None]) & (ended_before == 0)
+    discount = jnp.asarray(gamma, jnp.float32) ** k
+    returns = jnp.sum(jnp.where(mask, discount * buffer.data.reward[slots], 0.0), axis=1)
+    steps = mask.sum(axis=1)
+    return returns, steps, (index + steps - 1) % capacity(buffer)

@@ -40,6 +40,9 @@ from possjax.validation import check_values
 
 
 
+DIAGNOSE_KEY = 0x6D6E  # folded into a chunk's final key for `agent.diagnose`, leaving the training keys alone
+
+
 class TrainingDiverged(RuntimeError):
     """A loss or parameter became NaN/inf; the run stopped before saving the bad state."""
 
@@ -119,6 +122,7 @@ def _programs(key: str) -> Programs:
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     agent = algo.make(env.spec, algo_cfg)
     train_every, batch_size = algo_cfg["train_every"], algo_cfg["batch_size"]
+    steps_per_block = train_every * max(agent.plan_every, 1)
     mesh = seed_mesh(cfg.num_seeds)
 
     def init_seed(key):
@@ -174,6 +178,10 @@ def _programs(key: str) -> Programs:
         runner, (episodes, metrics, finite) = jax.lax.scan(
             functools.partial(block, learn=learn), runner, None, length=num_blocks)
         episodes = jax.tree.map(lambda x: x.reshape(-1), episodes)
+        if learn and agent.diagnose is not None:  # once per chunk, on its own env steps; reads, never changes
+            diagnostics = agent.diagnose(runner.agent, runner.buffer, jax.random.fold_in(runner.key, DIAGNOSE_KEY),
+                                         num_blocks * steps_per_block)
+            metrics.update({k: jnp.broadcast_to(v, (num_blocks,)) for k, v in diagnostics.items()})
         # Never save a chunk whose final state is bad, even if its last loss was still finite.
         finite = finite.at[-1].set(finite[-1] & _finite(runner.agent))
         return runner, episodes, metrics, finite

@@ -145,6 +145,7 @@ RULES = {
     "algo.radius": Real(0.0),
     "algo.quantile_tau": Real(0.0, 0.5, low_open=True, high_open=True),  # the lower of the two quantile levels
     "algo.predict_delta": Flag(),
+    "algo.imagined_termination": Flag(),
     "algo.min_log_std": Real(),
     "algo.max_log_std": Real(),
     # choices of code path, checked by each algo's `check`

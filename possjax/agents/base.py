@@ -8,9 +8,12 @@ functions are pure and act on ONE seed (the loop vmaps them over seeds):
     action           = agent.act(state, obs, key, explore)      # obs unbatched; explore static
     state, metrics   = agent.update(state, batch, key)          # batch: Transition of [B, ...]
     state, metrics   = agent.plan(state, batch, key)            # optional, every `plan_every` updates
+    metrics          = agent.diagnose(state, buffer, key, window) # optional, once per logged chunk
 
 `metrics` is a flat dict of float32 scalars or small vectors (e.g. one weight per
 ensemble member); it must contain "loss", which the loop checks for NaN/inf.
+`diagnose` reads (never changes) the agent and its replay buffer at the end of each
+logged chunk, `window` being the chunk's env steps; its scalars join updates.csv.
 A module may also expose `check(spec, cfg)` raising `ConfigError` for settings it
 cannot run (e.g. a discrete-action algorithm on a continuous env); the loop calls
 it before compiling anything.
@@ -48,3 +51,4 @@ class Agent(NamedTuple):
     update: Callable[..., tuple[Any, dict]]
     plan: Callable[..., tuple[Any, dict]] | None = None
     plan_every: int = 0  # updates between planning steps (0: never plan)
+    diagnose: Callable[..., dict] | None = None  # (state, buffer, key, window) -> metrics, once per chunk

@@ -16,6 +16,18 @@ training and a planning update on top.
 - one update = one critic step, then one actor step (ascending Q_θ(s, μ_φ(s)) with
   the freshly updated critic, Algorithm 3 lines 18-19), then Polyak updates of both
   targets at rate `tau`.
+
+Diagnostics (`diagnose`, once per logged chunk, on `DIAGNOSTIC_SAMPLES` transitions
+drawn from the chunk's own env steps; nothing per env step): `actor_saturation`,
+the fraction of the actor's action components μ(s) within 1% of the half-range
+from a bound (|μ - mid| > 0.99 half: a saturated tanh, whose gradient has
+vanished); `critic_q`, the critic's Q(s, a) of those transitions;
+`observed_return`, the discounted return the buffer holds from them on
+(`possjax.buffer.observed_returns`: the rest of their episode, so the behaviour
+policy of that chunk, exploration noise included; an episode not terminated in
+the buffer, i.e. truncated or still running, gets the one bootstrapped tail
+γ^k Q⁻(s_k, μ⁻(s_k)) at its last stored transition); `overestimation`, their mean
+difference; `observed_complete`, the fraction whose return needed no tail.
 """
 
 from __future__ import annotations
@@ -26,9 +38,13 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from possjax import buffer as replay
 from possjax.agents.base import Agent, ConfigError, Transition
 from possjax.agents.dqn import adam, td_target
 from possjax.networks import concat, mlp
+
+DIAGNOSTIC_SAMPLES = 256  # transitions per chunk the diagnostics look at
+SATURATED = 0.99  # |μ - mid| / half above this: within 1% of the half-range from a bound
 
 
 class ACState(NamedTuple):
@@ -67,6 +83,7 @@ class ActorCritic(NamedTuple):
     actor_step: Callable  # (ACState, obs[N, d]) -> ACState, actor loss (= -mean Q)
     soft_update: Callable  # ACState -> ACState
     update: Callable  # (ACState, Transition, key) -> ACState, metrics: the DDPG update
+    diagnose: Callable  # (ACState, ReplayBuffer, key, window) -> metrics, see the module docstring
 
 
 def actor_critic(spec, cfg) -> ActorCritic:
@@ -135,10 +152,21 @@ def actor_critic(spec, cfg) -> ActorCritic:
         state, actor_loss = actor_step(state, batch.obs)
         return soft_update(state), {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean()}
 
+    def diagnose(state, buffer, key, window):
+        index = replay.recent_indices(buffer, key, DIAGNOSTIC_SAMPLES, window)
+        batch = jax.tree.map(lambda x: x[index], buffer.data)
+        returns, steps, last = replay.observed_returns(buffer, index, gamma, spec.max_episode_steps)
+        complete = buffer.data.terminated[last]
+        tail = jnp.where(complete, 0.0, gamma ** steps * target_value(state, buffer.data.next_obs[last]))
+        observed, value = returns + tail, q(state.critic, batch.obs, batch.action)
+        saturated = jnp.abs(policy(state.actor, batch.obs) - mid) > SATURATED * half
+        return {"actor_saturation": saturated.mean(), "critic_q": value.mean(), "observed_return": observed.mean(),
+                "overestimation": (value - observed).mean(), "observed_complete": complete.mean()}
+
     return ActorCritic(init, policy, bootstrap_policy, q, target_value, act, critic_step, actor_step,
-                       soft_update, update)
+                       soft_update, update, diagnose)
 
 
 def make(spec, cfg) -> Agent:
     ac = actor_critic(spec, cfg)
-    return Agent(init=ac.init, act=ac.act, update=ac.update)
+    return Agent(init=ac.init, act=ac.act, update=ac.update, diagnose=ac.diagnose)

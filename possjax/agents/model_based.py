@@ -32,7 +32,11 @@ optimistic targets, then one actor step and the Polyak update (Algorithm 3 lines
 
 Targets use the target critic Q⁻ (Algorithms 3-4; the prose writes Q_θ) and the
 actor DDPG bootstraps with (`target_actor`, see ddpg.py). Neither model predicts
-termination, so imagined transitions never terminate (as in the thesis).
+termination, so imagined transitions never terminate (as in the thesis), unless
+`imagined_termination: true` (off by default; MuJoCo envs only): an imagined
+successor that the env's own termination predicate, written on observations
+(`possjax.envs.termination`), calls terminal gets no bootstrap, Q⁻(S) -> 0, as a
+real terminal transition gets none.
 
 `predict_delta: true` (default) parameterises the state model's location as
 s + net(s, a) (for quantiles: both bounds), a reparameterisation of the same
@@ -48,10 +52,12 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from possjax import buffer as replay
 from possjax.agents import ddpg
 from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.agents.ddpg import ACState
-from possjax.agents.dqn import adam
+from possjax.agents.dqn import adam, td_target
+from possjax.envs import termination
 from possjax.networks import concat, mlp
 
 VARIANTS = ("zerostep", "onestep")
@@ -83,6 +89,9 @@ def check(spec, cfg) -> None:
             "a planning update happens after every plan_every/train_every real-transition updates.")
     if cfg["name"] == "zerostep":
         check_choice(cfg, "zerostep_q_at", ("neighbour", "real"))
+    if cfg.get("imagined_termination") and termination.terminated(spec.name) is None:
+        raise ConfigError(f"algo.imagined_termination needs the env's termination predicate on observations; "
+                          f"env={spec.name} has none (the MuJoCo envs have: {', '.join(termination.PREDICATES)}).")
 
 
 # ----------------------------------------------------------------- state models
@@ -113,6 +122,7 @@ class StateModel(NamedTuple):
     init: Callable  # key -> params
     loss: Callable  # (params, obs[B, d], action[B, A], next_obs[B, d]) -> scalar
     sample: Callable  # (params, obs[..., d], action[..., A], key, n) -> next obs [n, ..., d]
+    predict: Callable  # (params, obs[..., d], action[..., A]) -> point prediction of s' (mean; quantiles: midpoint)
 
 
 def pinball(target, prediction, tau):
@@ -151,7 +161,7 @@ def state_model(spec, cfg) -> StateModel:
             mean, log_std = head(params, obs, action)
             return mean + jnp.exp(log_std) * normal(key, (n, *mean.shape))
 
-        return StateModel(lambda key: net.init(key, example), loss, sample)
+        return StateModel(lambda key: net.init(key, example), loss, sample, lambda *x: head(*x)[0])
 
     tau = float(cfg["quantile_tau"])
     taus = jnp.array([tau, 1.0 - tau], jnp.float32)
@@ -171,29 +181,41 @@ def state_model(spec, cfg) -> StateModel:
         lo, hi = bounds(params, obs, action)
         return lo + (hi - lo) * jax.random.uniform(key, (n, *lo.shape), lo.dtype)
 
-    return StateModel(lambda key: jax.vmap(lambda k: net.init(k, example))(jax.random.split(key, 2)), loss, sample)
+    def predict(params, obs, action):
+        return bounds(params, obs, action).mean(0)
+
+    return StateModel(lambda key: jax.vmap(lambda k: net.init(k, example))(jax.random.split(key, 2)), loss, sample,
+                      predict)
 
 
 # ----------------------------------------------------------------- imagined targets
 
 
-def onestep_targets(reward, terminated, next_obs, successors, policy, reward_fn, value_fn, gamma):
-    """Two-step returns y_i = r + γ (1 - terminated) [g(s', μ(s'), S_i) + γ Q⁻(S_i, μ(S_i))]: [n, B].
+def continuation(successors, terminal_fn):
+    """1 where an imagined successor bootstraps, 0 where `terminal_fn` (None: never) calls it terminal."""
+    if terminal_fn is None:
+        return 1.0
+    return 1.0 - terminal_fn(successors).astype(jnp.float32)
+
+
+def onestep_targets(reward, terminated, next_obs, successors, policy, reward_fn, value_fn, gamma, terminal_fn=None):
+    """Two-step returns y_i = r + γ (1 - terminated) [g(s', μ(s'), S_i) + γ c(S_i) Q⁻(S_i, μ(S_i))]: [n, B].
 
     `successors` [n, B, d] are the S_i ~ P(·|s', μ(s')); `policy`, `reward_fn`,
-    `value_fn` are the bootstrap policy, the reward model and Q⁻(S, μ(S)).
+    `value_fn` are the bootstrap policy, the reward model and Q⁻(S, μ(S));
+    c(S) = 1 unless `terminal_fn(S)` (see `continuation`).
     """
     first = jnp.broadcast_to(next_obs, successors.shape)
     action = policy(first)
-    imagined = reward_fn(first, action, successors) + gamma * value_fn(successors)
+    imagined = reward_fn(first, action, successors) + gamma * continuation(successors, terminal_fn) * value_fn(successors)
     return reward + gamma * (1.0 - terminated.astype(jnp.float32)) * imagined
 
 
-def zerostep_targets(neighbours, actions, successors, reward_fn, value_fn, gamma):
-    """One-step returns y_{k,i} = g(s*_k, a*_k, s'_{k,i}) + γ Q⁻(s'_{k,i}, μ(s'_{k,i})): [n, K, B]."""
+def zerostep_targets(neighbours, actions, successors, reward_fn, value_fn, gamma, terminal_fn=None):
+    """One-step returns y_{k,i} = g(s*_k, a*_k, s'_{k,i}) + γ c(s'_{k,i}) Q⁻(s'_{k,i}, μ(s'_{k,i})): [n, K, B]."""
     first = jnp.broadcast_to(neighbours, successors.shape)
     action = jnp.broadcast_to(actions, (*successors.shape[:-1], actions.shape[-1]))
-    return reward_fn(first, action, successors) + gamma * value_fn(successors)
+    return reward_fn(first, action, successors) + gamma * continuation(successors, terminal_fn) * value_fn(successors)
 
 
 def ball(key, centre, radius, k):
@@ -213,6 +235,7 @@ class ModelBased(NamedTuple):
     reward_fn: Callable  # (reward params, s, a, s') -> r̂
     imagine: Callable  # (MBState, Transition, key) -> (q_obs, q_action, target, all targets)
     agent: Agent
+    diagnose: Callable  # (MBState, ReplayBuffer, key, window) -> metrics (see `build`)
 
 
 def build(spec, cfg) -> ModelBased:
@@ -225,6 +248,8 @@ def build(spec, cfg) -> ModelBased:
     model_opt = adam({**cfg, "lr": cfg.get("model_lr") or cfg["lr"]})
     reward_opt = adam({**cfg, "lr": cfg.get("reward_lr") or cfg["lr"]})
     gamma, n = float(cfg["gamma"]), int(cfg["samples"])
+    env_terminated = termination.terminated(spec.name)  # diagnostics; also the targets' with imagined_termination
+    terminal_fn = env_terminated if cfg.get("imagined_termination", False) else None
     obs0 = jnp.zeros(spec.obs_shape, jnp.float32)
     act0 = jnp.zeros((spec.action_dim,), jnp.float32)
 
@@ -258,11 +283,12 @@ def build(spec, cfg) -> ModelBased:
         metrics.update(model_loss=model_loss, reward_loss=reward_loss)
         return MBState(ac_state, model_params, reward_params, m_opt, r_opt), metrics
 
-    def imagine(state, batch: Transition, key):
+    def imagine_with_successors(state, batch: Transition, key):
         """The optimistic imagined targets of one planning update.
 
         Returns the (obs, action) pairs the critic regresses, their targets
-        (max over samples) and all targets before the max (samples first).
+        (max over samples), all targets before the max (samples first) and the
+        imagined successors they bootstrap from ([n, ..., d], aligned with them).
         """
         s = state.ac
         policy = rowwise(lambda obs: ac.bootstrap_policy(s, obs))
@@ -280,13 +306,13 @@ def build(spec, cfg) -> ModelBased:
             first_action = policy(batch.next_obs)
             successors = successors_of(batch.next_obs, first_action, key)  # [n, B, d]
             y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, policy, rewards_,
-                                value_fn_, gamma)
-            return batch.obs, batch.action, y.max(0), y
+                                value_fn_, gamma, terminal_fn)
+            return batch.obs, batch.action, y.max(0), y, successors
         k_ball, k_model = jax.random.split(key)
         neighbours = ball(k_ball, batch.obs, float(cfg["radius"]), int(cfg["neighbours"]))  # [K, B, d]
         actions = rowwise(lambda obs: ac.policy(s.actor, obs))(neighbours)  # a* = μ_φ(s*), whose value is learned
         successors = successors_of(neighbours, actions, k_model)  # [n, K, B, d]
-        y = zerostep_targets(neighbours, actions, successors, rewards_, value_fn_, gamma)
+        y = zerostep_targets(neighbours, actions, successors, rewards_, value_fn_, gamma, terminal_fn)
         target = y.max(0)  # [K, B]
         if cfg.get("zerostep_q_at", "neighbour") == "real":  # Algorithm 3 line 36's reading
             q_obs = jnp.broadcast_to(batch.obs, neighbours.shape)
@@ -294,7 +320,10 @@ def build(spec, cfg) -> ModelBased:
         else:  # Section 5.1's: Q_θ(s*_k, a*_k)
             q_obs, q_action = neighbours, actions
         flat = lambda x: x.reshape(-1, x.shape[-1])  # noqa: E731
-        return flat(q_obs), flat(q_action), target.reshape(-1), y
+        return flat(q_obs), flat(q_action), target.reshape(-1), y, successors
+
+    def imagine(state, batch: Transition, key):
+        return imagine_with_successors(state, batch, key)[:4]
 
     def plan(state, batch: Transition, key):
         """Planning update: critic on the imagined targets (mean over neighbours and batch), actor, targets."""
@@ -305,8 +334,41 @@ def build(spec, cfg) -> ModelBased:
                    "optimism": (y.max(0) - y.mean(0)).mean()}
         return state._replace(ac=ac.soft_update(ac_state)), metrics
 
-    agent = Agent(init=init, act=act, update=update, plan=plan, plan_every=plan_every_updates(cfg))
-    return ModelBased(ac, model, reward_fn, imagine, agent)
+    def diagnose(state, buffer, key, window):
+        """DDPG's diagnostics (ddpg.py) and, on a batch drawn like a planning batch (held out: no model or
+        critic step saw it as its batch), the models' and the imagined targets':
+
+        - `model_error`: mean squared error of the state model's point prediction of s' (per component);
+        - `reward_error`: mean squared error of g(s, a, s') against the observed r;
+        - `target_gap`: imagined optimistic target minus the real-transition target
+          r + γ (1 - terminated) Q⁻(s', μ⁻(s')) of the same batch transition (zerostep: of every
+          neighbour target against its centre's real target; the neighbour's action is μ(s*), not a);
+        - with an env predicate (`possjax.envs.termination`): `imagined_terminal`, the fraction of
+          imagined successors it calls terminal, and `argmax_terminal`, the fraction of targets whose
+          maximising successor is one: above `imagined_terminal`, the optimistic max prefers falls.
+        """
+        k_recent, k_batch, k_imagine = jax.random.split(key, 3)
+        metrics = ac.diagnose(state.ac, buffer, k_recent, window)
+        batch = replay.sample(buffer, k_batch, ddpg.DIAGNOSTIC_SAMPLES)
+        predicted = model.predict(state.model, batch.obs, batch.action)
+        reward = reward_fn(state.reward, batch.obs, batch.action, batch.next_obs)
+        _, _, target, y, successors = imagine_with_successors(state, batch, k_imagine)
+        real = td_target(batch.reward, batch.terminated, ac.target_value(state.ac, batch.next_obs), gamma)
+        metrics.update(model_error=jnp.mean((predicted - batch.next_obs) ** 2),
+                       reward_error=jnp.mean((reward - batch.reward) ** 2),
+                       target_gap=jnp.mean(target.reshape(-1, real.shape[0]) - real))
+        if env_terminated is not None:
+            falls = env_terminated(successors).astype(jnp.float32)  # [n, ..., B], aligned with y
+            picked = jnp.take_along_axis(falls, jnp.argmax(y, axis=0)[None], axis=0)[0]
+            # onestep imagines nothing after a real terminal transition (its target is r): leave those out
+            live = jnp.broadcast_to(1.0 - batch.terminated.astype(jnp.float32) if variant == "onestep" else 1.0,
+                                    picked.shape)
+            metrics.update(imagined_terminal=(falls * live).sum() / (falls.shape[0] * live.sum()),
+                           argmax_terminal=(picked * live).sum() / live.sum())
+        return metrics
+
+    agent = Agent(init=init, act=act, update=update, plan=plan, plan_every=plan_every_updates(cfg), diagnose=diagnose)
+    return ModelBased(ac, model, reward_fn, imagine, agent, diagnose)
 
 
 def make(spec, cfg) -> Agent:

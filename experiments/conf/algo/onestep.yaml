@@ -13,3 +13,4 @@ reward_lr: null      # reward-model Adam rate (null: lr)
 predict_delta: true  # the state model predicts s' - s (true) or s' itself (false)
 min_log_std: -10.0   # clip of the Gaussian state model's log σ
 max_log_std: 2.0
+imagined_termination: false  # true: an imagined successor the env calls terminal (its predicate on observations, MuJoCo envs) is not bootstrapped
