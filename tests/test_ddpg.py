@@ -14,6 +14,7 @@ import pytest
 from possjax import envs
 from possjax.envs.core import EnvSpec, Environment
 from possjax import ConfigError, compose_config, train
+from possjax import buffer as replay
 from possjax.agents import Transition, ddpg
 
 CONF = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "conf"
@@ -112,6 +113,37 @@ def test_update_moves_targets_by_tau():
     for online, old, target in zip(jax.tree.leaves(new.critic), jax.tree.leaves(state.target_critic),
                                    jax.tree.leaves(new.target_critic)):
         np.testing.assert_allclose(target, 0.005 * online + 0.995 * old, rtol=1e-5, atol=1e-7)
+
+
+def filled_buffer(transition, n=8):
+    """A replay buffer holding `n` copies of one transition (so every draw gives the same numbers)."""
+    buf = replay.init(transition, capacity=n)
+    for _ in range(n):
+        buf = replay.add(buf, transition)
+    return buf
+
+
+@pytest.mark.parametrize("terminated", [True, False])
+def test_diagnostics_by_hand(terminated):
+    """μ(s) = mid + half tanh(b): one component at 0.995 of its half-range (saturated), one at 0.5;
+    Q(s, a) = 2 s + 4 a_0 + a_1 + 1. One-step episodes s = 1, a = (0.3, 0.6), r = 2, s' = 1.5,
+    terminated (the return is r) or truncated (r + γ Q⁻(s', μ⁻(s')), the bootstrapped tail)."""
+    spec = EnvSpec(name="box", obs_shape=(1,), max_episode_steps=10, action_low=(-2.0, 0.0), action_high=(2.0, 1.0))
+    ac = ddpg.actor_critic(spec, algo_cfg(layers=0, gamma=0.9))
+    actor, critic = linear([[0.0, 0.0]], np.arctanh([0.995, 0.5])), linear([[2.0], [4.0], [1.0]], [1.0])
+    state = ac.init(jax.random.PRNGKey(0))._replace(actor=actor, critic=critic, target_actor=actor,
+                                                    target_critic=critic)
+    f = lambda *x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    buf = filled_buffer(Transition(f(1.0), f(0.3, 0.6), jnp.float32(2.0), f(1.5), jnp.bool_(terminated),
+                                   jnp.bool_(not terminated)))
+    metrics = jax.jit(ac.diagnose, static_argnums=3)(state, buf, jax.random.PRNGKey(1), 4)
+    q = 2 * 1.0 + 4 * 0.3 + 0.6 + 1  # 4.8
+    observed = 2.0 if terminated else 2.0 + 0.9 * (2 * 1.5 + 4 * 1.99 + 0.75 + 1)  # μ = (2 * 0.995, 0.5 + 0.5 * 0.5)
+    np.testing.assert_allclose(metrics["actor_saturation"], 0.5)
+    np.testing.assert_allclose(metrics["critic_q"], q, rtol=1e-5)
+    np.testing.assert_allclose(metrics["observed_return"], observed, rtol=1e-5)
+    np.testing.assert_allclose(metrics["overestimation"], q - observed, rtol=1e-4)
+    assert float(metrics["observed_complete"]) == float(terminated)
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "zerostep", "onestep"])

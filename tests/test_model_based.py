@@ -12,7 +12,9 @@ import pytest
 
 from possjax import ConfigError, compose_config, train
 from possjax.agents import Transition, model_based
-from test_ddpg import POINT, Point, algo_cfg, hand_actor_critic, linear
+from possjax.envs import termination
+from possjax.envs.core import EnvSpec
+from test_ddpg import POINT, Point, algo_cfg, filled_buffer, hand_actor_critic, linear
 
 GAMMA = 0.9
 
@@ -104,6 +106,101 @@ def test_max_over_samples_is_never_below_the_mean_target(name, state_model):
     np.testing.assert_array_equal(target, y.max(0).reshape(-1))
     assert np.all(target >= y.mean(0).reshape(-1) - 1e-6)
     assert np.mean(np.asarray(y.max(0) - y.mean(0))) > 0  # samples differ: the max is optimistic
+
+
+@pytest.mark.parametrize("name, target", [("onestep", 14.474), ("zerostep", 10.96)])
+def test_model_diagnostics_by_hand(name, target):
+    """The hand agent above on copies of s = 1, a = 0.3, r = 2, s' = 1.5 (not terminal)."""
+    mb, state = hand_agent(name, "gaussian", radius=0.0, neighbours=2, samples=3)
+    transition = Transition(f32(1.0), f32(0.3), jnp.float32(2.0), f32(1.5), jnp.bool_(False), jnp.bool_(False))
+    metrics = jax.jit(mb.diagnose, static_argnums=3)(state, filled_buffer(transition), jax.random.PRNGKey(0), 4)
+    np.testing.assert_allclose(metrics["model_error"], (1.2 - 1.5) ** 2, rtol=1e-4)  # predicts s + 0.2
+    np.testing.assert_allclose(metrics["reward_error"], (1.0 + 0.6 + 4.5 + 0.5 - 2.0) ** 2, rtol=1e-5)  # g(1, .3, 1.5)
+    real = 2.0 + GAMMA * (2 * 1.5 + 4 * 0.5 + 1)  # r + γ Q⁻(s', μ⁻(s')) = 7.4
+    np.testing.assert_allclose(metrics["target_gap"], target - real, rtol=1e-4)  # the imagined targets tested above
+    assert "imagined_terminal" not in metrics  # Point has no termination predicate
+    np.testing.assert_allclose(metrics["critic_q"], 2 * 1.0 + 4 * 0.3 + 1, rtol=1e-5)  # ddpg's diagnostics too
+
+
+HOPPER = EnvSpec(name="hopper", obs_shape=(11,), max_episode_steps=10, action_low=(-1.0,) * 3, action_high=(1.0,) * 3)
+STANDING = jnp.zeros(11).at[0].set(1.0)  # height z = obs[0] = 1, angle and the rest 0: healthy
+
+
+def hand_hopper_agent(name, state_model="quantile", **overrides):
+    """On Hopper's observation layout (obs[0] = height z): the agent and `hopper_state(...)` for it."""
+    cfg = algo_cfg(name, layers=0, gamma=GAMMA, state_model=state_model, min_log_std=-30.0, radius=0.0, **overrides)
+    return model_based.build(HOPPER, cfg)
+
+
+def hopper_state(mb, slope, low, high, quantile=True):
+    """μ ≡ 0, Q(s, a) = slope z + 1, g ≡ 1, and a state model that moves z by U(low, high) (quantile)
+    or by `low` exactly (Gaussian, zero spread)."""
+    state = mb.agent.init(jax.random.PRNGKey(0))
+    actor, critic = linear(np.zeros((11, 3)), np.zeros(3)), linear(np.eye(14, 1) * slope, [1.0])
+    if quantile:
+        model = jax.tree.map(lambda *x: jnp.stack(x), linear(np.zeros((14, 11)), np.eye(11)[0] * low),
+                             linear(np.zeros((14, 11)), np.eye(11)[0] * high))
+    else:  # Gaussian: [mean of s' - s, log σ]
+        model = linear(np.zeros((14, 22)), np.r_[low, np.zeros(10), np.full(11, -1e3)])
+    ac = state.ac._replace(actor=actor, critic=critic, target_actor=actor, target_critic=critic)
+    return state._replace(ac=ac, model=model, reward=linear(np.zeros((25, 1)), [1.0]))
+
+
+@pytest.mark.parametrize("name", ["onestep", "zerostep"])
+def test_argmax_terminal_shows_when_the_max_prefers_falls(name):
+    """Imagined heights U(0.5, 0.9) from z = 1: half of them fall (z <= 0.7). With Q rising in z the max over
+    5 samples picks a fall only when all 5 fall (1/32); with Q falling in z, unless none does (31/32)."""
+    transition = Transition(STANDING, jnp.zeros(3), jnp.float32(0.0), STANDING, jnp.bool_(False), jnp.bool_(False))
+    buf = filled_buffer(transition)
+    mb = hand_hopper_agent(name, samples=5, neighbours=4)
+    diagnose = jax.jit(mb.diagnose, static_argnums=3)
+    for slope, expected in ((1.0, 1 / 32), (-1.0, 31 / 32)):
+        metrics = diagnose(hopper_state(mb, slope, -0.5, -0.1), buf, jax.random.PRNGKey(2), 4)
+        np.testing.assert_allclose(metrics["imagined_terminal"], 0.5, atol=0.05)
+        np.testing.assert_allclose(metrics["argmax_terminal"], expected, atol=0.05)
+
+
+@pytest.mark.parametrize("name", ["onestep", "zerostep"])
+def test_imagined_termination_stops_the_bootstrap_at_an_imagined_fall(name):
+    """An imagined successor at z = 0.5 (fallen): the thesis's target still adds γ Q⁻(S) = γ (1 - z); with
+    imagined_termination it does not. One at z = 0.9 (standing) bootstraps either way.
+    onestep: y = r + γ (g + γ Q⁻(S)) with r = 0; zerostep: y = g + γ Q⁻(s'); g ≡ 1."""
+    transition = Transition(STANDING[None], jnp.zeros((1, 3)), f32(0.0), STANDING[None], jnp.array([False]),
+                            jnp.array([False]))
+    for on in (False, True):
+        mb = hand_hopper_agent(name, "gaussian", samples=2, neighbours=1, imagined_termination=on)
+        for fall, low in ((True, -0.5), (False, -0.1)):
+            kept = 0.0 if (on and fall) else -low  # Q⁻(S) = 1 - z = -low
+            expected = GAMMA * (1.0 + GAMMA * kept) if name == "onestep" else 1.0 + GAMMA * kept
+            target = imagine(mb)(hopper_state(mb, -1.0, low, low, quantile=False), transition, jax.random.PRNGKey(5))[2]
+            np.testing.assert_allclose(target, [expected], rtol=1e-5, err_msg=f"fall={fall} on={on}")
+
+
+def test_termination_predicate_on_observations_matches_the_env():
+    """Hopper's and Walker2d's predicates on obs agree with the envs' own is_healthy on the physical state
+    (Hopper: wherever |qvel| < 100, which the clipped observation cannot show)."""
+    from possjax import envs
+
+    rng = np.random.default_rng(0)
+    for name in ("hopper", "walker2d"):
+        env, _ = envs.make(name)
+        nq, nv = env.mj_model.nq, env.mj_model.nv
+        qpos = rng.uniform(-0.4, 0.4, (2000, nq)) + np.r_[0.0, 1.0, np.zeros(nq - 2)]
+        qpos[:200, 2:] = rng.uniform(-150, 150, (200, nq - 2))  # Hopper's |qpos[2:]| < 100 bound
+        qvel = rng.uniform(-50, 50, (2000, nv))
+        states = jax.vmap(env.state_from)(qpos, qvel)
+        expected = ~np.asarray(jax.vmap(env.is_healthy)(states))
+        got = np.asarray(termination.terminated(name)(jax.vmap(env.obs)(states)))
+        assert 0.2 < expected.mean() < 0.9  # both outcomes are well represented
+        np.testing.assert_array_equal(got, expected)
+    assert termination.terminated("sparse_hopper") is termination.hopper_terminated
+    assert termination.terminated("point") is None
+
+
+def test_imagined_termination_needs_a_predicate():
+    with pytest.raises(ConfigError, match="algo.imagined_termination needs the env's termination predicate"):
+        model_based.check(Point.spec, algo_cfg("onestep", imagined_termination=True))
+    model_based.check(HOPPER, algo_cfg("zerostep", imagined_termination=True))
 
 
 def test_neighbours_are_uniform_in_the_eps_ball():
