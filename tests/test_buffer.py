@@ -40,18 +40,21 @@ def step(reward, terminated=False, truncated=False):
                       jnp.bool_(truncated))
 
 
+add = jax.jit(buffer.add)  # one compile for the loops below (op by op, each add dispatches a dozen ops)
+
+
 def test_observed_returns_walk_each_episode_to_its_end_across_the_wrap():
     # Episodes: [1, 2, 3 terminated], [4, 5 truncated], [6, 7 still running]; capacity 6, so 1 is overwritten by 7.
     buf = buffer.init(step(0.0), capacity=6)
     for args in [(1,), (2,), (3, True), (4,), (5, False, True), (6,), (7,)]:
-        buf = buffer.add(buf, step(*args))
+        buf = add(buf, step(*args))
     assert buf.data.reward.tolist() == [7, 2, 3, 4, 5, 6] and int(buf.position) == 1
     returns, steps, last = jax.jit(buffer.observed_returns, static_argnums=(2, 3))(buf, jnp.arange(6), 0.5, 10)
     # slot 0: 7 (running, newest); 1: 2 + 3/2; 2: 3; 3: 4 + 5/2; 4: 5; 5: 6 + 7/2 (wraps to slot 0)
     np.testing.assert_allclose(returns, [7.0, 3.5, 3.0, 6.5, 5.0, 9.5])
     assert steps.tolist() == [1, 2, 1, 2, 1, 2] and last.tolist() == [0, 2, 2, 4, 4, 0]
     # A horizon shorter than the episode stops the walk there.
-    returns, steps, last = buffer.observed_returns(buf, jnp.array([1, 3]), 0.5, 1)
+    returns, steps, last = jax.jit(buffer.observed_returns, static_argnums=(2, 3))(buf, jnp.array([1, 3]), 0.5, 1)
     np.testing.assert_allclose(returns, [2.0, 4.0])
     assert steps.tolist() == [1, 1] and last.tolist() == [1, 3]
 
@@ -59,9 +62,8 @@ def test_observed_returns_walk_each_episode_to_its_end_across_the_wrap():
 def test_recent_indices_stay_in_the_window_and_cover_it():
     buf = buffer.init(step(0.0), capacity=6)
     for i in range(8):  # position 2: the newest slots are 1, 0, 5
-        buf = buffer.add(buf, step(i))
-    index = np.asarray(buffer.recent_indices(buf, jax.random.PRNGKey(0), 3000, 3))
-    assert set(index.tolist()) == {1, 0, 5}
-    young = buffer.init(step(0.0), capacity=6)
-    young = buffer.add(buffer.add(young, step(1)), step(2))  # a window wider than what is filled
-    assert set(np.asarray(buffer.recent_indices(young, jax.random.PRNGKey(1), 500, 5)).tolist()) == {0, 1}
+        buf = add(buf, step(i))
+    recent = jax.jit(buffer.recent_indices, static_argnums=(2, 3))
+    assert set(np.asarray(recent(buf, jax.random.PRNGKey(0), 3000, 3)).tolist()) == {1, 0, 5}
+    young = add(add(buffer.init(step(0.0), capacity=6), step(1)), step(2))  # a window wider than what is filled
+    assert set(np.asarray(recent(young, jax.random.PRNGKey(1), 3000, 5)).tolist()) == {0, 1}

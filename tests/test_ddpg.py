@@ -117,14 +117,11 @@ def test_update_moves_targets_by_tau():
 
 def filled_buffer(transition, n=8):
     """A replay buffer holding `n` copies of one transition (so every draw gives the same numbers)."""
-    buf = replay.init(transition, capacity=n)
-    for _ in range(n):
-        buf = replay.add(buf, transition)
-    return buf
+    data = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n, *jnp.shape(x))), transition)
+    return replay.ReplayBuffer(data, jnp.int32(0), jnp.int32(n))  # full: the next write goes to slot 0
 
 
-@pytest.mark.parametrize("terminated", [True, False])
-def test_diagnostics_by_hand(terminated):
+def test_diagnostics_by_hand():
     """μ(s) = mid + half tanh(b): one component at 0.995 of its half-range (saturated), one at 0.5;
     Q(s, a) = 2 s + 4 a_0 + a_1 + 1. One-step episodes s = 1, a = (0.3, 0.6), r = 2, s' = 1.5,
     terminated (the return is r) or truncated (r + γ Q⁻(s', μ⁻(s')), the bootstrapped tail)."""
@@ -134,16 +131,18 @@ def test_diagnostics_by_hand(terminated):
     state = ac.init(jax.random.PRNGKey(0))._replace(actor=actor, critic=critic, target_actor=actor,
                                                     target_critic=critic)
     f = lambda *x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    buf = filled_buffer(Transition(f(1.0), f(0.3, 0.6), jnp.float32(2.0), f(1.5), jnp.bool_(terminated),
-                                   jnp.bool_(not terminated)))
-    metrics = jax.jit(ac.diagnose, static_argnums=3)(state, buf, jax.random.PRNGKey(1), 4)
-    q = 2 * 1.0 + 4 * 0.3 + 0.6 + 1  # 4.8
-    observed = 2.0 if terminated else 2.0 + 0.9 * (2 * 1.5 + 4 * 1.99 + 0.75 + 1)  # μ = (2 * 0.995, 0.5 + 0.5 * 0.5)
-    np.testing.assert_allclose(metrics["actor_saturation"], 0.5)
-    np.testing.assert_allclose(metrics["critic_q"], q, rtol=1e-5)
-    np.testing.assert_allclose(metrics["observed_return"], observed, rtol=1e-5)
-    np.testing.assert_allclose(metrics["overestimation"], q - observed, rtol=1e-4)
-    assert float(metrics["observed_complete"]) == float(terminated)
+    diagnose = jax.jit(ac.diagnose, static_argnums=3)
+    for terminated in (True, False):
+        buf = filled_buffer(Transition(f(1.0), f(0.3, 0.6), jnp.float32(2.0), f(1.5), jnp.bool_(terminated),
+                                       jnp.bool_(not terminated)))
+        metrics = diagnose(state, buf, jax.random.PRNGKey(1), 4)
+        q = 2 * 1.0 + 4 * 0.3 + 0.6 + 1  # 4.8
+        observed = 2.0 if terminated else 2.0 + 0.9 * (2 * 1.5 + 4 * 1.99 + 0.75 + 1)  # μ = (1.99, 0.5 + 0.25)
+        np.testing.assert_allclose(metrics["actor_saturation"], 0.5)
+        np.testing.assert_allclose(metrics["critic_q"], q, rtol=1e-5)
+        np.testing.assert_allclose(metrics["observed_return"], observed, rtol=1e-5)
+        np.testing.assert_allclose(metrics["overestimation"], q - observed, rtol=1e-4)
+        assert float(metrics["observed_complete"]) == float(terminated)
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "zerostep", "onestep"])
