@@ -76,6 +76,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
+from mujoco.mjx._src import forward as mjx_forward  # MJX's RK4 pieces (see `rk4_step`)
+from mujoco.mjx._src import scan as mjx_scan
 
 from possjax.envs.core import EnvSpec, Environment, TimeLimitState
 
@@ -110,6 +112,8 @@ class MujocoEnv(Environment):
 
     def __init__(self, name: str, xml: str, params: MujocoParams, solver: tuple[int, int] | None):
         mj_model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml))
+        if mj_model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4:
+            raise ValueError(f"{xml}: rk4_step needs the RK4 integrator, as Gymnasium's model has")
         if solver is not None:
             mj_model.opt.iterations, mj_model.opt.ls_iterations = solver
         self.mj_model = mj_model  # MuJoCo C model (rendering, reference checks)
@@ -154,7 +158,7 @@ class MujocoEnv(Environment):
         )
 
         def substep(d, _):
-            return mjx.step(self.model, d), None
+            return rk4_step(self.model, d), None
 
         data, _ = jax.lax.scan(substep, data, None, length=FRAME_SKIP)
         return MujocoState(data.qpos, data.qvel, data.qacc_warmstart)
@@ -216,6 +220,49 @@ class Walker2d(MujocoEnv):
     def is_healthy(self, state):
         z, angle = state.qpos[1], state.qpos[2]
         return (0.8 < z) & (z < 2.0) & (-1.0 < angle) & (angle < 1.0)
+
+
+# Classic RK4 as a loop over its four stages. Stage 0 (a = 0) evaluates the
+# dynamics at the current state, the forward pass `mjx.step` makes before calling
+# `mjx_forward.rungekutta4`; stages 1-3 are that function's (a = 1/2, 1/2, 1).
+_RK4_STAGE_A = np.array([0.0, 0.5, 0.5, 1.0], np.float32)
+_RK4_STAGE_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0], np.float32)
+
+
+def rk4_step(model: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """One physics step, the same arithmetic as `mjx.step` with the RK4 integrator.
+
+    `mjx.step` calls `mjx.forward` once and then three times inside a scan that MJX
+    unrolls, so a program holds four copies of the whole forward pass (collision,
+    constraints, solver). Here the four evaluations are one `lax.scan` over the
+    stages, so one copy: a third of the compile time of every MuJoCo program, at
+    the same run time. Each stage does what MJX's stage does: intermediate state
+    x0 + a * dt * k_prev, a forward pass, and the B-weighted sums of velocity,
+    acceleration and activation rate; the step ends with MJX's own `_advance`.
+    """
+    d0 = d
+    dt = model.opt.timestep
+    times = d0.time + jnp.asarray(_RK4_STAGE_A) * dt
+    integrate = lambda *args: mjx_forward._integrate_pos(*args, dt=dt)  # noqa: E731
+
+    def stage(carry, x):
+        sums, k, d = carry
+        a, b, t = x
+        k_qvel, k_qacc, k_act_dot = k
+        qpos = mjx_scan.flat(model, integrate, "jqv", "q", model.jnt_type, d0.qpos, a * k_qvel)
+        act = d0.act + (a * k_act_dot) * dt
+        qvel = d0.qvel + (a * k_qacc) * dt
+        d = mjx_forward.forward(model, d.replace(qpos=qpos, qvel=qvel, act=act, time=t))
+        k = (qvel, d.qacc, d.act_dot)
+        sums = jax.tree.map(lambda s, y: s + b * y, sums, k)
+        return (sums, k, d), None
+
+    zeros = (jnp.zeros_like(d0.qvel), jnp.zeros_like(d0.qacc), jnp.zeros_like(d0.act_dot))
+    stages = (jnp.asarray(_RK4_STAGE_A), jnp.asarray(_RK4_STAGE_B), times)
+    (sums, _, d1), _ = jax.lax.scan(stage, (zeros, zeros, d0), stages)
+    qvel, qacc, act_dot = sums
+    d = d1.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time)
+    return mjx_forward._advance(model, d, act_dot, qacc, qvel)
 
 
 SPARSE_HOPPER_PARAMS = MujocoParams(forward_reward_weight=1.0, healthy_reward=0.0, ctrl_cost_weight=0.0)

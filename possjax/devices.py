@@ -20,6 +20,8 @@ has CPU devices is refused with a message that says how to get them.
 
 from __future__ import annotations
 
+import os
+
 import jax
 from jax.sharding import Mesh
 
@@ -36,11 +38,27 @@ def jax_started() -> bool:
     return xla_bridge.backends_are_initialized()
 
 
+# XLA CPU flags set before JAX starts (a flag the user already put in XLA_FLAGS wins). XLA's newer "fusion
+# emitters" compile our many small fusions slower and no faster: measured with them off, MJX Hopper's physics
+# compiled in 11 s instead of 16 s and ran 10-18% faster, CartPole DQN compiled in 8 s instead of 10.5 s and
+# LunarLander MV-PDQN in 21 s instead of 32 s, at the same env-steps/s.
+CPU_XLA_FLAGS = {"--xla_cpu_use_fusion_emitters": "false"}
+
+
 def prepare_cpu(num_seeds: int) -> None:
-    """Ask for exactly one CPU device per seed if JAX has not started yet, and unroll threefry."""
+    """Ask for exactly one CPU device per seed and set `CPU_XLA_FLAGS` if JAX has not started yet; unroll threefry."""
     if not jax_started():
         jax.config.update("jax_num_cpu_devices", int(num_seeds))
+        _add_xla_flags(CPU_XLA_FLAGS)
     unroll_threefry_on_cpu()
+
+
+def _add_xla_flags(flags: dict[str, str]) -> None:
+    present = os.environ.get("XLA_FLAGS", "")
+    names = {item.split("=", 1)[0] for item in present.split()}
+    extra = [f"{name}={value}" for name, value in flags.items() if name not in names]
+    if extra:
+        os.environ["XLA_FLAGS"] = " ".join([present, *extra]).strip()
 
 
 def check_devices(num_seeds: int) -> None:
