@@ -54,10 +54,16 @@ Gymnasium's MuJoCo C (default solver), random full-range actions, fixed seeds:
   (3, 6) drifts by 1e-3, (2, 4) by 1e-1. (6, 12) matches to ~1e-14 on that case
   and to 3e-7 over 16 seeds x 100 steps. We use (6, 12).
 
-In float32 (our default) round-off alone keeps MJX within ~2e-5 of MuJoCo C on
-Hopper's observations and ~2e-4 on Walker2d's (its light, low-armature legs have
-joint velocities up to ~30); rewards agree to ~1e-5, termination steps exactly
-(tests/test_mujoco.py).
+Integration: `rk4_step` below, MuJoCo's RK4 with MJX's arithmetic written as one
+loop over the four stages, so each compiled program holds one forward pass instead of
+`mjx.step`'s four (a third of the compile time). With JAX x64 it matches MuJoCo C
+(default solver) to 2e-14 (Hopper) and 3e-12 (Walker2d) over 8 seeds x 60 env steps
+of random full-range actions.
+
+In float32 (our default) round-off keeps MJX within ~2e-5 of MuJoCo C on Hopper's
+observations and within 1.6e-4 * max(1, |x|) on Walker2d's (its light, low-armature
+legs have joint velocities up to ~30, and its contacts amplify round-off); rewards
+agree to ~1e-5, termination steps exactly (tests/test_mujoco.py).
 """
 
 from __future__ import annotations
@@ -225,8 +231,8 @@ class Walker2d(MujocoEnv):
 # Classic RK4 as a loop over its four stages. Stage 0 (a = 0) evaluates the
 # dynamics at the current state, the forward pass `mjx.step` makes before calling
 # `mjx_forward.rungekutta4`; stages 1-3 are that function's (a = 1/2, 1/2, 1).
-_RK4_STAGE_A = np.array([0.0, 0.5, 0.5, 1.0], np.float32)
-_RK4_STAGE_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0], np.float32)
+_RK4_STAGE_A = np.array([0.0, 0.5, 0.5, 1.0])  # float64 here; the arrays take the physics dtype
+_RK4_STAGE_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0])
 
 
 def rk4_step(model: mjx.Model, d: mjx.Data) -> mjx.Data:

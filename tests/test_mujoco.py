@@ -31,9 +31,16 @@ N = 4  # rollouts (seeds) per env, vmapped
 SEED = 0
 # Seed 0 starts 5 steps before the time limit, so truncation + auto-reset is exercised.
 START_TIME = np.array([995, 0, 0, 0], np.int32)
-# |our obs - Gymnasium's| bound per env: float32 round-off measured ~2e-5 (Hopper) and
-# ~2e-4 (Walker2d, joint velocities up to ~30) on these trajectories.
-OBS_ATOL = {"hopper": 1e-4, "walker2d": 5e-4}
+# Bound on |our obs - Gymnasium's| per component x (Gymnasium's value): atol + rtol * max(1, |x|).
+# Hopper: absolute 1e-4 (measured ~2e-5). Walker2d: relative, 2e-4 * max(1, |x|) (measured 1.6e-4: float32
+# round-off amplified through its contacts; joint velocities reach ~30, so an absolute bound would be loose
+# for small components and tight for large ones; with JAX x64 the same physics matches to ~1e-12).
+OBS_BOUND = {"hopper": (1e-4, 0.0), "walker2d": (0.0, 2e-4)}
+
+
+def _obs_bound(name, x):
+    atol, rtol = OBS_BOUND[name]
+    return atol + rtol * np.maximum(1.0, np.abs(x))
 REW_ATOL = 5e-4
 
 GYM_IDS = {"hopper": "Hopper-v5", "walker2d": "Walker2d-v5"}
@@ -148,14 +155,17 @@ def test_observations_match_gymnasium(case):
     for j, (obs0, ref) in enumerate(case["refs"]):
         st = env.state_from(case["qpos"][j], case["qvel"][j])
         np.testing.assert_allclose(env.obs(st), obs0, atol=1e-6)
-        np.testing.assert_allclose(ours["final_obs"][j], ref["obs"], atol=OBS_ATOL[case["name"]], rtol=0)
-        errs.append(np.abs(ours["final_obs"][j] - ref["obs"]).max())
+        err = np.abs(ours["final_obs"][j] - ref["obs"])
+        bound = _obs_bound(case["name"], ref["obs"])
+        assert np.all(err <= bound), f"max |Δ| / bound = {(err / bound).max():.2f} at step {np.argmax((err / bound).max(1))}"
+        errs.append((err.max(), (err / bound).max()))
         done = ours["terminated"][j] | ours["truncated"][j]
         # Auto-reset: the returned obs is the final one unless the episode ended.
         np.testing.assert_array_equal(ours["obs"][j][~done], ours["final_obs"][j][~done])
         reset_obs = np.concatenate([ours["qpos"][j][done][:, 1:], ours["qvel"][j][done]], axis=1)
         np.testing.assert_array_equal(ours["obs"][j][done], reset_obs)
-    print(f"{case['name']}: max |obs - gymnasium obs| over {N}x{T} steps = {max(errs):.2e}")
+    print(f"{case['name']}: over {N}x{T} steps max |obs - gymnasium obs| = {max(e for e, _ in errs):.2e}, "
+          f"max |Δ| / bound = {max(r for _, r in errs):.2f}")
 
 
 def test_rewards_and_flags_match_gymnasium(case):
