@@ -56,7 +56,7 @@ Gymnasium's MuJoCo C (default solver), random full-range actions, fixed seeds:
 
 Integration: `rk4_step` below, MuJoCo's RK4 with MJX's arithmetic written as one
 loop over the four stages, so each compiled program holds one forward pass instead of
-`mjx.step`'s four (a third of the compile time). With JAX x64 it matches MuJoCo C
+`mjx.step`'s four (half the compile time). With JAX x64 it matches MuJoCo C
 (default solver) to 2e-14 (Hopper) and 3e-12 (Walker2d) over 8 seeds x 60 env steps
 of random full-range actions.
 
@@ -241,7 +241,7 @@ def rk4_step(model: mjx.Model, d: mjx.Data) -> mjx.Data:
     `mjx.step` calls `mjx.forward` once and then three times inside a scan that MJX
     unrolls, so a program holds four copies of the whole forward pass (collision,
     constraints, solver). Here the four evaluations are one `lax.scan` over the
-    stages, so one copy: a third of the compile time of every MuJoCo program, at
+    stages, so one copy: half the compile time of every MuJoCo program, at
     the same run time. Each stage does what MJX's stage does: intermediate state
     x0 + a * dt * k_prev, a forward pass, and the B-weighted sums of velocity,
     acceleration and activation rate; the step ends with MJX's own `_advance`.

@@ -41,6 +41,8 @@ OBS_BOUND = {"hopper": (1e-4, 0.0), "walker2d": (0.0, 2e-4)}
 def _obs_bound(name, x):
     atol, rtol = OBS_BOUND[name]
     return atol + rtol * np.maximum(1.0, np.abs(x))
+
+
 REW_ATOL = 5e-4
 
 GYM_IDS = {"hopper": "Hopper-v5", "walker2d": "Walker2d-v5"}
