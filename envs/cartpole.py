@@ -1,4 +1,4 @@
-"""CartPole-v1 (gymnax's dynamics) and StochasticCartPole (noisy observations)."""
+"""CartPole-v1 (gymnax's dynamics), StochasticCartPole (noisy observations) and SparseCartPole."""
 
 from __future__ import annotations
 
@@ -44,9 +44,27 @@ class CartPole(Environment):
         return render_cartpole(float(s.x), float(s.theta))
 
 
+class SparseCartPole(CartPole):
+    """CartPole paying 1 only on the step an episode reaches the time limit, 0 otherwise.
+
+    The thesis code's SparseCartPole (`custom_env.py`): reward 1 when truncated, 0 on every other
+    step, the failing one included. Same dynamics, termination and time limit as CartPole-v1.
+    """
+
+    spec = EnvSpec(name="sparse_cartpole", obs_shape=(4,), num_actions=2, max_episode_steps=500)
+
+    def step(self, key, state, action, params=None):
+        obs, state, _, terminated, truncated, info = super().step(key, state, action, params)
+        return obs, state, truncated.astype(jnp.float32), terminated, truncated, info
+
+
 def make_cartpole() -> CartPole:
     return CartPole()
 
 
 def make_stochastic_cartpole() -> Environment:
     return ObservationNoise(CartPole(), STOCHASTIC_OBS_STD, name="stochastic_cartpole")
+
+
+def make_sparse_cartpole() -> SparseCartPole:
+    return SparseCartPole()

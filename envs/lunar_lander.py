@@ -67,7 +67,10 @@ fast touchdowns (the contact model above is where we differ from Box2D).
 SparseLunarLander (design.md): reward -0.04*sqrt(x^2+y^2) - 0.02*(|vx|+|vy|)
 on the observed values each step; on a terminating step the reward is replaced
 by +1 if the lander came to rest and -1 otherwise (crash or |x| >= 1), the
-same way the dense variant replaces the shaping reward by +-100.
+same way the dense variant replaces the shaping reward by +-100
+(`terminal_reward="rest"`). The thesis's code (`custom_env.py`) pays the
+opposite, +1 if the lander is still awake (a crash or leaving the screen) and -1
+if it came to rest, against its own docstring; `terminal_reward="awake"` is that.
 """
 
 from __future__ import annotations
@@ -783,16 +786,28 @@ class LunarLander(Environment):
         )
 
 
+TERMINAL_REWARDS = ("rest", "awake")
+
+
 class SparseLunarLander(LunarLander):
-    """design.md: distance/speed penalty each step, +-1 at termination (rest / otherwise)."""
+    """design.md: distance/speed penalty each step, +-1 at termination.
+
+    `terminal_reward`: "rest", +1 if the lander came to rest and -1 otherwise (the prose); "awake", +1 if
+    it is still awake (crashed or out of bounds) and -1 at rest (what the thesis's code computes).
+    """
 
     spec = EnvSpec(name="sparse_lunar_lander", obs_shape=(8,), num_actions=4, max_episode_steps=1000)
+
+    def __init__(self, terminal_reward: str = "rest"):
+        if terminal_reward not in TERMINAL_REWARDS:
+            raise ValueError(f"env.terminal_reward must be one of {', '.join(TERMINAL_REWARDS)}, got {terminal_reward!r}.")
+        self.rest_reward = 1.0 if terminal_reward == "rest" else -1.0
 
     def step_env(self, key, env_state, action, params):
         obs, state, _, _, crashed, asleep = self._dynamics(key, env_state, action, params)
         reward = -0.04 * jnp.sqrt(obs[0] ** 2 + obs[1] ** 2) - 0.02 * (jnp.abs(obs[2]) + jnp.abs(obs[3]))
         terminated = crashed | asleep
-        reward = jnp.where(terminated, jnp.where(asleep, 1.0, -1.0), reward)
+        reward = jnp.where(terminated, jnp.where(asleep, self.rest_reward, -self.rest_reward), reward)
         return obs, state, reward.astype(jnp.float32), terminated
 
 
@@ -800,8 +815,8 @@ def make_lunar_lander() -> LunarLander:
     return LunarLander()
 
 
-def make_sparse_lunar_lander() -> SparseLunarLander:
-    return SparseLunarLander()
+def make_sparse_lunar_lander(terminal_reward: str = "rest") -> SparseLunarLander:
+    return SparseLunarLander(terminal_reward)
 
 
 # --------------------------------------------------------- heuristic (jnp)

@@ -88,6 +88,7 @@ MAX_EPISODE_STEPS = 1000
 SOLVER = {
     "hopper": (4, 8),
     "walker2d": (6, 12),
+    "half_cheetah": (4, 8),
 }
 
 
@@ -236,3 +237,64 @@ def make_walker2d() -> Walker2d:
 
 def make_sparse_walker2d() -> Walker2d:
     return Walker2d(name="sparse_walker2d", params=SPARSE_WALKER2D_PARAMS)
+
+
+# ------------------------------------------------------------------ HalfCheetah
+# Gymnasium's HalfCheetah-v5 (`envs/assets/half_cheetah.xml`, a verbatim copy of its
+# `half_cheetah.xml`: Euler integrator, timestep 0.01 s), the thesis code's third
+# MuJoCo task (`custom_env.py`). It differs from Hopper/Walker2d in exactly these:
+# 5 frames per env step (dt = 0.05 s), observation concat(qpos[1:], qvel) with no
+# velocity clip (17 floats), reward = forward_reward_weight * x_velocity
+# - 0.1 * sum(action²) (no healthy reward), never terminates (truncation after 1000
+# steps), reset qpos = qpos0 + U(-0.1, 0.1), qvel = 0.1 * N(0, 1) per component.
+# `sparse_half_cheetah`: the forward reward only, no control cost (the code's SparseHalfCheetah).
+# Solver caps, measured as for Hopper/Walker2d above (JAX x64 against Gymnasium's MuJoCo C with its
+# default solver, 16 seeds x 100 steps of full-range random actions from v5's reset distribution):
+# (4, 8) matches to 1.4e-13 at step 10 and 6.4e-11 at step 30, exactly as (6, 12) and MJX with
+# MuJoCo's defaults (100, 50) do to every printed digit (the later growth, 4e-6 at step 60, is the
+# cheetah's chaotic dynamics amplifying round-off, the same for every cap); (3, 6) is off by 2.4e-3 at
+# step 10 and (2, 4) by 0.11. We use (4, 8). In float32 round-off grows to ~1e-4 in 10 full-range
+# random steps and a contact then differs a few steps later; tests/test_mujoco.py uses half-range actions.
+
+HALF_CHEETAH_FRAME_SKIP = 5
+HALF_CHEETAH_RESET_NOISE = 0.1
+
+
+class HalfCheetah(MujocoEnv):
+    """HalfCheetah-v5 with Gymnasium's default arguments."""
+
+    def __init__(self, name="half_cheetah", params=MujocoParams(healthy_reward=0.0, ctrl_cost_weight=0.1),
+                 solver=SOLVER["half_cheetah"]):
+        super().__init__(name, "half_cheetah.xml", params, solver)
+        self.dt = float(self.mj_model.opt.timestep) * HALF_CHEETAH_FRAME_SKIP
+
+    def obs(self, state):
+        return jnp.concatenate([state.qpos[1:], state.qvel]).astype(jnp.float32)
+
+    def is_healthy(self, state):
+        return jnp.bool_(True)  # HalfCheetah-v5 never terminates
+
+    def physics(self, state, action):
+        data = self._data0.replace(qpos=state.qpos, qvel=state.qvel, qacc_warmstart=state.qacc_warmstart,
+                                   ctrl=jnp.asarray(action, jnp.float32))
+        data, _ = jax.lax.scan(lambda d, _: (mjx.step(self.model, d), None), data, None,
+                               length=HALF_CHEETAH_FRAME_SKIP)
+        return MujocoState(data.qpos, data.qvel, data.qacc_warmstart)
+
+    def reset_env(self, key, params):
+        k_pos, k_vel = jax.random.split(key)
+        nq, nv, r = self._init_qpos.shape[0], self.mj_model.nv, HALF_CHEETAH_RESET_NOISE
+        qpos = self._init_qpos + jax.random.uniform(k_pos, (nq,), jnp.float32, -r, r)
+        state = self.state_from(qpos, r * jax.random.normal(k_vel, (nv,), jnp.float32))
+        return self.obs(state), state
+
+
+SPARSE_HALF_CHEETAH_PARAMS = MujocoParams(forward_reward_weight=1.0, healthy_reward=0.0, ctrl_cost_weight=0.0)
+
+
+def make_half_cheetah() -> HalfCheetah:
+    return HalfCheetah()
+
+
+def make_sparse_half_cheetah() -> HalfCheetah:
+    return HalfCheetah(name="sparse_half_cheetah", params=SPARSE_HALF_CHEETAH_PARAMS)

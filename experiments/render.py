@@ -24,7 +24,7 @@ def main(argv=None) -> None:
 
     from possjax.envs.render import save_gif
     from possjax import ConfigError
-    from possjax.train import load_run
+    from possjax.train import MAX_EVAL_STEPS, load_run
 
     try:
         cfg, step, state, programs = load_run(args.run_dir)
@@ -37,7 +37,7 @@ def main(argv=None) -> None:
     agent_state = jax.tree.map(lambda x: x[args.seed], state.agent)
     act = jax.jit(lambda s, o, k: agent.act(s, o, k, False))
     step_env = jax.jit(env.step)
-    limit = args.max_steps or env.spec.max_episode_steps
+    limit = args.max_steps or min(env.spec.max_episode_steps, MAX_EVAL_STEPS)  # an env may have no time limit
 
     frames, returns = [], []
     key = jax.random.PRNGKey(args.seed)

@@ -13,6 +13,7 @@ from possjax import experiments  # the package of experiments/conf/
 from possjax.agents.base import ConfigError
 
 CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
+PROTOCOLS = ("paper", "thesis_code")  # experiments/conf/protocol/
 
 # Keys a resumed run may change; everything else must match the run it continues.
 RESUMABLE_KEYS = {"total_steps", "total_episodes", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume",
@@ -46,9 +47,12 @@ def check_config(cfg: DictConfig):
     JAX starts); this checks what needs the env and algo modules: names, action spaces, choices.
     """
     try:
-        env, env_params = envs.make(cfg.env.name)
+        env, env_params = envs.make(cfg.env.name, **envs.options(cfg.env))
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    protocol = cfg.get("protocol", {}).get("name", "paper")
+    if protocol not in PROTOCOLS:
+        raise ConfigError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}.")
     algo = agents.get(cfg.algo.name)
     if hasattr(algo, "check"):
         algo.check(env.spec, OmegaConf.to_container(cfg.algo, resolve=True))

@@ -49,23 +49,31 @@ def _dot_general(x, w, dimension_numbers, precision=None, preferred_element_type
     return matmul(x, w)
 
 
+# Hidden activations an algo's `activation` key may name: ReLU (possjax's default) or the logistic
+# sigmoid that most networks of the thesis's code use (`qnets.py`).
+ACTIVATIONS = {"relu": nn.relu, "sigmoid": nn.sigmoid}
+
+
 class MLP(nn.Module):
-    """`layers` hidden ReLU layers of width `hidden`, then a linear head of `out` units."""
+    """`layers` hidden layers of width `hidden` (`activation`: relu or sigmoid), then a linear head of `out` units."""
 
     hidden: int
     layers: int
     out: int
+    activation: str = "relu"
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
+        act = ACTIVATIONS[self.activation]
         for _ in range(self.layers):
-            x = nn.relu(nn.Dense(self.hidden, dot_general=_dot_general)(x))
+            x = act(nn.Dense(self.hidden, dot_general=_dot_general)(x))
         return nn.Dense(self.out, dot_general=_dot_general)(x)
 
 
 def mlp(cfg: dict, out: int) -> MLP:
-    """The MLP an algo config asks for (`hidden`, `layers`)."""
-    return MLP(hidden=int(cfg["hidden"]), layers=int(cfg.get("layers", 1)), out=out)
+    """The MLP an algo config asks for (`hidden`, `layers`, `activation`)."""
+    return MLP(hidden=int(cfg["hidden"]), layers=int(cfg.get("layers", 1)), out=out,
+               activation=cfg.get("activation", "relu"))
 
 
 def concat(*xs: Sequence[jnp.ndarray]) -> jnp.ndarray:

@@ -40,6 +40,10 @@ from possjax.validation import check_values
 
 
 
+# A greedy evaluation episode is cut here: an env without a time limit (env.time_limit=0) could run forever.
+MAX_EVAL_STEPS = 10_000
+
+
 class TrainingDiverged(RuntimeError):
     """A loss or parameter became NaN/inf; the run stopped before saving the bad state."""
 
@@ -114,7 +118,7 @@ def _program_key(cfg: DictConfig) -> str:
 @functools.lru_cache(maxsize=16)
 def _programs(key: str) -> Programs:
     cfg = OmegaConf.create(json.loads(key))
-    env, env_params = envs.make(cfg.env.name)
+    env, env_params = envs.make(cfg.env.name, **envs.options(cfg.env))
     algo = agents.get(cfg.algo.name)
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     agent = algo.make(env.spec, algo_cfg)
@@ -156,6 +160,10 @@ def _programs(key: str) -> Programs:
         metrics = {}
         if learn:
             runner, metrics = learn_step(runner, agent.update)
+            if agent.episode_end is not None:  # e.g. a target update once per episode (the thesis code's)
+                ended = episodes[0].any()
+                after = agent.episode_end(runner.agent)
+                runner = runner._replace(agent=jax.tree.map(lambda a, b: jnp.where(ended, a, b), after, runner.agent))
         return runner, (episodes, metrics)
 
     def block(runner, _, learn):
@@ -192,7 +200,7 @@ def _programs(key: str) -> Programs:
                 return (obs, env_state, key, total, running & ~(terminated | truncated)), None
 
             carry = (obs, env_state, key, jnp.float32(0), jnp.bool_(True))
-            carry, _ = jax.lax.scan(body, carry, None, length=env.spec.max_episode_steps)
+            carry, _ = jax.lax.scan(body, carry, None, length=min(env.spec.max_episode_steps, MAX_EVAL_STEPS))
             return carry[3]
 
         keys = jax.random.split(jax.random.fold_in(eval_key, step), cfg.eval_episodes)

@@ -105,6 +105,9 @@ RULES = {
     "resume": Text(nullable=True),
     "compile_cache": Text(nullable=True),
     "env.name": Text(),
+    "env.time_limit": Integer(0, nullable=True),  # null: the env's own limit; 0: none
+    "env.terminal_reward": Text(),  # sparse_lunar_lander; its choices are checked by the env
+    "protocol.name": Text(),  # paper or thesis_code, checked by possjax.config.check_config
     "algo.name": Text(),
     # networks and optimisation (every algo)
     "algo.hidden": POSITIVE,
@@ -115,6 +118,8 @@ RULES = {
     "algo.model_lr": OPTIONAL_RATE,
     "algo.reward_lr": OPTIONAL_RATE,
     "algo.max_grad_norm": OPTIONAL_RATE,
+    "algo.model_layers": Integer(0, nullable=True),  # null: layers
+    "algo.model_activation": Text(nullable=True),  # null: activation
     "algo.batch_size": POSITIVE,
     "algo.buffer_size": POSITIVE,
     "algo.train_every": POSITIVE,
@@ -135,6 +140,8 @@ RULES = {
     "algo.resample_below": Real(0.0, 1.0, low_open=True, nullable=True),  # θ on the possibility; null: off
     "algo.resample_patience": POSITIVE,
     "algo.resample_noise": Real(0.0),  # 0: an exact copy of the best member
+    "algo.ema_prior": Flag(),
+    "algo.weight_floor": Real(0.0, 1.0, high_open=True),  # 0: no floor; 1 would pin every weight at 1
     "algo.kappa": Real(),  # weight of the members' disagreement: negative values (pessimism) are meaningful
     # model-based parts
     "algo.noise": Real(0.0),
@@ -147,6 +154,8 @@ RULES = {
     "algo.predict_delta": Flag(),
     "algo.min_log_std": Real(),
     "algo.max_log_std": Real(),
+    "algo.plan_probability": Real(0.0, 1.0, nullable=True),  # null: plan every plan_every env steps
+    "algo.neighbour_max": Flag(),
     # choices of code path, checked by each algo's `check`
     "algo.loss": Text(),
     "algo.action_selection": Text(),
@@ -157,6 +166,15 @@ RULES = {
     "algo.zerostep_q_at": Text(),
     "algo.variance_scaling": Text(),
     "algo.sigma_scaling": Text(),
+    "algo.activation": Text(),
+    "algo.conservative_target": Text(),
+    "algo.weight_normalisation": Text(),
+    "algo.actor_output": Text(),
+    "algo.target_update": Text(),
+    "algo.reward_inputs": Text(),
+    "algo.sample_aggregate": Text(),
+    "algo.neighbourhood": Text(),
+    "algo.neighbour_actor": Text(),
 }
 
 # Pairs that must be ordered: (smaller, larger, strict, why).

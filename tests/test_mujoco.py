@@ -1,4 +1,4 @@
-"""Fidelity of the MJX Hopper / Walker2d against Gymnasium's Hopper-v5 / Walker2d-v5.
+"""Fidelity of the MJX Hopper / Walker2d / HalfCheetah against Gymnasium's v5 envs.
 
 One jitted, vmapped rollout (lax.scan of the public `env.step`, auto-reset included)
 per env, compiled once and shared by every test of the module; the sparse variant
@@ -79,7 +79,7 @@ def _gym_rollout(gym_id, qpos0, qvel0, time0, actions, ours):
         for k, v in (("obs", o), ("reward", r), ("terminated", term), ("truncated", trunc)):
             res[k].append(v)
         res["forward"].append(info["reward_forward"])
-        res["survive"].append(info["reward_survive"])
+        res["survive"].append(info.get("reward_survive", 0.0))  # HalfCheetah has no survive reward
         if term or trunc:
             genv.reset(seed=SEED + i + 1)
             genv.set_state(np.float64(ours["qpos"][i]), np.float64(ours["qvel"][i]))
@@ -201,3 +201,48 @@ def test_render():
     except Exception as e:  # no OpenGL backend on this host
         pytest.skip(f"mujoco.Renderer unavailable: {e}")
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8 and img.max() > 0
+
+
+# ------------------------------------------------------------------ HalfCheetah-v5
+# One compiled rollout serves the dense and the sparse env (they differ only in params). HalfCheetah is
+# chaotic under random torques: float32 round-off (~1e-4 after 10 full-range random steps) grows until a
+# contact differs, ~15 steps later (JAX x64 matches MuJoCo C to 1e-13 over the same 10 steps, see
+# envs/mujoco.py). So the actions are half-range and the rollouts 40 steps, where float32 stays within ~2e-4.
+CHEETAH_T, CHEETAH_ACTION_SCALE = 40, 0.5
+
+
+@pytest.fixture(scope="module")
+def cheetah():
+    env, params = envs.make("half_cheetah")
+    _, sparse_params = envs.make("sparse_half_cheetah")
+    rng = np.random.default_rng(SEED)
+    nq, nv, nu = env.mj_model.nq, env.mj_model.nv, env.mj_model.nu
+    qpos = (env.mj_model.qpos0 + rng.uniform(-0.1, 0.1, (N, nq))).astype(np.float32)  # v5's reset distribution
+    qvel = (0.1 * rng.standard_normal((N, nv))).astype(np.float32)
+    actions = (CHEETAH_ACTION_SCALE * rng.uniform(-1.0, 1.0, (N, CHEETAH_T, nu))).astype(np.float32)
+    actions[1, :3] *= 3.0  # outside the box: MuJoCo clamps ctrl to [-1, 1], the control cost sees the raw action
+    keys = jax.random.split(jax.random.PRNGKey(SEED), N)
+    rollout = _make_rollout(env)
+    ours = jax.device_get(rollout(keys, qpos, qvel, START_TIME, actions, params))
+    ours_sparse = jax.device_get(rollout(keys, qpos, qvel, START_TIME, actions, sparse_params))
+    refs = [_gym_rollout("HalfCheetah-v5", qpos[j], qvel[j], START_TIME[j], actions[j], {k: v[j] for k, v in ours.items()})
+            for j in range(N)]
+    return env, ours, ours_sparse, refs
+
+
+def test_half_cheetah_matches_gymnasium(cheetah):
+    env, ours, ours_sparse, refs = cheetah
+    assert env.spec.obs_shape == (17,) and env.spec.action_dim == 6 and env.spec.max_episode_steps == 1000
+    assert env.dt == pytest.approx(0.05)
+    assert envs.make("sparse_half_cheetah")[0].spec == dataclasses.replace(env.spec, name="sparse_half_cheetah")
+    for j, (_, ref) in enumerate(refs):
+        np.testing.assert_allclose(ours["final_obs"][j], ref["obs"], atol=1e-3, rtol=0)
+        np.testing.assert_allclose(ours["reward"][j], ref["reward"], atol=REW_ATOL, rtol=0)
+        np.testing.assert_array_equal(ours["terminated"][j], ref["terminated"])  # never: HalfCheetah does not fall
+        np.testing.assert_array_equal(ours["truncated"][j], ref["truncated"])
+        # sparse_half_cheetah: the same trajectory, the forward reward only (no control cost)
+        np.testing.assert_array_equal(ours_sparse["final_obs"][j], ours["final_obs"][j])
+        np.testing.assert_allclose(ours_sparse["reward"][j], ref["forward"], atol=REW_ATOL, rtol=0)
+    assert not ours["terminated"].any() and ours["truncated"][0][4] and ours["truncated"].sum() == 1
+    print(f"half_cheetah: max |obs - gymnasium obs| over {N}x{CHEETAH_T} steps = "
+          f"{max(np.abs(o - r['obs']).max() for o, (_, r) in zip(ours['final_obs'], refs)):.2e}")

@@ -13,6 +13,7 @@ from possjax.config import CONFIG_DIR
 from possjax.validation import RULES, Flag, Integer, Real, Text, check_values
 
 ALGOS = sorted(p.stem for p in (CONFIG_DIR / "algo").glob("*.yaml"))
+ENVS = sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.yaml"))
 ENV_FOR = {"ddpg": "hopper", "zerostep": "hopper", "onestep": "hopper", "atomic": "two_state"}
 
 
@@ -25,13 +26,25 @@ def keys_of(tree, prefix=""):
 
 
 @functools.lru_cache(maxsize=None)
-def default_config(algo):
-    return compose_config([f"algo={algo}", f"env={ENV_FOR.get(algo, 'cartpole')}"])
+def default_config(algo, env=None):
+    return compose_config([f"algo={algo}", f"env={env or ENV_FOR.get(algo, 'cartpole')}"])
+
+
+def env_keys(env):
+    return {f"env.{k}" for k in OmegaConf.load(CONFIG_DIR / "env" / f"{env}.yaml")}
+
+
+def config_with(key):
+    """A default config that has `key`: an algo's, else that of an env whose file sets it."""
+    for algo in ALGOS:
+        if OmegaConf.select(default_config(algo), key, default="<absent>") != "<absent>":
+            return default_config(algo)
+    return default_config("dqn", next(e for e in ENVS if key in env_keys(e)))
 
 
 def config_keys():
-    """Every key a user can set: config.yaml's run settings and each algo file's (defaults composed in)."""
-    keys = set()
+    """Every key a user can set: config.yaml's run settings, each algo file's (defaults composed in) and each env file's."""
+    keys = set().union(*(env_keys(e) for e in ENVS))
     for algo in ALGOS:
         keys |= set(keys_of(OmegaConf.to_container(default_config(algo))))
     return sorted(keys)
@@ -72,9 +85,9 @@ def test_defaults_are_accepted(algo):
 
 @pytest.mark.parametrize("key", sorted(RULES))
 def test_a_value_outside_the_range_is_refused_naming_the_key(key):
-    algo = next(a for a in ALGOS if OmegaConf.select(default_config(a), key, default="<absent>") != "<absent>")
+    base = config_with(key)
     for value in bad_values(RULES[key]):
-        cfg = copy.deepcopy(default_config(algo))
+        cfg = copy.deepcopy(base)
         OmegaConf.update(cfg, key, value)
         with pytest.raises(ConfigError, match=rf"^{key.replace('.', r'[.]')} must be "):
             check_values(cfg)

@@ -3,6 +3,10 @@ defaults:
   - _self_
   - env: cartpole
   - algo: dqn
+  - protocol: paper   # paper: the thesis's prose and equations; thesis_code: its published PyTorch code, as run
+  # thesis_code's settings per algo and env (protocol_algo/, protocol_env/); paper has none
+  - optional protocol_algo@algo: ${protocol}_${algo}
+  - optional protocol_env@env: ${protocol}_${env}
   - override hydra/job_logging: stdout  # no run.log: a refused run must leave its directory empty
 
 seed: 0               # base seed: seed i of the run uses fold_in(PRNGKey(seed), i)

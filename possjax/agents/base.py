@@ -8,6 +8,7 @@ functions are pure and act on ONE seed (the loop vmaps them over seeds):
     action           = agent.act(state, obs, key, explore)      # obs unbatched; explore static
     state, metrics   = agent.update(state, batch, key)          # batch: Transition of [B, ...]
     state, metrics   = agent.plan(state, batch, key)            # optional, every `plan_every` updates
+    state            = agent.episode_end(state)                  # optional, after an update whose env steps ended an episode
 
 `metrics` is a flat dict of float32 scalars or small vectors (e.g. one weight per
 ensemble member); it must contain "loss", which the loop checks for NaN/inf.
@@ -27,10 +28,11 @@ class ConfigError(ValueError):
     """A configuration that cannot run; raised before any compile."""
 
 
-def check_choice(cfg: dict, key: str, choices) -> None:
-    """Raise ConfigError unless `cfg[key]` is one of `choices`."""
-    if cfg.get(key) not in choices:
-        raise ConfigError(f"algo.{key} must be one of {', '.join(choices)}, got {cfg.get(key)!r}.")
+def check_choice(cfg: dict, key: str, choices, default=None) -> None:
+    """Raise ConfigError unless `cfg[key]` (`default` when absent) is one of `choices`."""
+    value = cfg.get(key, default)
+    if value not in choices:
+        raise ConfigError(f"algo.{key} must be one of {', '.join(choices)}, got {value!r}.")
 
 
 class Transition(NamedTuple):
@@ -48,3 +50,4 @@ class Agent(NamedTuple):
     update: Callable[..., tuple[Any, dict]]
     plan: Callable[..., tuple[Any, dict]] | None = None
     plan_every: int = 0  # updates between planning steps (0: never plan)
+    episode_end: Callable[[Any], Any] | None = None  # applied once per iteration in which an episode ended (None: never)

@@ -15,7 +15,12 @@ training and a planning update on top.
   `false` uses the online actor μ_φ(s') as Algorithms 3 and 4 write it;
 - one update = one critic step, then one actor step (ascending Q_θ(s, μ_φ(s)) with
   the freshly updated critic, Algorithm 3 lines 18-19), then Polyak updates of both
-  targets at rate `tau`.
+  targets at rate `tau` (`target_update: update`); `target_update: episode` makes
+  the Polyak update once per finished episode instead, as the thesis's code does
+  (`training_loop_ac`; the loop calls the agent's `episode_end`);
+- `actor_output: linear` is the thesis code's actor, μ(s) = net(s) with no tanh and
+  exploration noise not clipped to the box (the env clamps the control, MuJoCo's
+  ctrlrange; Gymnasium's control cost sees the unclipped action).
 """
 
 from __future__ import annotations
@@ -26,9 +31,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.agents.dqn import adam, td_target
-from possjax.networks import concat, mlp
+from possjax.networks import ACTIVATIONS, concat, mlp
 
 
 class ACState(NamedTuple):
@@ -46,6 +51,9 @@ def check(spec, cfg) -> None:
             f"algo={cfg['name']} needs a continuous action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space. Use a discrete-action algo (dqn, pdqn, ensemble)."
         )
+    check_choice(cfg, "activation", tuple(ACTIVATIONS), "relu")
+    check_choice(cfg, "actor_output", ("tanh", "linear"), "tanh")
+    check_choice(cfg, "target_update", ("update", "episode"), "update")
 
 
 def _lr_cfg(cfg, key):
@@ -67,6 +75,8 @@ class ActorCritic(NamedTuple):
     actor_step: Callable  # (ACState, obs[N, d]) -> ACState, actor loss (= -mean Q)
     soft_update: Callable  # ACState -> ACState
     update: Callable  # (ACState, Transition, key) -> ACState, metrics: the DDPG update
+    after_update: Callable  # ACState -> ACState: soft_update with target_update=update, else the identity
+    episode_end: Callable | None  # ACState -> ACState: soft_update with target_update=episode, else None
 
 
 def actor_critic(spec, cfg) -> ActorCritic:
@@ -78,6 +88,8 @@ def actor_critic(spec, cfg) -> ActorCritic:
     actor_opt, critic_opt = adam(_lr_cfg(cfg, "actor_lr")), adam(_lr_cfg(cfg, "critic_lr"))
     gamma, tau, noise = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["noise"])
     use_target_actor = bool(cfg.get("target_actor", True))
+    linear = cfg.get("actor_output", "tanh") == "linear"
+    per_episode = cfg.get("target_update", "update") == "episode"
 
     def init(key):
         k_actor, k_critic = jax.random.split(key)
@@ -87,7 +99,8 @@ def actor_critic(spec, cfg) -> ActorCritic:
         return ACState(actor, critic, actor, critic, actor_opt.init(actor), critic_opt.init(critic))
 
     def policy(actor_params, obs):
-        return mid + half * jnp.tanh(actor_net.apply(actor_params, obs))
+        out = actor_net.apply(actor_params, obs)
+        return out if linear else mid + half * jnp.tanh(out)
 
     def q(critic_params, obs, action):
         return critic_net.apply(critic_params, concat(obs, action))[..., 0]
@@ -103,7 +116,7 @@ def actor_critic(spec, cfg) -> ActorCritic:
         if not explore:
             return action
         action = action + noise * half * jax.random.normal(key, action.shape, action.dtype)
-        return jnp.clip(action, low, high)
+        return action if linear else jnp.clip(action, low, high)
 
     def critic_step(state, obs, action, target):
         target = jax.lax.stop_gradient(target)
@@ -128,17 +141,20 @@ def actor_critic(spec, cfg) -> ActorCritic:
         return state._replace(target_actor=optax.incremental_update(state.actor, state.target_actor, tau),
                               target_critic=optax.incremental_update(state.critic, state.target_critic, tau))
 
+    def after_update(state):
+        return state if per_episode else soft_update(state)
+
     def update(state, batch: Transition, key):
         del key
         target = td_target(batch.reward, batch.terminated, target_value(state, batch.next_obs), gamma)
         state, loss, value = critic_step(state, batch.obs, batch.action, target)
         state, actor_loss = actor_step(state, batch.obs)
-        return soft_update(state), {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean()}
+        return after_update(state), {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean()}
 
     return ActorCritic(init, policy, bootstrap_policy, q, target_value, act, critic_step, actor_step,
-                       soft_update, update)
+                       soft_update, update, after_update, soft_update if per_episode else None)
 
 
 def make(spec, cfg) -> Agent:
     ac = actor_critic(spec, cfg)
-    return Agent(init=ac.init, act=ac.act, update=ac.update)
+    return Agent(init=ac.init, act=ac.act, update=ac.update, episode_end=ac.episode_end)

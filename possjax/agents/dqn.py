@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from possjax.agents.base import Agent, ConfigError, Transition
-from possjax.networks import mlp
+from possjax.agents.base import Agent, ConfigError, Transition, check_choice
+from possjax.networks import ACTIVATIONS, mlp
 
 
 class DQNState(NamedTuple):
@@ -24,6 +24,7 @@ def check(spec, cfg) -> None:
             f"algo={cfg['name']} needs a discrete action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space. Use a continuous-action algo (ddpg, zerostep, onestep)."
         )
+    check_choice(cfg, "activation", tuple(ACTIVATIONS), "relu")
 
 
 def epsilon_greedy(key: jax.Array, greedy_action: jax.Array, num_actions: int, epsilon: float) -> jax.Array:

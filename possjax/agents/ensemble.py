@@ -14,12 +14,19 @@ as fast as a hand-laid-out member-batched version, so it is the only form.)
 Options (`experiments/conf/algo/ensemble.yaml`):
 
 * `target`: `independent`, y_i = r + γ max_a' Q_i⁻(s', a') (4.1.1), or
-  `conservative`, y = r + γ max_a' min_j Q_j⁻(s', a') shared by all (4.1.2).
+  `conservative`, y = r + γ max_a' min_j Q_j⁻(s', a') shared by all (4.1.2);
+  `conservative_target: min_max` swaps the two, r + γ min_j max_a' Q_j⁻(s', a'),
+  as the thesis's code computes it (`use_ensemble_min`).
 * `possibility_update`, from the batch losses L_i = mean_B (y_i - Q_i(s, a))²
   before the gradient step (Algorithm 2 lines 12-15), with ℓ_i = exp(-L_i):
   `bayes`, p_i ← p_i ℓ_i / max_j p_j ℓ_j; `ema`, p_i ← max(α p_i_old, bayes)
-  (4.2); `none`, p = 1 always. Weights are kept as logs (`log_p`), so losses of
-  order 1e4 neither underflow to 0/0 nor give NaN.
+  (4.2); `none`, p = 1 always; `avg_likelihood_ema`, the code's unused option,
+  p_i ← clip((1 - α) p_i + α ℓ_i / mean_j ℓ_j, 0.1, 1). Weights are kept as logs
+  (`log_p`), so losses of order 1e4 neither underflow to 0/0 nor give NaN.
+  The code's variants (`update_log_possibility`): `ema_prior: false` drops the
+  prior from the EMA's second term, min(max(α p_i, ℓ_i / max_j p_j ℓ_j), 1);
+  `weight_floor` floors every weight after each update (the code: 0.001);
+  `weight_normalisation: sum` divides the weights by their sum, not their max.
 * `action_selection`: `mev`, argmax_a max_i p_i Q_i(s, a) (4.3.1), or `vote`,
   each member votes argmax_a Q_i(s, a) with weight p_i and the action with the
   largest total wins, ties going to the lowest action index (4.3.2). ε-greedy
@@ -49,7 +56,10 @@ from possjax.agents.base import Agent, Transition, check_choice
 from possjax.networks import mlp
 
 TARGETS = ("independent", "conservative")
-POSSIBILITY_UPDATES = ("bayes", "ema", "none")
+POSSIBILITY_UPDATES = ("bayes", "ema", "none", "avg_likelihood_ema")
+CONSERVATIVE_TARGETS = ("max_min", "min_max")
+NORMALISATIONS = ("max", "sum")
+AVG_EMA_FLOOR = 0.1  # avg_likelihood_ema keeps every weight >= 0.1 (the code's constant)
 ACTION_SELECTIONS = ("mev", "vote")
 
 # log p never goes below this (finite, so the loop's NaN/inf check stays quiet);
@@ -77,6 +87,8 @@ def check(spec, cfg) -> None:
     for key, allowed in (("target", TARGETS), ("possibility_update", POSSIBILITY_UPDATES),
                          ("action_selection", ACTION_SELECTIONS)):
         check_choice(cfg, key, allowed)
+    check_choice(cfg, "conservative_target", CONSERVATIVE_TARGETS, "max_min")
+    check_choice(cfg, "weight_normalisation", NORMALISATIONS, "max")
 
 
 # ------------------------------------------------------------------ pure pieces
@@ -109,10 +121,17 @@ def ensemble_q(net, params: dict, x: jax.Array) -> jax.Array:
     return jax.vmap(net.apply, in_axes=(0, None), out_axes=-2)(params, x)
 
 
-def ensemble_target(next_q: jax.Array, reward, terminated, gamma: float, target: str) -> jax.Array:
-    """TD targets [B, N] (independent) or [B, 1] (conservative) from target-network values next_q [B, N, A]."""
+def ensemble_target(next_q: jax.Array, reward, terminated, gamma: float, target: str,
+                    order: str = "max_min") -> jax.Array:
+    """TD targets [B, N] (independent) or [B, 1] (conservative) from target-network values next_q [B, N, A].
+
+    `order` (conservative only): "max_min", max_a' min_j Q_j⁻(s', a') (4.1.2); "min_max", min_j max_a' Q_j⁻(s', a'),
+    the thesis code's (`td_loss_ensemble` with use_ensemble_min). min_max >= max_min always.
+    """
     if target == "independent":  # y_i = r + γ max_a' Q_i⁻(s', a')
         next_value = next_q.max(axis=-1)
+    elif target == "conservative" and order == "min_max":  # y = r + γ min_j max_a' Q_j⁻(s', a')
+        next_value = next_q.max(axis=-1).min(axis=-1, keepdims=True)
     elif target == "conservative":  # y = r + γ max_a' min_j Q_j⁻(s', a')
         next_value = next_q.min(axis=-2).max(axis=-1, keepdims=True)
     else:
@@ -120,19 +139,44 @@ def ensemble_target(next_q: jax.Array, reward, terminated, gamma: float, target:
     return dqn.td_target(reward[:, None], terminated[:, None], next_value, gamma)
 
 
-def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha: float) -> jax.Array:
-    """New log weights [N] from the members' batch losses L_i (likelihood exp(-L_i)); max stays 0."""
+def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha: float, ema_prior: bool = True,
+                           floor: float = 0.0, normalisation: str = "max") -> jax.Array:
+    """New log weights [N] from the members' batch losses L_i (likelihood ℓ_i = exp(-L_i)).
+
+    The rule's weights are divided by their max, floored at `floor` (0: no floor), and with
+    `normalisation="sum"` divided by their sum: the thesis code's order (`td_loss_ensemble`). With the
+    defaults (ema_prior, no floor, max) the max stays exactly 0 and the division by the max is exact.
+    """
     if rule == "none":
-        return jnp.zeros_like(log_p)
-    posterior = poss.possibilistic_bayes_log(log_p, losses)  # log(p_i ℓ_i / max_j p_j ℓ_j)
-    if rule == "ema":
-        # Section 4.2 (prose): max(α p'_i, p_i ℓ_i / max_j p_j ℓ_j), floored against the OLD weight p'_i,
-        # so no weight falls by more than a factor α per update. Algorithm 2 line 15 instead writes
-        # `p ← p ℓ / max; p ← max(α p, p)`, a no-op that is plain `bayes`; we follow the prose.
-        posterior = poss.ema_floor_log(log_p, posterior, alpha)
-    elif rule != "bayes":
-        raise ValueError(f"possibility_update must be one of {POSSIBILITY_UPDATES}, got {rule!r}")
-    return jnp.maximum(posterior, LOG_P_MIN)
+        new = jnp.zeros_like(log_p)
+    elif rule == "avg_likelihood_ema":  # clip((1 - α) p + α ℓ_i / mean_j ℓ_j, 0.1, 1)
+        log_ratio = -losses - (jax.nn.logsumexp(-losses) - jnp.log(losses.shape[-1]))  # log ℓ_i / mean ℓ, finite
+        new = jnp.log(jnp.clip((1.0 - alpha) * jnp.exp(log_p) + alpha * jnp.exp(log_ratio), AVG_EMA_FLOOR, 1.0))
+    elif rule == "ema" and not ema_prior:
+        # the code's EMA: min(max(α p_i, ℓ_i / max_j p_j ℓ_j), 1), the prior p_i dropped from the second term
+        likelihood = -losses - jnp.max(log_p - losses)  # log ℓ_i / max_j p_j ℓ_j: ≥ 0 for the arg max
+        new = jnp.minimum(poss.ema_floor_log(log_p, likelihood, alpha), 0.0)
+    else:
+        new = poss.possibilistic_bayes_log(log_p, losses)  # log(p_i ℓ_i / max_j p_j ℓ_j)
+        if rule == "ema":
+            # Section 4.2 (prose): max(α p'_i, p_i ℓ_i / max_j p_j ℓ_j), floored against the OLD weight p'_i,
+            # so no weight falls by more than a factor α per update. Algorithm 2 line 15 instead writes
+            # `p ← p ℓ / max; p ← max(α p, p)`, a no-op that is plain `bayes`; we follow the prose.
+            new = poss.ema_floor_log(log_p, new, alpha)
+        elif rule != "bayes":
+            raise ValueError(f"possibility_update must be one of {POSSIBILITY_UPDATES}, got {rule!r}")
+    new = poss.sup_normalise_log(jnp.maximum(new, LOG_P_MIN))
+    if floor > 0:
+        new = jnp.maximum(new, jnp.log(floor))
+    if normalisation == "sum":
+        new = new - jax.nn.logsumexp(new)
+    return new
+
+
+def weight_options(cfg) -> dict:
+    """The keyword options of `update_log_possibility` an algo config sets (absent keys: the defaults)."""
+    return {"ema_prior": bool(cfg.get("ema_prior", True)), "floor": float(cfg.get("weight_floor", 0.0)),
+            "normalisation": cfg.get("weight_normalisation", "max")}
 
 
 def resample_members(key, members: dict, log_p, state: Resampling, below: float, patience: int, noise: float):
@@ -196,17 +240,19 @@ def resampler(cfg, size: int):
     return Resampling(jnp.zeros((size,), jnp.int32), jnp.zeros((), jnp.int32)), step
 
 
-def learn(state, grads, optimiser_update, tau: float, neg_log_lik, rule: str, alpha: float, resample, key):
+def learn(state, grads, optimiser_update, tau: float, neg_log_lik, rule: str, alpha: float, resample, key,
+          **weights):
     """The end of every ensemble update, on a state with params / target_params / opt_state / log_p fields.
 
     One optimiser step of every member, the Polyak target update, the possibility update from the
-    members' negative log-likelihoods L_i (taken before the step, as in Algorithm 2), then resampling
-    (`resampler`, or None). Returns (state, metrics: "weight", "weight_mean" and the resampling ones).
+    members' negative log-likelihoods L_i (taken before the step, as in Algorithm 2; `weights`: the
+    options of `update_log_possibility`, see `weight_options`), then resampling (`resampler`, or None).
+    Returns (state, metrics: "weight", "weight_mean" and the resampling ones).
     """
     updates, opt_state = optimiser_update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     target_params = optax.incremental_update(params, state.target_params, tau)
-    log_p = update_log_possibility(state.log_p, neg_log_lik, rule, alpha)
+    log_p = update_log_possibility(state.log_p, neg_log_lik, rule, alpha, **weights)
     state, metrics = state._replace(params=params, target_params=target_params, opt_state=opt_state), {}
     if resample is not None:
         state, log_p, metrics = resample[1](key, state, log_p)
@@ -236,6 +282,7 @@ def make(spec, cfg) -> Agent:
     gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
     target_rule, possibility_rule = cfg.get("target", "conservative"), cfg.get("possibility_update", "ema")
     action_rule, alpha = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9))
+    order, weights = cfg.get("conservative_target", "max_min"), weight_options(cfg)
 
     optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)
     resample = resampler(cfg, size)
@@ -254,7 +301,8 @@ def make(spec, cfg) -> Agent:
 
     def update(state, batch: Transition, key):
         next_q = q_values(state.target_params, batch.next_obs)  # [B, N, A]
-        target = jax.lax.stop_gradient(ensemble_target(next_q, batch.reward, batch.terminated, gamma, target_rule))
+        target = jax.lax.stop_gradient(ensemble_target(next_q, batch.reward, batch.terminated, gamma, target_rule,
+                                                       order))
 
         def loss_fn(params):
             q = q_values(params, batch.obs)  # [B, N, A]
@@ -264,7 +312,8 @@ def make(spec, cfg) -> Agent:
             return losses.sum(), (losses, q, q_taken)
 
         (_, (losses, q, q_taken)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        state, metrics = learn(state, grads, optimiser_update, tau, losses, possibility_rule, alpha, resample, key)
+        state, metrics = learn(state, grads, optimiser_update, tau, losses, possibility_rule, alpha, resample, key,
+                               **weights)
         metrics.update({
             "loss": losses.mean(),
             "q_mean": q_taken.mean(),

@@ -37,6 +37,24 @@ termination, so imagined transitions never terminate (as in the thesis).
 `predict_delta: true` (default) parameterises the state model's location as
 s + net(s, a) (for quantiles: both bounds), a reparameterisation of the same
 model class that is much easier to fit than s' itself; `false` is the literal one.
+
+The thesis's code (`loss_func.py`, ActorCriticLossMaxMaxFix_*) runs differently;
+each difference is an option (protocol=thesis_code sets them, README):
+
+- `plan_probability: p` (null: off): no separate planning update; each update
+  regresses on the imagined targets instead of the real ones with probability p
+  (the code's rl_p), else on r + γ Q⁻(s', μ⁻(s')). Under vmap one coin per seed
+  selects between both targets, so the imagined ones are computed every update.
+- `reward_inputs: ss`: the reward model is R(s, s') (the code's RewardModel), not g(s, a, s').
+- `neighbourhood: cube`: neighbours uniform in s + [-ε, ε]^d, not the Euclidean ball.
+- `neighbour_max: true` (with `zerostep_q_at: real`): one target per real pair,
+  the max over neighbours and successors (the code takes max over both), not the
+  mean over neighbours of the squared errors (Algorithm 3 line 36).
+- `neighbour_actor: target`: a*_k = μ⁻(s*_k), the target actor, as the code does.
+- `sample_aggregate: min`: min instead of max over the imagined targets (the
+  code's pessimistic use_min; with neighbour_max also over neighbours).
+- `model_layers`, `model_activation` (null: `layers`, `activation`): the state
+  model's own hidden layers and activation (the code's Gaussian model: 2 ReLU layers).
 """
 
 from __future__ import annotations
@@ -51,11 +69,12 @@ import optax
 from possjax.agents import ddpg
 from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.agents.ddpg import ACState
-from possjax.agents.dqn import adam
+from possjax.agents.dqn import adam, td_target
 from possjax.networks import concat, mlp
 
 VARIANTS = ("zerostep", "onestep")
 STATE_MODELS = ("gaussian", "quantile")
+AGGREGATES = {"max": jnp.max, "min": jnp.min}
 
 
 class MBState(NamedTuple):
@@ -81,8 +100,17 @@ def check(spec, cfg) -> None:
         raise ConfigError(
             f"algo.plan_every ({plan_every}) must be a positive multiple of algo.train_every ({train_every}): "
             "a planning update happens after every plan_every/train_every real-transition updates.")
+    check_choice(cfg, "reward_inputs", ("sas", "ss"), "sas")
+    check_choice(cfg, "sample_aggregate", tuple(AGGREGATES), "max")
+    if cfg.get("model_activation") is not None:
+        check_choice(cfg, "model_activation", ("relu", "sigmoid"))
     if cfg["name"] == "zerostep":
         check_choice(cfg, "zerostep_q_at", ("neighbour", "real"))
+        check_choice(cfg, "neighbourhood", ("ball", "cube"), "ball")
+        check_choice(cfg, "neighbour_actor", ("online", "target"), "online")
+        if cfg.get("neighbour_max", False) and cfg["zerostep_q_at"] != "real":
+            raise ConfigError("algo.neighbour_max=true needs algo.zerostep_q_at=real: one target per real pair "
+                              "(s, a), the max over its neighbours; Q(s*, a*) of each neighbour has its own target.")
 
 
 # ----------------------------------------------------------------- state models
@@ -129,6 +157,8 @@ def gaussian_nll(next_obs, mean, log_std):
 def state_model(spec, cfg) -> StateModel:
     dim = spec.obs_shape[-1]
     delta = bool(cfg.get("predict_delta", True))
+    own = {"layers": cfg.get("model_layers"), "activation": cfg.get("model_activation")}  # null: the shared ones
+    cfg = {**cfg, **{k: v for k, v in own.items() if v is not None}}
     lo_log_std, hi_log_std = float(cfg["min_log_std"]), float(cfg["max_log_std"])
     example = concat(jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
 
@@ -196,6 +226,11 @@ def zerostep_targets(neighbours, actions, successors, reward_fn, value_fn, gamma
     return reward_fn(first, action, successors) + gamma * value_fn(successors)
 
 
+def cube(key, centre, radius, k):
+    """k points uniform in the cube centre + [-radius, radius]^d around each centre: [k, *centre.shape]."""
+    return centre + radius * jax.random.uniform(key, (k, *centre.shape), centre.dtype, -1.0, 1.0)
+
+
 def ball(key, centre, radius, k):
     """k points uniform in the Euclidean ball of `radius` around each centre: [k, *centre.shape]."""
     k_dir, k_len = jax.random.split(key)
@@ -227,14 +262,19 @@ def build(spec, cfg) -> ModelBased:
     gamma, n = float(cfg["gamma"]), int(cfg["samples"])
     obs0 = jnp.zeros(spec.obs_shape, jnp.float32)
     act0 = jnp.zeros((spec.action_dim,), jnp.float32)
+    reward_of_ss = cfg.get("reward_inputs", "sas") == "ss"
+    aggregate = AGGREGATES[cfg.get("sample_aggregate", "max")]
+    plan_probability = cfg.get("plan_probability")
+    neighbourhood = cube if cfg.get("neighbourhood", "ball") == "cube" else ball
 
     def reward_fn(params, obs, action, next_obs):
-        return reward_net.apply(params, concat(obs, action, next_obs))[..., 0]
+        inputs = concat(obs, next_obs) if reward_of_ss else concat(obs, action, next_obs)
+        return reward_net.apply(params, inputs)[..., 0]
 
     def init(key):
         k_ac, k_model, k_reward = jax.random.split(key, 3)
         model_params = model.init(k_model)
-        reward_params = reward_net.init(k_reward, concat(obs0, act0, obs0))
+        reward_params = reward_net.init(k_reward, concat(obs0, obs0) if reward_of_ss else concat(obs0, act0, obs0))
         return MBState(ac.init(k_ac), model_params, reward_params, model_opt.init(model_params),
                        reward_opt.init(reward_params))
 
@@ -254,9 +294,31 @@ def build(spec, cfg) -> ModelBased:
         updates, r_opt = reward_opt.update(reward_grads, state.reward_opt, state.reward)
         reward_params = optax.apply_updates(state.reward, updates)
 
-        ac_state, metrics = ac.update(state.ac, batch, key)
+        new = MBState(state.ac, model_params, reward_params, m_opt, r_opt)
+        if plan_probability is None:
+            ac_state, metrics = ac.update(state.ac, batch, key)
+        else:
+            ac_state, metrics = real_or_imagined(new, batch, key)
         metrics.update(model_loss=model_loss, reward_loss=reward_loss)
-        return MBState(ac_state, model_params, reward_params, m_opt, r_opt), metrics
+        return new._replace(ac=ac_state), metrics
+
+    def real_or_imagined(state, batch: Transition, key):
+        """`plan_probability`: one critic step on the imagined targets (with the models just trained, as the
+        code orders it) with probability p, else on the real ones; then the actor step. The real pairs are
+        repeated as often as the imagined regression has pairs per sample, so one critic step serves both."""
+        k_coin, k_imagine = jax.random.split(key)
+        q_obs, q_action, plan_target, _ = imagine(state, batch, k_imagine)
+        real_target = td_target(batch.reward, batch.terminated, ac.target_value(state.ac, batch.next_obs), gamma)
+        copies = q_obs.shape[0] // batch.obs.shape[0]
+        tile = lambda x: jnp.broadcast_to(x, (copies, *x.shape)).reshape(-1, *x.shape[1:])  # noqa: E731
+        planned = jax.random.uniform(k_coin) < plan_probability
+        pick = lambda imagined, real: jnp.where(planned, imagined, tile(real))  # noqa: E731
+        ac_state, loss, value = ac.critic_step(state.ac, pick(q_obs, batch.obs), pick(q_action, batch.action),
+                                               pick(plan_target, real_target))
+        ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
+        metrics = {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean(),
+                   "planned": planned.astype(jnp.float32)}
+        return ac.after_update(ac_state), metrics
 
     def imagine(state, batch: Transition, key):
         """The optimistic imagined targets of one planning update.
@@ -281,13 +343,17 @@ def build(spec, cfg) -> ModelBased:
             successors = successors_of(batch.next_obs, first_action, key)  # [n, B, d]
             y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, policy, rewards_,
                                 value_fn_, gamma)
-            return batch.obs, batch.action, y.max(0), y
+            return batch.obs, batch.action, aggregate(y, axis=0), y
         k_ball, k_model = jax.random.split(key)
-        neighbours = ball(k_ball, batch.obs, float(cfg["radius"]), int(cfg["neighbours"]))  # [K, B, d]
-        actions = rowwise(lambda obs: ac.policy(s.actor, obs))(neighbours)  # a* = μ_φ(s*), whose value is learned
+        neighbours = neighbourhood(k_ball, batch.obs, float(cfg["radius"]), int(cfg["neighbours"]))  # [K, B, d]
+        # a* = μ_φ(s*), whose value is learned (Algorithm 3 line 27); the code's a* = μ⁻(s*) with neighbour_actor=target
+        actor = s.target_actor if cfg.get("neighbour_actor", "online") == "target" else s.actor
+        actions = rowwise(lambda obs: ac.policy(actor, obs))(neighbours)
         successors = successors_of(neighbours, actions, k_model)  # [n, K, B, d]
         y = zerostep_targets(neighbours, actions, successors, rewards_, value_fn_, gamma)
-        target = y.max(0)  # [K, B]
+        target = aggregate(y, axis=0)  # [K, B]
+        if cfg.get("neighbour_max", False):  # the code: one target per real pair, also aggregated over neighbours
+            return batch.obs, batch.action, aggregate(target, axis=0), y
         if cfg.get("zerostep_q_at", "neighbour") == "real":  # Algorithm 3 line 36's reading
             q_obs = jnp.broadcast_to(batch.obs, neighbours.shape)
             q_action = jnp.broadcast_to(batch.action, actions.shape)
@@ -303,9 +369,14 @@ def build(spec, cfg) -> ModelBased:
         ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
         metrics = {"loss": loss, "actor_loss": actor_loss, "target_mean": target.mean(),
                    "optimism": (y.max(0) - y.mean(0)).mean()}
-        return state._replace(ac=ac.soft_update(ac_state)), metrics
+        return state._replace(ac=ac.after_update(ac_state)), metrics
 
-    agent = Agent(init=init, act=act, update=update, plan=plan, plan_every=plan_every_updates(cfg))
+    episode_end = None if ac.episode_end is None else (lambda state: state._replace(ac=ac.episode_end(state.ac)))
+    if plan_probability is None:
+        agent = Agent(init=init, act=act, update=update, plan=plan, plan_every=plan_every_updates(cfg),
+                      episode_end=episode_end)
+    else:  # planning happens inside `update` (real_or_imagined)
+        agent = Agent(init=init, act=act, update=update, episode_end=episode_end)
     return ModelBased(ac, model, reward_fn, imagine, agent)
 
 

@@ -62,7 +62,7 @@ import optax
 
 from possjax import counts as pseudo_counts
 from possjax.agents import dqn, ensemble, pdqn
-from possjax.agents.base import Agent, Transition, check_choice
+from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.networks import mlp
 
 TARGETS = ("independent", "conservative")
@@ -84,6 +84,9 @@ def check(spec, cfg) -> None:
                          ("action_selection", ACTION_SELECTIONS), ("loss", pdqn.LOSSES),
                          ("variance_scaling", pseudo_counts.SCALINGS)):
         check_choice(cfg, key, allowed)
+    if cfg.get("conservative_target", "max_min") != "max_min":
+        raise ConfigError("algo.conservative_target=min_max is the thesis code's ensemble target; "
+                          "mv_ensemble's conservative target is max_min only.")
 
 
 # ------------------------------------------------------------------ pure pieces
@@ -178,7 +181,7 @@ def make(spec, cfg) -> Agent:
         # Likelihood of the targets before the gradient step, as in Algorithm 2.
         neg_log_lik = jnp.mean(consistency_loss(mu_a, jnp.exp(log_var_a), mu_tgt, var_tgt), axis=0)  # [N]
         new, metrics = ensemble.learn(state._replace(counts=counts), grads, optimiser_update, tau, neg_log_lik,
-                                      possibility_rule, alpha, resample, key)
+                                      possibility_rule, alpha, resample, key, **ensemble.weight_options(cfg))
         metrics.update({
             "loss": losses.mean(),
             "q_mean": mu_a.mean(),

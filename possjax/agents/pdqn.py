@@ -23,8 +23,8 @@ from possjax.agents.base import Agent, Transition, check_choice
 from possjax.networks import mlp
 from possjax.possibility import gaussian_mev, gaussian_mev_argmax
 
-ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative")
-LOSSES = ("kl", "w2")
+ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative", "std")
+LOSSES = ("kl", "w2", "mse_var", "nll")
 LOG_VAR_RANGE = (-20.0, 20.0)  # keeps exp(log σ²) finite whatever the network outputs
 
 
@@ -56,7 +56,8 @@ def action_scores(mu, log_var, rule: str, beta: float = 0.0):
       where all returns are negative they rank actions by σ rather than by μ (sup_q q f(q) → 0⁺ as μ → -∞
       for any σ). Measured from b(s) every action's mean is ≥ 0, the regime in which the maxitive
       expectation reads as an optimistic value, and adding c to every return adds c to every score.
-    * `logvar`: μ + β log σ²; `greedy`: μ.
+    * `logvar`: μ + β log σ² (also what the thesis's code runs, `mean_logvar_actionselection`); `greedy`: μ.
+    * `std`: μ + β σ, the code's `select_action_uncertainty_aware` (defined there, run by none of its experiments).
     """
     if rule == "mev":  # closed-form maximum expected value (μ + √(μ² + 4σ²))/2, Lemma 1
         return gaussian_mev_argmax(mu, jnp.exp(0.5 * log_var))
@@ -67,6 +68,8 @@ def action_scores(mu, log_var, rule: str, beta: float = 0.0):
         return baseline + gaussian_mev(mu - baseline, jnp.exp(0.5 * log_var))
     if rule == "logvar":  # μ + β log σ²
         return mu + beta * log_var
+    if rule == "std":  # μ + β σ
+        return mu + beta * jnp.exp(0.5 * log_var)
     return mu
 
 
@@ -80,7 +83,21 @@ def w2_loss(mu, var, mu_tgt, var_tgt):
     return jnp.square(mu - mu_tgt) + jnp.square(jnp.sqrt(var) - jnp.sqrt(var_tgt))
 
 
-LOSS_FNS = {"kl": kl_loss, "w2": w2_loss}
+def mse_var_loss(mu, var, mu_tgt, var_tgt):
+    """(μ - μ_tgt)² + σ²: the thesis code's "Dkl" loss (`loss_func.py`, distributional_qn_loss). The target
+    variance is not used, so σ² is only ever pushed down, whatever the returns' spread."""
+    del var_tgt
+    return jnp.square(mu - mu_tgt) + var
+
+
+def nll_loss(mu, var, mu_tgt, var_tgt):
+    """½ log(2π σ²) + (μ_tgt - μ)² / 2σ²: the code's "Wasserstein" loss, which is the Gaussian negative
+    log-likelihood of the target mean under N(μ, σ²) (not a Wasserstein distance); σ²_tgt is not used."""
+    del var_tgt
+    return 0.5 * (jnp.log(2.0 * jnp.pi * var) + jnp.square(mu_tgt - mu) / var)
+
+
+LOSS_FNS = {"kl": kl_loss, "w2": w2_loss, "mse_var": mse_var_loss, "nll": nll_loss}
 
 
 def split_heads(out, num_actions: int):

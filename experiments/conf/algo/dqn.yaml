@@ -1,6 +1,7 @@
 name: dqn
 hidden: 128          # width of each hidden layer
 layers: 1            # hidden layers (the thesis gives only the width, 128)
+activation: relu     # hidden activation: relu, or sigmoid (most of the thesis code's networks, qnets.py)
 lr: 1.0e-3
 batch_size: 256
 gamma: 0.99

@@ -5,7 +5,11 @@ defaults:
 name: ensemble
 size: 5                       # ensemble members N, each with its own init, target network and Adam state
 target: conservative          # independent: y_i = r + γ max_a' Q_i⁻(s',a') (4.1.1); conservative: r + γ max_a' min_j Q_j⁻(s',a') (4.1.2)
-possibility_update: ema       # bayes: p_i ← p_i ℓ_i / max_j p_j ℓ_j, ℓ_i = exp(-L_i); ema: max(α p_i_old, bayes) (4.2); none: p = 1
+possibility_update: ema       # bayes: p_i ← p_i ℓ_i / max_j p_j ℓ_j, ℓ_i = exp(-L_i); ema: max(α p_i_old, bayes) (4.2); none: p = 1; avg_likelihood_ema: clip((1-α) p_i + α ℓ_i / mean_j ℓ_j, 0.1, 1) (the thesis code's unused option)
+conservative_target: max_min  # target=conservative: max_min, max_a' min_j Q_j⁻(s',a') (4.1.2); min_max, min_j max_a' Q_j⁻(s',a') (the thesis code)
+ema_prior: true               # possibility_update=ema: true, max(α p_i_old, p_i ℓ_i / max_j p_j ℓ_j) (4.2); false, min(max(α p_i_old, ℓ_i / max_j p_j ℓ_j), 1), the prior dropped (the thesis code)
+weight_floor: 0.0             # every weight is raised to at least this after each update (the thesis code: 0.001); 0: no floor
+weight_normalisation: max     # after each update the weights are divided by their max (max p = 1, Ch. 4) or by their sum (sum; the thesis code's normalise option)
 alpha: 0.9                    # EMA floor: no weight falls by more than a factor α per update
 action_selection: mev         # mev: argmax_a max_i p_i Q_i(s,a) (4.3.1); vote: p-weighted majority vote (4.3.2)
 max_grad_norm: null   # clip each member's gradient norm before Adam (null: no clipping)

@@ -11,5 +11,10 @@ plan_every: 50       # env steps between planning updates (a multiple of train_e
 model_lr: null       # state-model Adam rate (null: lr)
 reward_lr: null      # reward-model Adam rate (null: lr)
 predict_delta: true  # the state model predicts s' - s (true) or s' itself (false)
+model_layers: null   # hidden layers of the state model (null: layers)
+model_activation: null  # hidden activation of the state model, relu or sigmoid (null: activation)
+reward_inputs: sas   # the reward model's inputs: sas, g(s, a, s') (Algorithms 3-4); ss, R(s, s') (the thesis code)
+sample_aggregate: max  # the imagined targets' aggregate: max (optimistic, the thesis) or min (the code's pessimistic use_min)
+plan_probability: null  # null: a planning update every plan_every env steps; p: each update uses the imagined targets instead of the real ones with probability p (the code's rl_p; plan_every unused)
 min_log_std: -10.0   # clip of the Gaussian state model's log σ
 max_log_std: 2.0
