@@ -293,3 +293,31 @@ def markdown(results: list[Result]) -> str:
         lines.append(f"| {r.claim} | “{r.quote}” ({r.section}) | {r.env} | {r.statistic} | `{a}` | `{b}` | {r.expect} "
                      f"{numbers}| **{r.verdict}** | {r.code_note} |")
     return "\n".join(lines) + "\n"
+
+
+def side_by_side(results: dict[str, list[Result]]) -> str:
+    """The same claims judged on each protocol's runs (keys: protocol names, e.g. paper and thesis_code)."""
+    protocols = list(results)
+    rows: dict[tuple[str, str], dict[str, Result]] = {}
+    for protocol, found in results.items():
+        for r in found:
+            rows.setdefault((r.claim, r.env), {})[protocol] = r
+    if not rows:
+        return "No comparative sentence of the thesis is evaluated on this figure's runs.\n"
+    head = "| claim | thesis (section) | env | statistic | expect | " + " | ".join(
+        f"{p}: A − B [95 % CI] | {p}: verdict" for p in protocols) + " |"
+    lines = [f"The thesis's claims judged on the runs of each protocol ({', '.join(protocols)}); "
+             "criterion as in claims.md (experiments/claims.py).", "", head,
+             "|" + "---|" * (5 + 2 * len(protocols))]
+    for by_protocol in rows.values():
+        first = next(iter(by_protocol.values()))
+        cells = []
+        for p in protocols:
+            r = by_protocol.get(p)
+            if r is None or r.verdict == "not run":
+                cells += ["–", "not run"]
+            else:
+                cells += [f"{r.diff:.3g} [{r.low:.3g}, {r.high:.3g}]", f"**{r.verdict}**"]
+        lines.append(f"| {first.claim} | “{first.quote}” ({first.section}) | {first.env} | {first.statistic} | "
+                     f"{first.expect} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

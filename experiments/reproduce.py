@@ -1,4 +1,4 @@
-"""Reproduce a figure of the thesis: `python -m experiments.reproduce FIGURE [scale=1.0] [out=reproduce] [envs=a,b]`.
+"""Reproduce a figure of the thesis: `python -m experiments.reproduce FIGURE [scale=1.0] [out=reproduce] [envs=a,b] [protocol=paper]`.
 
 FIGURE is one of fig7_1, fig7_2, fig7_3, figB2, figB3, figB5, figB6 or `all`.
 `scale` is the fraction of the thesis's episode budget (§6.3: 5,000 episodes per
@@ -13,6 +13,11 @@ from its latest checkpoint into the next attempt. Then it writes
 `<out>/<figure>/`: `<figure>.png` (one panel per env, as in the thesis),
 `table.md`/`table.csv` and `claims.md` (see experiments/claims.py).
 Rerunning a finished figure only redraws it.
+
+`protocol=thesis_code` runs every config with the thesis code's settings
+(README: "The thesis as its code ran") under `<out>/runs_thesis_code/` and writes
+`<out>/<figure>_thesis_code/`; `protocol=both` runs both and also writes
+`<out>/<figure>_protocols/claims.md`, the claims judged on each side by side.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ DEFAULT_EPISODES = 5000
 TWO_STATE_EPISODES = 1000  # Figure B.5 states no budget: 1000 ten-step episodes (10,000 updates)
 LAST = 100  # the table's statistic: mean return of each seed's last 100 episodes
 RUN_OVERRIDES = ("eval_every=0",)  # the thesis plots training returns; greedy evaluation would only cost time
+PROTOCOLS = ("paper", "thesis_code")  # experiments/conf/protocol/
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,8 +123,12 @@ FIGURES = {f.name: f for f in (
 
 # --- runs ------------------------------------------------------------------------------------------------------
 
-def run_base(out: Path, env: str, variant: Variant) -> Path:
-    return out / "runs" / env / variant.slug
+def run_base(out: Path, env: str, variant: Variant, protocol: str = "paper") -> Path:
+    return out / ("runs" if protocol == "paper" else f"runs_{protocol}") / env / variant.slug
+
+
+def figure_folder(out: Path, figure: "Figure", protocol: str = "paper") -> Path:
+    return out / (figure.name if protocol == "paper" else f"{figure.name}_{protocol}")
 
 
 def attempts(base: Path) -> list[Path]:
@@ -143,13 +153,13 @@ def is_complete(run: Path, episodes: int) -> bool:
     return bool(np.all(episodes_recorded(run, num_seeds, found[-1][0]) >= episodes))
 
 
-def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print) -> Path:
+def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print, protocol: str = "paper") -> Path:
     """The latest attempt of this run once it holds `episodes` episodes per seed: reused, resumed or started."""
     import jax
 
     from possjax import checkpoint, compose_config, train
 
-    base = run_base(out, env, variant)
+    base = run_base(out, env, variant, protocol)
     previous = attempts(base)
     if previous and is_complete(previous[-1], episodes):
         if not (base / "wall.json").is_file():  # killed after its budget's checkpoint: its time up to there
@@ -165,14 +175,16 @@ def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print) 
         cfg = compose_config([f"resume={previous[-1]}", f"total_episodes={episodes}"])
         how = f"resuming {previous[-1]} at step {checkpoint.latest(previous[-1])[0]}"
     else:
-        cfg = compose_config([f"env={env}", *variant.overrides, *RUN_OVERRIDES, f"total_episodes={episodes}"])
+        cfg = compose_config([f"env={env}", *variant.overrides, *RUN_OVERRIDES, f"protocol={protocol}",
+                              f"total_episodes={episodes}"])
         how = "starting"
-    log(f"[{env} / {variant.label}] {how} -> {new} ({episodes} episodes per seed)")
+    tag = "" if protocol == "paper" else f" ({protocol})"
+    log(f"[{env} / {variant.label}{tag}] {how} -> {new} ({episodes} episodes per seed)")
     start = time.perf_counter()
     result = train(jax.random.PRNGKey(cfg.seed), cfg, run_dir=new, progress=False)
     wall = time.perf_counter() - start
     _add_wall(base, wall)
-    log(f"[{env} / {variant.label}] done in {wall:.0f} s: {result.summary['env_steps_per_seed']} env steps per seed, "
+    log(f"[{env} / {variant.label}{tag}] done in {wall:.0f} s: {result.summary['env_steps_per_seed']} env steps per seed, "
         f"{result.summary['env_steps_per_second']:,.0f} env-steps/s")
     return new
 
@@ -254,11 +266,11 @@ def load_run_data(run: Path, env: str, label: str, episodes: int) -> RunData:
     return RunData(env, label, episodes, returns, end_steps, updates, wall_seconds(run.parent))
 
 
-def figure_data(out: Path, figure: Figure, scales: dict[str, float]) -> list[RunData]:
+def figure_data(out: Path, figure: Figure, scales: dict[str, float], protocol: str = "paper") -> list[RunData]:
     data = []
     for env in scales:
         for variant in figure.variants:
-            found = attempts(run_base(out, env, variant))
+            found = attempts(run_base(out, env, variant, protocol))
             if found and (found[-1] / "metrics.csv").is_file():
                 data.append(load_run_data(found[-1], env, variant.label, figure.episodes(env, scales[env])))
     return data
@@ -360,19 +372,20 @@ def write_table(rows: list[dict], folder: Path) -> str:
     return text
 
 
-def render(out: Path, figure: Figure, scales: dict[str, float]) -> Path:
-    """Draw the figure, the table and the claims of `figure` from the runs under `out`."""
+def render(out: Path, figure: Figure, scales: dict[str, float], protocol: str = "paper") -> Path:
+    """Draw the figure, the table and the claims of `figure` from the runs under `out` of one protocol."""
     from possjax.experiments import claims
 
-    folder = out / figure.name
+    folder = figure_folder(out, figure, protocol)
     folder.mkdir(parents=True, exist_ok=True)
-    data = figure_data(out, figure, scales)
+    data = figure_data(out, figure, scales, protocol)
     if not data:
-        raise SystemExit(f"error: {out} holds no run of {figure.name}")
+        raise SystemExit(f"error: {out} holds no {protocol} run of {figure.name}")
     draw(figure, data, folder / f"{figure.name}.png")
     write_table(table_rows(data), folder)
     results = claims.evaluate_all(claims.for_figure(figure.name), data)
-    header = (f"# Claims of {figure.name}\n\n{figure.title}. Budget per seed: "
+    header = (f"# Claims of {figure.name}" + ("" if protocol == "paper" else f" (protocol={protocol})")
+              + f"\n\n{figure.title}. Budget per seed: "
               + ", ".join(f"{env} {figure.episodes(env, s)} episodes (scale {s:g})" for env, s in scales.items())
               + f"; {data[0].num_seeds} seeds.\n\n")
     (folder / "claims.md").write_text(header + claims.markdown(results))
@@ -381,8 +394,21 @@ def render(out: Path, figure: Figure, scales: dict[str, float]) -> Path:
     return folder
 
 
+def compare_protocols(out: Path, figure: Figure, scales: dict[str, float], protocols=PROTOCOLS) -> Path:
+    """`<out>/<figure>_protocols/claims.md`: the figure's claims judged on each protocol's runs, side by side."""
+    from possjax.experiments import claims
+
+    folder = out / f"{figure.name}_protocols"
+    folder.mkdir(parents=True, exist_ok=True)
+    results = {p: claims.evaluate_all(claims.for_figure(figure.name), figure_data(out, figure, scales, p))
+               for p in protocols}
+    (folder / "claims.md").write_text(f"# Claims of {figure.name}: {' vs '.join(protocols)}\n\n{figure.title}.\n\n"
+                                      + claims.side_by_side(results))
+    return folder
+
+
 def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs: list[str] | None = None,
-              env_scales: dict[str, float] | None = None, log=print) -> Path:
+              env_scales: dict[str, float] | None = None, log=print, protocols=("paper",)) -> Path:
     figure = FIGURES[name]
     out = Path(out)
     chosen = [e for e in figure.envs if envs is None or e in envs]
@@ -390,11 +416,15 @@ def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs
         raise SystemExit(f"error: {name} has no env among {', '.join(envs)}; its envs are {', '.join(figure.envs)}")
     scales = {e: (env_scales or {}).get(e, scale) for e in chosen}
     start = time.perf_counter()
-    for env in chosen:
-        for variant in figure.variants:
-            ensure_run(out, env, variant, figure.episodes(env, scales[env]), log=log)
-    folder = render(out, figure, scales)
-    log(f"{name}: {folder} written ({time.perf_counter() - start:.0f} s)")
+    for protocol in protocols:
+        for env in chosen:
+            for variant in figure.variants:
+                ensure_run(out, env, variant, figure.episodes(env, scales[env]), log=log, protocol=protocol)
+        folder = render(out, figure, scales, protocol)
+        log(f"{name}: {folder} written ({time.perf_counter() - start:.0f} s)")
+    if len(protocols) > 1:
+        folder = compare_protocols(out, figure, scales, protocols)
+        log(f"{name}: {folder / 'claims.md'} written")
     return folder
 
 
@@ -405,7 +435,7 @@ def parse(argv: list[str]) -> dict:
     names = list(FIGURES) if argv[0] == "all" else [argv[0]]
     if any(n not in FIGURES for n in names):
         raise SystemExit(f"error: unknown figure {argv[0]!r}; choose one of {', '.join(FIGURES)} or all")
-    args = {"names": names, "scale": 1.0, "out": "reproduce", "envs": None, "env_scales": {}}
+    args = {"names": names, "scale": 1.0, "out": "reproduce", "envs": None, "env_scales": {}, "protocols": ("paper",)}
     for item in argv[1:]:
         key, _, value = item.partition("=")
         if key == "scale":
@@ -416,8 +446,12 @@ def parse(argv: list[str]) -> dict:
             args["out"] = value
         elif key == "envs":
             args["envs"] = value.split(",")
+        elif key == "protocol":
+            if value not in (*PROTOCOLS, "both"):
+                raise SystemExit(f"error: protocol must be one of {', '.join(PROTOCOLS)} or both, got {value!r}")
+            args["protocols"] = PROTOCOLS if value == "both" else (value,)
         else:
-            raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=)")
+            raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=, protocol=)")
     if args["scale"] <= 0 or any(v <= 0 for v in args["env_scales"].values()):
         raise SystemExit("error: scale must be positive (a fraction of the thesis's episode budget)")
     return args
@@ -439,7 +473,8 @@ def main(argv=None) -> None:
     prepare_cpu(3)  # before JAX's first computation (every figure runs 3 seeds)
     jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/possjax/xla"))
     for name in args["names"]:
-        reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=lambda m: print(m, flush=True))
+        reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=lambda m: print(m, flush=True),
+                  protocols=args["protocols"])
 
 
 if __name__ == "__main__":

@@ -112,6 +112,21 @@ def test_missing_groups_and_envs():
     assert claims.evaluate(claim(">", envs=("other",)), runs) == []  # env not reproduced: no row
 
 
+def test_claims_of_both_protocols_side_by_side():
+    c = claim(">")
+    paper = claims.evaluate_all([c], [fake_run("e", "A", [100, 102, 98]), fake_run("e", "B", [10, 12, 8])])
+    code = claims.evaluate_all([c], [fake_run("e", "A", [10, 12, 8]), fake_run("e", "B", [100, 102, 98])])
+    table = claims.side_by_side({"paper": paper, "thesis_code": code})
+    row = next(line for line in table.splitlines() if line.startswith("| test |"))
+    assert "paper: verdict | thesis_code: A − B" in table
+    assert row.index("**holds**") < row.index("**contradicted**")  # paper's column first
+    assert reproduce.parse(["fig7_2", "protocol=both"])["protocols"] == ("paper", "thesis_code")
+    assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN, "thesis_code") == Path("o/runs_thesis_code/cartpole/DQN")
+    assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN) == Path("o/runs/cartpole/DQN")  # paper: as before
+    with pytest.raises(SystemExit, match="protocol must be one of paper, thesis_code or both"):
+        reproduce.parse(["fig7_2", "protocol=code"])
+
+
 def test_every_declared_claim_is_well_formed():
     directions = {">", "<", "≈", "≠", "?"}
     ids = [c.id for c in claims.CLAIMS]

@@ -11,7 +11,9 @@ import pytest
 
 from possjax import ConfigError, compose_config, envs, train
 from possjax.agents import Transition, ddpg, ensemble, model_based, pdqn
-from possjax.config import check_config
+from omegaconf import OmegaConf
+
+from possjax.config import CONFIG_DIR, check_config
 from possjax.networks import MLP
 from test_ddpg import POINT, Point, algo_cfg
 from test_model_based import f32, hand_agent, imagine, one_transition
@@ -36,9 +38,9 @@ def test_thesis_code_sets_the_codes_values_and_the_command_line_still_wins():
     assert (zs.plan_probability, zs.reward_inputs, zs.neighbourhood, zs.neighbour_max, zs.target_update, zs.tau,
             zs.actor_output, zs.model_layers, zs.predict_delta) == (0.1, "ss", "cube", True, "episode", 0.1,
                                                                     "linear", 2, False)
-    # the code has no run of dqn (nor atomic, mv_ensemble): thesis_code leaves it as paper
+    # the code has no run of dqn (nor atomic, mv_ensemble): thesis_code leaves it as dqn.yaml has it
     bad = compose_config(["algo=dqn", "protocol=thesis_code"])
-    assert bad.algo == compose_config(["algo=dqn"]).algo
+    assert bad.algo == OmegaConf.load(CONFIG_DIR / "algo" / "dqn.yaml")
     bad.protocol.name = "thesis"
     with pytest.raises(ConfigError, match="protocol must be one of paper, thesis_code, got 'thesis'"):
         check_config(bad)
@@ -149,7 +151,7 @@ def test_linear_actor_and_once_per_episode_target_update_by_hand():
     for a, b in zip(jax.tree.leaves((after.target_actor, after.target_critic)),
                     jax.tree.leaves((state.target_actor, state.target_critic))):
         np.testing.assert_array_equal(a, b)  # no Polyak step in the update
-    ended = jax.jit(ac.episode_end)(after)  # target ← 0.1 online + 0.9 target
+    ended = ac.episode_end(after)  # target ← 0.1 online + 0.9 target
     for new, online, old in ((ended.target_critic, after.critic, state.target_critic),
                              (ended.target_actor, after.actor, state.target_actor)):
         for n, o, t in zip(jax.tree.leaves(new), jax.tree.leaves(online), jax.tree.leaves(old)):
@@ -161,7 +163,8 @@ def test_the_loop_updates_targets_exactly_when_an_episode_ends():
     """tau = 1: the target becomes the online network at each episode end. Point episodes of 3 steps here;
     a run of 12 steps ends with one (target == online), one of 13 steps with an update after it."""
     base = POINT + ["algo=ddpg", "algo.target_update=episode", "algo.tau=1.0", "num_seeds=1", "log_every=1",
-                    "algo.train_every=1", "algo.learning_starts=3", "eval_every=0", "env.time_limit=3"]
+                    "algo.train_every=1", "algo.learning_starts=0", "eval_every=0", "env.time_limit=3",
+                    "algo.layers=0", "algo.batch_size=8"]  # no warm-up chunk: one compile, of linear networks
     ends = train(jax.random.PRNGKey(0), compose_config(base + ["total_steps=12"]), progress=False).state.agent
     later = train(jax.random.PRNGKey(0), compose_config(base + ["total_steps=13"]), progress=False).state.agent
     for a, b in zip(jax.tree.leaves(ends.actor), jax.tree.leaves(ends.target_actor)):
@@ -191,10 +194,12 @@ def test_cube_neighbourhood():
 
 
 def test_zerostep_as_the_code_computes_it():
-    """Radius 0, hand networks of test_model_based: every neighbour gives y = 10.96 at a* = μ(s*) = 0.5.
-    The code's reading: one target per real pair, max over neighbours and successors, at Q(s, a)."""
+    """Radius 0, hand networks of test_model_based: every neighbour gives y = 10.96 at a* = μ⁻(s*) = 0.5.
+    The code's reading: one target per real pair, max over neighbours and successors, at Q(s, a); a* from the
+    target actor: with an online actor of NaNs the target is still 10.96 (the default a* = μ_φ(s*) would be NaN)."""
     mb, state = hand_agent("zerostep", "gaussian", radius=0.0, neighbours=3, samples=4, zerostep_q_at="real",
-                           neighbour_max=True, neighbourhood="cube")
+                           neighbour_max=True, neighbourhood="cube", neighbour_actor="target")
+    state = state._replace(ac=state.ac._replace(actor=jax.tree.map(lambda x: jnp.full_like(x, jnp.nan), state.ac.actor)))
     obs, action, target, y = imagine(mb)(state, one_transition(), jax.random.PRNGKey(4))
     assert y.shape == (4, 3, 1) and target.shape == (1,)
     np.testing.assert_allclose(target, [10.96], rtol=1e-5)
@@ -204,39 +209,29 @@ def test_zerostep_as_the_code_computes_it():
         model_based.check(Point.spec, algo_cfg("zerostep", neighbour_max=True))
 
 
-def test_neighbour_actions_from_the_target_actor():
-    """An online actor of NaNs: with a* = μ⁻(s*) the targets are the hand-computed 10.96 (bootstrapping uses μ⁻
-    too), so the online actor is not used; with a* = μ_φ(s*) (the default) they would be NaN."""
-    mb, state = hand_agent("zerostep", "gaussian", radius=0.0, neighbours=1, samples=1, neighbour_actor="target")
-    nan_actor = jax.tree.map(lambda x: jnp.full_like(x, jnp.nan), state.ac.actor)
-    state = state._replace(ac=state.ac._replace(actor=nan_actor))
-    np.testing.assert_allclose(imagine(mb)(state, one_transition(), jax.random.PRNGKey(4))[2], [10.96], rtol=1e-5)
+def test_onestep_as_the_code_computes_it():
+    """The imagined target pessimistic (min over successors) and used in place of the real one with p = 0.3.
 
-
-def test_pessimistic_min_over_imagined_successors():
-    """Quantile bounds s' - s ∈ [0, 0.4] from s' = 1.5: successors S ∈ [1.5, 1.9] and
-    y(S) = 2 + 0.9 (g(1.5, 0.5, S) + 0.9 (2 S + 3)) = 2 + 0.9 (3 + 3 S) + 0.81 (2 S + 3), increasing in S."""
-    mb, state = hand_agent("onestep", "quantile", samples=64, sample_aggregate="min")
-    bounds = {"kernel": jnp.zeros((2, 2, 1)), "bias": f32([0.0], [0.4])}  # (lower, upper) quantile net: s' - s
-    state = state._replace(model={"params": {"Dense_0": bounds}})
-    _, _, target, y = imagine(mb)(state, one_transition(), jax.random.PRNGKey(5))
-    np.testing.assert_allclose(target, np.asarray(y).min(0), rtol=1e-6)
-    lowest = 2 + 0.9 * (3 + 3 * 1.5) + 0.81 * (2 * 1.5 + 3)  # at S = 1.5: 13.61
-    assert lowest <= float(target[0]) < lowest + 0.1 and float(np.asarray(y).max()) > lowest + 1.0
-
-
-def test_plan_probability_replaces_the_real_target():
-    """Over 400 updates with p = 0.3: about 30 % regress on the imagined target of the (just trained) models,
-    the others on the real target r + γ Q⁻(s', μ⁻(s')), here with the hand networks Q = 2 s + 4 a + 1, μ⁻ = 0.5."""
+    Quantile bounds s' - s ∈ [0, 0.4]: from s' = 1.5 the successors are S ∈ [1.5, 1.9] and
+    y(S) = 2 + 0.9 (g(1.5, 0.5, S) + 0.9 Q⁻(S, 0.5)) = 2 + 0.9 (3 + 3 S) + 0.81 (2 S + 3), increasing in S.
+    The real target with the hand networks Q = 2 s + 4 a + 1, μ⁻ = 0.5: y = r + 0.9 Q⁻(s', 0.5)."""
     batch = Transition(f32([1.0], [0.0]), f32([0.3], [-0.2]), f32(2.0, -1.0), f32([1.5], [0.4]),
                        jnp.zeros(2, bool), jnp.zeros(2, bool))
-    mb, state = hand_agent("onestep", "gaussian", plan_probability=0.3, target_update="episode")
+    mb, state = hand_agent("onestep", "quantile", samples=64, sample_aggregate="min", plan_probability=0.3,
+                           target_update="episode")
+    bounds = {"kernel": jnp.zeros((2, 2, 1)), "bias": f32([0.0], [0.4])}  # (lower, upper) quantile net: s' - s
+    state = state._replace(model={"params": {"Dense_0": bounds}})
+    _, _, target, y = imagine(mb)(state, batch, jax.random.PRNGKey(5))
+    np.testing.assert_allclose(target, np.asarray(y).min(0), rtol=1e-6)
+    lowest = 2 + 0.9 * (3 + 3 * 1.5) + 0.81 * (2 * 1.5 + 3)  # at S = 1.5: 13.61
+    assert lowest <= float(target[0]) < lowest + 0.1 and float(np.asarray(y)[:, 0].max()) > lowest + 1.0
+
     keys = jax.random.split(jax.random.PRNGKey(7), 400)
     new, metrics = jax.jit(jax.vmap(mb.agent.update, in_axes=(None, None, 0)))(state, batch, keys)
     planned = np.asarray(metrics["planned"]) == 1.0
     assert 0.25 < planned.mean() < 0.35
-    # real: Q(s, a) = (3.2, -0.8); y = r + 0.9 Q⁻(s', 0.5) = (2 + 0.9 · 6, -1 + 0.9 · 3.8) = (7.4, 2.42)
-    np.testing.assert_allclose(np.asarray(metrics["loss"])[~planned], ((3.2 - 7.4) ** 2 + (-0.8 - 2.42) ** 2) / 2,
+    # real: Q(s, a) = (4.2, 0.2); y = (2 + 0.9 · 6, -1 + 0.9 · 3.8) = (7.4, 2.42)
+    np.testing.assert_allclose(np.asarray(metrics["loss"])[~planned], ((4.2 - 7.4) ** 2 + (0.2 - 2.42) ** 2) / 2,
                                rtol=1e-5)
     # imagined: with the models after this update's model step, the unchanged targets (target_update=episode)
     i = int(np.flatnonzero(planned)[0])
@@ -279,11 +274,11 @@ def test_sparse_cartpole_pays_one_at_the_time_limit_only():
         return jax.lax.scan(body, env.reset(jax.random.PRNGKey(0), params), jax.random.split(jax.random.PRNGKey(1), n))[1]
 
     balance = lambda o: (o[2] + 0.3 * o[3] + 0.02 * o[0] + 0.05 * o[1] > 0).astype(jnp.int32)  # noqa: E731
-    reward, term, trunc = jax.jit(lambda: run(balance, 40))()
+    (reward, term, trunc), (left_reward, left_term, _) = jax.jit(
+        lambda: (run(balance, 40), run(lambda o: jnp.int32(0), 15)))()  # always left: falls within 15 steps
     assert np.flatnonzero(trunc).tolist() == [19, 39] and not term.any()
     np.testing.assert_array_equal(reward, trunc.astype(np.float32))  # 1 at the limit, 0 elsewhere
-    reward, term, _ = jax.jit(lambda: run(lambda o: jnp.int32(0), 15))()  # always left: falls within 15 steps
-    assert term.any() and float(reward.sum()) == 0.0  # failing pays nothing, the failing step included
+    assert left_term.any() and float(left_reward.sum()) == 0.0  # failing pays nothing, the failing step included
 
 
 def test_sparse_lunar_lander_terminal_reward_as_the_code_computes_it():
