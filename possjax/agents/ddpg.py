@@ -15,7 +15,12 @@ training and a planning update on top.
   `false` uses the online actor μ_φ(s') as Algorithms 3 and 4 write it;
 - one update = one critic step, then one actor step (ascending Q_θ(s, μ_φ(s)) with
   the freshly updated critic, Algorithm 3 lines 18-19), then Polyak updates of both
-  targets at rate `tau`.
+  targets at rate `tau` (`target_update: update`); `target_update: episode` makes
+  the Polyak update once per finished episode instead, as the thesis's code does
+  (`training_loop_ac`; the loop calls the agent's `episode_end`);
+- `actor_output: linear` is the thesis code's actor, μ(s) = net(s) with no tanh and
+  exploration noise not clipped to the box (the env clamps the control, MuJoCo's
+  ctrlrange; Gymnasium's control cost sees the unclipped action).
 
 Diagnostics (`diagnose`, once per logged chunk, on `DIAGNOSTIC_SAMPLES` transitions
 drawn from the chunk's own env steps; nothing per env step): `actor_saturation`,
@@ -39,9 +44,9 @@ import jax.numpy as jnp
 import optax
 
 from possjax import buffer as replay
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.agents.dqn import adam, td_target
-from possjax.networks import concat, mlp
+from possjax.networks import ACTIVATIONS, concat, mlp
 
 DIAGNOSTIC_SAMPLES = 256  # transitions per chunk the diagnostics look at
 SATURATED = 0.99  # |μ - mid| / half above this: within 1% of the half-range from a bound
@@ -62,6 +67,9 @@ def check(spec, cfg) -> None:
             f"algo={cfg['name']} needs a continuous action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space. Use a discrete-action algo (dqn, pdqn, ensemble)."
         )
+    check_choice(cfg, "activation", tuple(ACTIVATIONS), "relu")
+    check_choice(cfg, "actor_output", ("tanh", "linear"), "tanh")
+    check_choice(cfg, "target_update", ("update", "episode"), "update")
 
 
 def _lr_cfg(cfg, key):
@@ -84,6 +92,8 @@ class ActorCritic(NamedTuple):
     soft_update: Callable  # ACState -> ACState
     update: Callable  # (ACState, Transition, key) -> ACState, metrics: the DDPG update
     diagnose: Callable  # (ACState, ReplayBuffer, key, window) -> metrics, see the module docstring
+    after_update: Callable  # ACState -> ACState: soft_update with target_update=update, else the identity
+    episode_end: Callable | None  # ACState -> ACState: soft_update with target_update=episode, else None
 
 
 def actor_critic(spec, cfg) -> ActorCritic:
@@ -95,6 +105,8 @@ def actor_critic(spec, cfg) -> ActorCritic:
     actor_opt, critic_opt = adam(_lr_cfg(cfg, "actor_lr")), adam(_lr_cfg(cfg, "critic_lr"))
     gamma, tau, noise = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["noise"])
     use_target_actor = bool(cfg.get("target_actor", True))
+    linear = cfg.get("actor_output", "tanh") == "linear"
+    per_episode = cfg.get("target_update", "update") == "episode"
 
     def init(key):
         k_actor, k_critic = jax.random.split(key)
@@ -104,7 +116,8 @@ def actor_critic(spec, cfg) -> ActorCritic:
         return ACState(actor, critic, actor, critic, actor_opt.init(actor), critic_opt.init(critic))
 
     def policy(actor_params, obs):
-        return mid + half * jnp.tanh(actor_net.apply(actor_params, obs))
+        out = actor_net.apply(actor_params, obs)
+        return out if linear else mid + half * jnp.tanh(out)
 
     def q(critic_params, obs, action):
         return critic_net.apply(critic_params, concat(obs, action))[..., 0]
@@ -120,7 +133,7 @@ def actor_critic(spec, cfg) -> ActorCritic:
         if not explore:
             return action
         action = action + noise * half * jax.random.normal(key, action.shape, action.dtype)
-        return jnp.clip(action, low, high)
+        return action if linear else jnp.clip(action, low, high)
 
     def critic_step(state, obs, action, target):
         target = jax.lax.stop_gradient(target)
@@ -145,12 +158,15 @@ def actor_critic(spec, cfg) -> ActorCritic:
         return state._replace(target_actor=optax.incremental_update(state.actor, state.target_actor, tau),
                               target_critic=optax.incremental_update(state.critic, state.target_critic, tau))
 
+    def after_update(state):
+        return state if per_episode else soft_update(state)
+
     def update(state, batch: Transition, key):
         del key
         target = td_target(batch.reward, batch.terminated, target_value(state, batch.next_obs), gamma)
         state, loss, value = critic_step(state, batch.obs, batch.action, target)
         state, actor_loss = actor_step(state, batch.obs)
-        return soft_update(state), {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean()}
+        return after_update(state), {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean()}
 
     def diagnose(state, buffer, key, window):
         index = replay.recent_indices(buffer, key, DIAGNOSTIC_SAMPLES, window)
@@ -164,9 +180,9 @@ def actor_critic(spec, cfg) -> ActorCritic:
                 "overestimation": (value - observed).mean(), "observed_complete": complete.mean()}
 
     return ActorCritic(init, policy, bootstrap_policy, q, target_value, act, critic_step, actor_step,
-                       soft_update, update, diagnose)
+                       soft_update, update, diagnose, after_update, soft_update if per_episode else None)
 
 
 def make(spec, cfg) -> Agent:
     ac = actor_critic(spec, cfg)
-    return Agent(init=ac.init, act=ac.act, update=ac.update, diagnose=ac.diagnose)
+    return Agent(init=ac.init, act=ac.act, update=ac.update, diagnose=ac.diagnose, episode_end=ac.episode_end)
