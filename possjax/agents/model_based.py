@@ -128,14 +128,14 @@ def check(spec, cfg) -> None:
         check_choice(cfg, "model_activation", ("relu", "sigmoid"))
     if cfg["name"] == "zerostep":
         check_choice(cfg, "zerostep_q_at", ("neighbour", "real"))
-    if cfg.get("imagined_termination") and termination.terminated(spec.name) is None:
-        raise ConfigError(f"algo.imagined_termination needs the env's termination predicate on observations; "
-                          f"env={spec.name} has none (the MuJoCo envs have: {', '.join(termination.PREDICATES)}).")
         check_choice(cfg, "neighbourhood", ("ball", "cube"), "ball")
         check_choice(cfg, "neighbour_actor", ("online", "target"), "online")
         if cfg.get("neighbour_max", False) and cfg["zerostep_q_at"] != "real":
             raise ConfigError("algo.neighbour_max=true needs algo.zerostep_q_at=real: one target per real pair "
                               "(s, a), the max over its neighbours; Q(s*, a*) of each neighbour has its own target.")
+    if cfg.get("imagined_termination") and termination.terminated(spec.name) is None:
+        raise ConfigError(f"algo.imagined_termination needs the env's termination predicate on observations; "
+                          f"env={spec.name} has none (the MuJoCo envs have: {', '.join(termination.PREDICATES)}).")
 
 
 # ----------------------------------------------------------------- state models
