@@ -1,9 +1,18 @@
 """Reproduce a figure of the thesis: `python -m experiments.reproduce FIGURE [scale=1.0] [out=reproduce] [envs=a,b]`.
 
-FIGURE is one of fig7_1, fig7_2, fig7_3, figB2, figB3, figB5, figB6 or `all`.
+FIGURE is one of fig7_1, fig7_2, fig7_3, figB2, figB3, figB5, figB6, beyond_uncertainty,
+beyond_mev, beyond_resample or `all`.
 `scale` is the fraction of the thesis's episode budget (§6.3: 5,000 episodes per
 seed, CartPole 1,000, 3 seeds); `scale.<env>=x` sets it for one env (e.g.
 `scale=0.02 scale.cartpole=1`); `envs=` keeps only some of the figure's panels.
+`logger=tensorboard|wandb` also logs the runs there; `compile_cache=DIR|null`
+moves (or turns off) XLA's compilation cache (default ~/.cache/possjax/xla).
+
+`hydra/launcher=joblib|submitit_local|submitit_slurm [hydra.launcher.KEY=VALUE ...]`
+runs the runs the figures still need as the jobs of one Hydra multirun (one job per
+run, with all its seeds; possjax.experiments.reproduce_job) through that launcher,
+waits for them, then draws the figures; the launcher's own files go to
+`<out>/launches/<time>/`.
 
 Every run of the sweep is an ordinary run directory of the normal training path
 (`possjax.train` with `total_episodes`), under `<out>/runs/<env>/<variant>/attempt_<n>/`:
@@ -143,8 +152,9 @@ def is_complete(run: Path, episodes: int) -> bool:
     return bool(np.all(episodes_recorded(run, num_seeds, found[-1][0]) >= episodes))
 
 
-def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print) -> Path:
-    """The latest attempt of this run once it holds `episodes` episodes per seed: reused, resumed or started."""
+def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print, extra: tuple[str, ...] = ()) -> Path:
+    """The latest attempt of this run once it holds `episodes` episodes per seed: reused, resumed or started.
+    `extra`: overrides that do not change the run (e.g. logger=...), for a started and a resumed run alike."""
     import jax
 
     from possjax import checkpoint, compose_config, train
@@ -162,10 +172,10 @@ def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print) 
     if previous:
         if not (previous[-1] / "summary.json").is_file():  # killed: count its time up to the checkpoint it left
             _add_wall(base, _killed_seconds(previous[-1]))
-        cfg = compose_config([f"resume={previous[-1]}", f"total_episodes={episodes}"])
+        cfg = compose_config([f"resume={previous[-1]}", f"total_episodes={episodes}", *extra])
         how = f"resuming {previous[-1]} at step {checkpoint.latest(previous[-1])[0]}"
     else:
-        cfg = compose_config([f"env={env}", *variant.overrides, *RUN_OVERRIDES, f"total_episodes={episodes}"])
+        cfg = compose_config([f"env={env}", *variant.overrides, *RUN_OVERRIDES, f"total_episodes={episodes}", *extra])
         how = "starting"
     log(f"[{env} / {variant.label}] {how} -> {new} ({episodes} episodes per seed)")
     start = time.perf_counter()
@@ -381,20 +391,63 @@ def render(out: Path, figure: Figure, scales: dict[str, float]) -> Path:
     return folder
 
 
-def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs: list[str] | None = None,
-              env_scales: dict[str, float] | None = None, log=print) -> Path:
-    figure = FIGURES[name]
-    out = Path(out)
+def figure_scales(figure: Figure, scale: float, envs: list[str] | None, env_scales: dict[str, float] | None) -> dict:
+    """The figure's panels kept by `envs`, each with its scale."""
     chosen = [e for e in figure.envs if envs is None or e in envs]
     if not chosen:
-        raise SystemExit(f"error: {name} has no env among {', '.join(envs)}; its envs are {', '.join(figure.envs)}")
-    scales = {e: (env_scales or {}).get(e, scale) for e in chosen}
+        raise SystemExit(f"error: {figure.name} has no env among {', '.join(envs)}; its envs are {', '.join(figure.envs)}")
+    return {e: (env_scales or {}).get(e, scale) for e in chosen}
+
+
+def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs: list[str] | None = None,
+              env_scales: dict[str, float] | None = None, log=print, extra: tuple[str, ...] = ()) -> Path:
+    figure = FIGURES[name]
+    out = Path(out)
+    scales = figure_scales(figure, scale, envs, env_scales)
     start = time.perf_counter()
-    for env in chosen:
+    for env in scales:
         for variant in figure.variants:
-            ensure_run(out, env, variant, figure.episodes(env, scales[env]), log=log)
+            ensure_run(out, env, variant, figure.episodes(env, scales[env]), log=log, extra=extra)
     folder = render(out, figure, scales)
     log(f"{name}: {folder} written ({time.perf_counter() - start:.0f} s)")
+    return folder
+
+
+def pending_runs(names: list[str], scale: float, out: Path, envs=None, env_scales=None, extra=()) -> list[dict]:
+    """The runs the figures still need (not yet holding their episodes), each once: figures share runs by label."""
+    jobs = {}
+    for name in names:
+        figure = FIGURES[name]
+        for env, env_scale in figure_scales(figure, scale, envs, env_scales).items():
+            episodes = figure.episodes(env, env_scale)
+            for variant in figure.variants:
+                previous = attempts(run_base(out, env, variant))
+                if previous and is_complete(previous[-1], episodes):
+                    continue
+                job = jobs.setdefault((env, variant.slug), {
+                    "out": str(Path(out).resolve()), "env": env, "label": variant.label,
+                    "overrides": list(variant.overrides), "extra": list(extra), "episodes": episodes})
+                job["episodes"] = max(job["episodes"], episodes)
+    return list(jobs.values())
+
+
+def launch(jobs: list[dict], out: Path, hydra_overrides: list[str], compile_cache: str | None, log=print) -> Path:
+    """Run `jobs` as one Hydra multirun of possjax.experiments.reproduce_job through the chosen launcher; returns
+    once every job has ended (the launchers wait for their jobs)."""
+    import subprocess
+
+    folder = Path(out).resolve() / "launches" / time.strftime("%Y-%m-%d_%H-%M-%S")
+    folder.mkdir(parents=True)
+    (folder / "jobs.json").write_text(json.dumps(jobs, indent=1))
+    cache = "null" if compile_cache is None else str(Path(compile_cache).expanduser())
+    cmd = [sys.executable, "-m", "possjax.experiments.reproduce_job", "--multirun", f"jobs={folder / 'jobs.json'}",
+           f"job=range(0,{len(jobs)})", f"hydra.sweep.dir={folder}", f"compile_cache={cache}", *hydra_overrides]
+    log(f"launching {len(jobs)} runs, one job each ({' '.join(o for o in hydra_overrides if o.startswith('hydra/'))}); "
+        f"the launcher's files: {folder}")
+    code = subprocess.run(cmd).returncode
+    if code:
+        raise SystemExit(f"error: the launch ended with exit code {code} (the jobs' logs: {folder}); rerunning the same "
+                         "command reuses the finished runs and resumes the others.")
     return folder
 
 
@@ -405,10 +458,17 @@ def parse(argv: list[str]) -> dict:
     names = list(FIGURES) if argv[0] == "all" else [argv[0]]
     if any(n not in FIGURES for n in names):
         raise SystemExit(f"error: unknown figure {argv[0]!r}; choose one of {', '.join(FIGURES)} or all")
-    args = {"names": names, "scale": 1.0, "out": "reproduce", "envs": None, "env_scales": {}}
+    args = {"names": names, "scale": 1.0, "out": "reproduce", "envs": None, "env_scales": {}, "extra": [],
+            "compile_cache": "~/.cache/possjax/xla", "hydra": []}
     for item in argv[1:]:
         key, _, value = item.partition("=")
-        if key == "scale":
+        if key.lstrip("+~").startswith(("hydra/", "hydra.")):
+            args["hydra"].append(item)  # the launcher and its keys, for the jobs' multirun
+        elif key == "logger" or key.startswith("logger."):
+            args["extra"].append(item)
+        elif key == "compile_cache":
+            args["compile_cache"] = None if value in ("", "null", "None") else value
+        elif key == "scale":
             args["scale"] = float(value)
         elif key.startswith("scale."):
             args["env_scales"][key.split(".", 1)[1]] = float(value)
@@ -417,9 +477,13 @@ def parse(argv: list[str]) -> dict:
         elif key == "envs":
             args["envs"] = value.split(",")
         else:
-            raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=)")
+            raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=, logger=, "
+                             "compile_cache=, hydra/launcher=, hydra.launcher.<key>=)")
     if args["scale"] <= 0 or any(v <= 0 for v in args["env_scales"].values()):
         raise SystemExit("error: scale must be positive (a fraction of the thesis's episode budget)")
+    if args["hydra"] and not any(o.split("=", 1)[0].lstrip("+") == "hydra/launcher" for o in args["hydra"]):
+        raise SystemExit("error: hydra.* arguments configure a launcher: name it with hydra/launcher=joblib, "
+                         "submitit_local or submitit_slurm")
     return args
 
 
@@ -436,10 +500,27 @@ def main(argv=None) -> None:
     logging.getLogger("jax").setLevel(logging.WARNING)
     absl_logging.set_verbosity(absl_logging.WARNING)
     logging.getLogger().setLevel(logging.WARNING)
+    from possjax.experiments import launchers
+
+    log = lambda m: print(m, flush=True)  # noqa: E731
+    if args["hydra"]:  # the runs as launcher jobs, then the figures from their directories
+        problem = launchers.missing_plugin(args["hydra"])
+        if problem:
+            raise SystemExit(f"error: {problem}")
+        out, extra = Path(args["out"]), tuple(args["extra"])
+        jobs = pending_runs(args["names"], args["scale"], out, args["envs"], args["env_scales"], extra)
+        if jobs:
+            launch(jobs, out, args["hydra"], args["compile_cache"], log=log)
+        for name in args["names"]:
+            figure = FIGURES[name]
+            folder = render(out, figure, figure_scales(figure, args["scale"], args["envs"], args["env_scales"]))
+            log(f"{name}: {folder} written")
+        return
     prepare_cpu(3)  # before JAX's first computation (every figure runs 3 seeds)
-    jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/possjax/xla"))
+    if args["compile_cache"]:
+        jax.config.update("jax_compilation_cache_dir", os.path.expanduser(args["compile_cache"]))
     for name in args["names"]:
-        reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=lambda m: print(m, flush=True))
+        reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=log, extra=tuple(args["extra"]))
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@ installed, `possjax-run ...` or `python -m possjax.experiments.run ...` from any
 Hydra builds the config from experiments/conf/ and the overrides; the run writes
 into Hydra's run directory (outputs/<env>-<algo>/<time>/). `resume=RUN_DIR`
 continues an earlier run from its latest checkpoint into a new directory.
+`--multirun` runs a sweep, one job per run, through Hydra's basic launcher or
+`hydra/launcher=joblib|submitit_local|submitit_slurm` (possjax.experiments.launchers).
 """
 
 from __future__ import annotations
@@ -15,6 +17,10 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
+
+from possjax.experiments import launchers
+
+launchers.register()  # before Hydra composes: conf/hydra/launcher/*.yaml extend the plugins' schemas
 
 
 class OutputDirCheck(Callback):
@@ -35,8 +41,17 @@ class OutputDirCheck(Callback):
             _exit(1, f"error: cannot write the run directory {path}: {existing} is not writable (or read-only).")
 
 
+def main() -> None:
+    """The CLI: a launcher whose plugin is not installed is refused in one line, then Hydra takes over."""
+    problem = launchers.missing_plugin(sys.argv[1:])
+    if problem:
+        _exit(2, f"error: {problem}")
+    run()
+
+
 @hydra.main(config_path="conf", config_name="config", version_base=None)
-def main(cfg: DictConfig) -> None:
+def run(cfg: DictConfig) -> None:
+    """One run (a Hydra job): train the composed config into Hydra's output directory."""
     import logging
     import warnings
 

@@ -9,14 +9,16 @@ from omegaconf import DictConfig, OmegaConf
 
 from possjax import envs
 from possjax import agents
+from possjax import loggers
 from possjax import experiments  # the package of experiments/conf/
 from possjax.agents.base import ConfigError
 
 CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
 
-# Keys a resumed run may change; everything else must match the run it continues.
+# Keys a resumed run may change; everything else must match the run it continues. (`logger` is where the metrics
+# also go, not what is computed: a resumed run may pick another.)
 RESUMABLE_KEYS = {"total_steps", "total_episodes", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume",
-                  "compile_cache"}
+                  "compile_cache", "logger"}
 
 
 def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
@@ -52,6 +54,7 @@ def check_config(cfg: DictConfig):
     algo = agents.get(cfg.algo.name)
     if hasattr(algo, "check"):
         algo.check(env.spec, OmegaConf.to_container(cfg.algo, resolve=True))
+    loggers.check(cfg)
     return env, env_params, algo
 
 
@@ -73,16 +76,20 @@ def resume_config(run_dir: str, overrides: Sequence[str] = ()) -> DictConfig:
     """The saved config of `run_dir` with schedule overrides applied and `resume` set."""
     cfg = load_saved_config(run_dir)
     OmegaConf.set_struct(cfg, False)
-    for override in overrides:
+    # As in Hydra, a group choice (logger=...) comes before its keys' overrides (logger.project=...).
+    for override in sorted(overrides, key=lambda o: o.split("=", 1)[0].lstrip("+") != "logger"):
         key, value = override.split("=", 1)
         key = key.lstrip("+")
         if key in ("env", "algo"):  # a group choice: must name the saved one
             if value != cfg[key].name:
                 raise ConfigError(f"resume={run_dir} is an {key}={cfg[key].name} run; it cannot continue as {key}={value}.")
             continue
+        if key == "logger":  # a group choice a resumed run may change: that logger's defaults
+            cfg.logger = _logger_defaults(value)
+            continue
         parsed = OmegaConf.from_dotlist([f"{key}={value}"])
         new_value = OmegaConf.select(parsed, key)
-        if key in RESUMABLE_KEYS:
+        if key.split(".")[0] in RESUMABLE_KEYS:
             OmegaConf.update(cfg, key, new_value)
         elif OmegaConf.select(cfg, key) != new_value:
             raise ConfigError(
@@ -91,6 +98,13 @@ def resume_config(run_dir: str, overrides: Sequence[str] = ()) -> DictConfig:
             )
     cfg.resume = str(run_dir)
     return cfg
+
+
+def _logger_defaults(name: str) -> DictConfig:
+    path = CONFIG_DIR / "logger" / f"{name}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"logger={name} is not a logger; choose one of {', '.join(loggers.NAMES)}.")
+    return OmegaConf.load(path)
 
 
 def check_resumable(saved: DictConfig, cfg: DictConfig, run_dir: str) -> None:

@@ -6,6 +6,8 @@ Files in a run directory:
   eval.csv      one row per seed and evaluation: step, seed, mean_return
   updates.csv   one row per seed and chunk: step, seed, the agent's metrics averaged over the chunk
   summary.json  final mean return per seed, env-steps/s, compile seconds
+
+With `logger=tensorboard` or `logger=wandb` the same rows also go to that logger (`possjax.loggers`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from possjax import loggers
 from possjax.agents.base import ConfigError
 from possjax.rundir import RunDir
 
@@ -44,10 +47,10 @@ def _flatten_metrics(metrics: dict) -> dict[str, np.ndarray]:
 
 
 class _Table:
-    """Rows kept in memory and, with a path, appended to a CSV file."""
+    """Rows kept in memory and, with a path, appended to a CSV file; `kind` names the table for a logger."""
 
-    def __init__(self, path: Path | None, columns=None):
-        self.path, self.columns, self.rows = path, columns, []
+    def __init__(self, kind: str, path: Path | None, columns=None):
+        self.kind, self.path, self.columns, self.rows = kind, path, columns, []
 
     def add(self, rows: list[dict]) -> None:
         if not rows:
@@ -71,45 +74,52 @@ class RunLog:
     def __init__(self, run_dir: str | Path | None, cfg: DictConfig):
         self.cfg = cfg
         self.dir = Path(run_dir) if run_dir is not None else None
-        self.claim = None
+        self.claim, self.logger = None, None
         if self.dir is not None:
             self.claim = RunDir(self.dir)  # refuses a directory in use or already holding a run
             try:
                 OmegaConf.save(cfg, self.dir / "config.yaml", resolve=True)
+                self.logger = loggers.make(cfg, self.dir)  # None for logger=csv
             except BaseException:
                 self.claim.release()
                 raise
         path = (lambda name: self.dir / name) if self.dir is not None else (lambda name: None)
-        self.episode_table = _Table(path("metrics.csv"), EPISODE_COLUMNS)
-        self.eval_table = _Table(path("eval.csv"), EVAL_COLUMNS)
-        self.update_table = _Table(path("updates.csv"))
+        self.episode_table = _Table("train", path("metrics.csv"), EPISODE_COLUMNS)
+        self.eval_table = _Table("eval", path("eval.csv"), EVAL_COLUMNS)
+        self.update_table = _Table("update", path("updates.csv"))
         self.bar = None
         self.episode_limit = None  # with an episode budget N: the summary's recent returns are of each seed's first N
 
     # --- recording -------------------------------------------------------------
+    def _record(self, table: _Table, rows: list[dict]) -> None:
+        """Append rows to a table (and its CSV), then hand the same rows to the logger."""
+        table.add(rows)
+        if self.logger is not None and rows:
+            self.logger.rows(table.kind, rows)
+
     def episodes(self, start_step: int, episodes) -> None:
         done, returns, lengths = (np.asarray(x) for x in episodes)  # each [seeds, steps]
         seeds, steps = np.nonzero(done)
         order = np.lexsort((seeds, steps))  # by step, then seed
-        self.episode_table.add([
+        self._record(self.episode_table, [
             {"step": start_step + int(t) + 1, "seed": int(s), "episode_return": float(returns[s, t]),
              "episode_length": int(lengths[s, t])} for s, t in zip(seeds[order], steps[order])])
 
     def updates(self, step: int, metrics: dict) -> None:
         flat = _flatten_metrics(metrics)
         num_seeds = next(iter(flat.values())).shape[0]
-        self.update_table.add([{"step": step, "seed": s, **{k: float(v[s]) for k, v in flat.items()}}
+        self._record(self.update_table, [{"step": step, "seed": s, **{k: float(v[s]) for k, v in flat.items()}}
                                for s in range(num_seeds)])
 
     def evals(self, step: int, returns: np.ndarray) -> None:
-        self.eval_table.add([{"step": step, "seed": s, "mean_return": float(np.mean(r))}
+        self._record(self.eval_table, [{"step": step, "seed": s, "mean_return": float(np.mean(r))}
                              for s, r in enumerate(np.asarray(returns))])
 
     def carry_over(self, history: dict[str, list[dict]]) -> None:
         """Start this run's tables with an earlier run's rows (see `read_history`)."""
         for table, name in ((self.episode_table, "metrics.csv"), (self.eval_table, "eval.csv"),
                             (self.update_table, "updates.csv")):
-            table.add(history.get(name, []))
+            self._record(table, history.get(name, []))
 
     # --- progress ----------------------------------------------------------------
     def start(self, step: int, total: int, show: bool) -> None:
@@ -129,21 +139,30 @@ class RunLog:
                 for s in range(self.cfg.num_seeds)]
 
     def progress(self, step: int, timing: dict) -> None:
+        """After every chunk: the env-steps/s so far to the logger (which then writes out its rows), and the bar."""
+        rate = timing["train_env_steps"] / max(timing["train_seconds"], 1e-9)
+        if self.logger is not None:
+            self.logger.scalar("perf/env_steps_per_second", rate, step)
+            self.logger.flush()
         if self.bar is None:
             return
         self.bar.update(step - self._last_step)
         self._last_step = step
-        rate = timing["train_env_steps"] / max(timing["train_seconds"], 1e-9)
         recent = " ".join(f"{r:.1f}" for r in self.recent_returns())
         self.bar.set_postfix_str(f"{rate:,.0f} env-steps/s (all seeds) | return, last {RECENT} eps per seed: {recent}")
 
     def close(self) -> None:
-        """Close the progress bar and give the run directory back."""
+        """Close the progress bar and the logger, and give the run directory back."""
         if self.bar is not None:
             self.bar.close()
             self.bar = None
-        if self.claim is not None:
-            self.claim.release()
+        try:
+            if self.logger is not None:
+                self.logger.close()
+                self.logger = None
+        finally:
+            if self.claim is not None:
+                self.claim.release()
 
     # --- results -----------------------------------------------------------------
     def summary(self, step: int, timing: dict) -> dict:
@@ -163,6 +182,8 @@ class RunLog:
             summary["final_eval_return"] = [float(v) for v in evals["mean_return"][last]]
         if self.dir is not None:
             (self.dir / "summary.json").write_text(json.dumps(summary, indent=1))
+        if self.logger is not None:
+            self.logger.summary(summary)
         return summary
 
     def episode_arrays(self):

@@ -106,6 +106,12 @@ RULES = {
     "compile_cache": Text(nullable=True),
     "env.name": Text(),
     "algo.name": Text(),
+    # where the metrics also go (experiments/conf/logger/; the choices are checked by possjax.loggers.check)
+    "logger.name": Text(),
+    "logger.project": Text(),
+    "logger.entity": Text(nullable=True),
+    "logger.group": Text(nullable=True),
+    "logger.mode": Text(nullable=True),
     # networks and optimisation (every algo)
     "algo.hidden": POSITIVE,
     "algo.layers": COUNT,  # 0: a linear map

@@ -3,6 +3,7 @@ defaults:
   - _self_
   - env: cartpole
   - algo: dqn
+  - logger: csv  # csv, tensorboard or wandb (experiments/conf/logger/)
   - override hydra/job_logging: stdout  # no run.log: a refused run must leave its directory empty
 
 seed: 0               # base seed: seed i of the run uses fold_in(PRNGKey(seed), i)

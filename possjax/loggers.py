@@ -1,0 +1,145 @@
+"""Where a run's metrics go besides its CSV files (`logger=`): TensorBoard event files or a W&B run.
+
+The CSV files are always written: resume and the plots read them. A logger gets the
+same rows as the CSVs, as they are written (a resumed run's carried-over rows
+included), so a dashboard shows exactly what the files hold, plus the env-steps/s
+after every chunk. Rows come per table: "train" (metrics.csv: episode_return,
+episode_length), "eval" (eval.csv: mean_return) and "update" (updates.csv: the
+agent's metrics); each row has its env step and seed. A run without a run
+directory (`train(..., run_dir=None)`) writes nothing, to a logger neither.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import itertools
+import netrc
+import os
+from pathlib import Path
+from urllib.parse import urlparse
+
+from omegaconf import DictConfig, OmegaConf
+
+from possjax.agents.base import ConfigError
+
+NAMES = ("csv", "tensorboard", "wandb")
+PACKAGES = {"tensorboard": ("tensorboardX", "tensorboardX"), "wandb": ("wandb", "'possjax[wandb]'")}
+WANDB_MODES = ("online", "offline", "disabled")
+
+
+def name_of(cfg: DictConfig) -> str:
+    """The run's logger (configs saved before loggers existed have none: csv)."""
+    return OmegaConf.select(cfg, "logger.name", default=None) or "csv"
+
+
+def check(cfg: DictConfig) -> None:
+    """Raise ConfigError for an unknown logger, a W&B mode W&B does not have, or a logger whose package is missing."""
+    name = name_of(cfg)
+    if name not in NAMES:
+        raise ConfigError(f"logger={name} is not a logger; choose one of {', '.join(NAMES)}.")
+    if name == "wandb" and cfg.logger.get("mode") not in (None, *WANDB_MODES):
+        raise ConfigError(f"logger.mode={cfg.logger.mode} is not a W&B mode; choose one of {', '.join(WANDB_MODES)} "
+                          "or null (online with W&B credentials, offline without).")
+    if name in PACKAGES and importlib.util.find_spec(PACKAGES[name][0]) is None:
+        raise ConfigError(f"logger={name} needs the {PACKAGES[name][0]} package: pip install {PACKAGES[name][1]}.")
+
+
+def make(cfg: DictConfig, run_dir: Path):
+    """The run's logger besides the CSVs, or None (logger=csv)."""
+    name = name_of(cfg)
+    if name == "tensorboard":
+        return TensorBoard(run_dir, cfg.num_seeds)
+    if name == "wandb":
+        return WandB(run_dir, cfg)
+    return None
+
+
+class TensorBoard:
+    """Event files under RUN_DIR/tensorboard/: one TensorBoard run per seed (seed_<i>/, so each chart overlays the
+    seeds) with tags train/episode_return, train/episode_length, eval/mean_return and update/<metric>, against the
+    env step per seed; the run's env-steps/s (all seeds together) in tensorboard/ itself, as perf/env_steps_per_second."""
+
+    def __init__(self, run_dir: Path, num_seeds: int):
+        from tensorboardX import SummaryWriter
+
+        root = Path(run_dir) / "tensorboard"
+        self.run = SummaryWriter(str(root))
+        self.seeds = [SummaryWriter(str(root / f"seed_{s}")) for s in range(num_seeds)]
+
+    def rows(self, table: str, rows: list[dict]) -> None:
+        for row in rows:
+            writer = self.seeds[int(row["seed"])]
+            for name, value in row.items():
+                if name not in ("step", "seed"):
+                    writer.add_scalar(f"{table}/{name}", value, int(row["step"]))
+
+    def scalar(self, name: str, value: float, step: int) -> None:
+        self.run.add_scalar(name, value, step)
+
+    def summary(self, summary: dict) -> None:
+        pass  # the summary's numbers are the last points of the curves
+
+    def flush(self) -> None:
+        for writer in (self.run, *self.seeds):
+            writer.flush()
+
+    def close(self) -> None:
+        for writer in (self.run, *self.seeds):
+            writer.close()
+
+
+class WandB:
+    """One W&B run per possjax run, its files in RUN_DIR/wandb/, the resolved config as its config. Each seed is its
+    own series, `<table>/<metric>/seed_<i>` (e.g. train/episode_return/seed_0), against the x-axis `env_step` (env
+    steps per seed); perf/env_steps_per_second is the run's; summary.json becomes the W&B summary."""
+
+    def __init__(self, run_dir: Path, cfg: DictConfig):
+        import wandb
+
+        settings = cfg.logger
+        self.run = wandb.init(
+            project=settings.get("project"), entity=settings.get("entity"), group=settings.get("group"),
+            name=f"{cfg.env.name}-{cfg.algo.name}/{Path(run_dir).name}", dir=str(run_dir),
+            config=OmegaConf.to_container(cfg, resolve=True), mode=wandb_mode(settings.get("mode")),
+            reinit="create_new")
+        self.run.define_metric("env_step")
+        self.run.define_metric("*", step_metric="env_step")
+
+    def rows(self, table: str, rows: list[dict]) -> None:
+        for step, same_step in itertools.groupby(rows, key=lambda row: int(row["step"])):  # one W&B step per env step
+            data = {"env_step": step}
+            for row in same_step:
+                data.update({f"{table}/{name}/seed_{int(row['seed'])}": value for name, value in row.items()
+                             if name not in ("step", "seed")})
+            self.run.log(data)
+
+    def scalar(self, name: str, value: float, step: int) -> None:
+        self.run.log({"env_step": step, name: value})
+
+    def summary(self, summary: dict) -> None:
+        self.run.summary.update(summary)
+
+    def flush(self) -> None:
+        pass  # W&B's own process streams the rows
+
+    def close(self) -> None:
+        self.run.finish()
+
+
+def wandb_mode(mode: str | None) -> str | None:
+    """`logger.mode`, or for null: W&B's own choice (WANDB_MODE, else online) when WANDB_MODE or W&B credentials
+    are set, offline otherwise (a run never waits on a login prompt or a network it cannot reach)."""
+    if mode is not None or os.environ.get("WANDB_MODE"):
+        return mode
+    return None if _wandb_credentials() else "offline"
+
+
+def _wandb_credentials() -> bool:
+    """An API key in the environment or in ~/.netrc (where `wandb login` stores it), or an identity token file."""
+    if os.environ.get("WANDB_API_KEY") or os.environ.get("WANDB_IDENTITY_TOKEN_FILE"):
+        return True
+    host = urlparse(os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai")).hostname
+    try:
+        return netrc.netrc(os.environ.get("NETRC")).authenticators(host) is not None
+    except (OSError, netrc.NetrcParseError):
+        return False
