@@ -83,7 +83,7 @@ class TensorBoard:
         for writer in (self.run, *self.seeds):
             writer.flush()
 
-    def close(self) -> None:
+    def close(self, failed: bool = False) -> None:
         for writer in (self.run, *self.seeds):
             writer.close()
 
@@ -122,8 +122,8 @@ class WandB:
     def flush(self) -> None:
         pass  # W&B's own process streams the rows
 
-    def close(self) -> None:
-        self.run.finish()
+    def close(self, failed: bool = False) -> None:
+        self.run.finish(exit_code=1 if failed else 0)  # a stopped run shows as failed in W&B
 
 
 def wandb_mode(mode: str | None) -> str | None:

@@ -109,11 +109,11 @@ class RunLog:
         flat = _flatten_metrics(metrics)
         num_seeds = next(iter(flat.values())).shape[0]
         self._record(self.update_table, [{"step": step, "seed": s, **{k: float(v[s]) for k, v in flat.items()}}
-                               for s in range(num_seeds)])
+                                         for s in range(num_seeds)])
 
     def evals(self, step: int, returns: np.ndarray) -> None:
         self._record(self.eval_table, [{"step": step, "seed": s, "mean_return": float(np.mean(r))}
-                             for s, r in enumerate(np.asarray(returns))])
+                                       for s, r in enumerate(np.asarray(returns))])
 
     def carry_over(self, history: dict[str, list[dict]]) -> None:
         """Start this run's tables with an earlier run's rows (see `read_history`)."""
@@ -158,7 +158,7 @@ class RunLog:
             self.bar = None
         try:
             if self.logger is not None:
-                self.logger.close()
+                self.logger.close(failed=sys.exc_info()[0] is not None)  # train's `finally`: an exception is in flight
                 self.logger = None
         finally:
             if self.claim is not None:

@@ -13,6 +13,7 @@ from possjax.config import CONFIG_DIR
 from possjax.validation import RULES, Flag, Integer, Real, Text, check_values
 
 ALGOS = sorted(p.stem for p in (CONFIG_DIR / "algo").glob("*.yaml"))
+LOGGERS = sorted(p.stem for p in (CONFIG_DIR / "logger").glob("*.yaml"))
 ENV_FOR = {"ddpg": "hopper", "zerostep": "hopper", "onestep": "hopper", "atomic": "two_state"}
 
 
@@ -29,11 +30,21 @@ def default_config(algo):
     return compose_config([f"algo={algo}", f"env={ENV_FOR.get(algo, 'cartpole')}"])
 
 
+@functools.lru_cache(maxsize=None)
+def logger_config(logger):
+    return compose_config([f"logger={logger}"])
+
+
+def configs():
+    """A config for every algo file and every logger file (each with the others' defaults)."""
+    return [default_config(a) for a in ALGOS] + [logger_config(name) for name in LOGGERS]
+
+
 def config_keys():
-    """Every key a user can set: config.yaml's run settings and each algo file's (defaults composed in)."""
+    """Every key a user can set: config.yaml's run settings and each algo and logger file's (defaults composed in)."""
     keys = set()
-    for algo in ALGOS:
-        keys |= set(keys_of(OmegaConf.to_container(default_config(algo))))
+    for cfg in configs():
+        keys |= set(keys_of(OmegaConf.to_container(cfg)))
     return sorted(keys)
 
 
@@ -66,15 +77,20 @@ def test_every_key_of_every_config_file_has_a_rule():
 @pytest.mark.parametrize("algo", ALGOS)
 def test_defaults_are_accepted(algo):
     check_values(default_config(algo))
-    for file in (CONFIG_DIR / "algo").glob("*.yaml"):  # the files parse as YAML with their comments
-        yaml.safe_load(file.read_text())
+    for file in [*(CONFIG_DIR / "algo").glob("*.yaml"), *(CONFIG_DIR / "logger").glob("*.yaml")]:
+        yaml.safe_load(file.read_text())  # the files parse as YAML with their comments
+
+
+@pytest.mark.parametrize("logger", LOGGERS)
+def test_logger_defaults_are_accepted(logger):
+    check_values(logger_config(logger))
 
 
 @pytest.mark.parametrize("key", sorted(RULES))
 def test_a_value_outside_the_range_is_refused_naming_the_key(key):
-    algo = next(a for a in ALGOS if OmegaConf.select(default_config(a), key, default="<absent>") != "<absent>")
+    base = next(c for c in configs() if OmegaConf.select(c, key, default="<absent>") != "<absent>")
     for value in bad_values(RULES[key]):
-        cfg = copy.deepcopy(default_config(algo))
+        cfg = copy.deepcopy(base)
         OmegaConf.update(cfg, key, value)
         with pytest.raises(ConfigError, match=rf"^{key.replace('.', r'[.]')} must be "):
             check_values(cfg)
