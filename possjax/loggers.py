@@ -2,8 +2,8 @@
 
 The CSV files are always written: resume and the plots read them. A logger gets the
 same rows as the CSVs, as they are written (a resumed run's carried-over rows
-included), so a dashboard shows exactly what the files hold, plus the env-steps/s
-after every chunk. Rows come per table: "train" (metrics.csv: episode_return,
+included), so a dashboard shows what the files hold (W&B: the episodes as means
+over windows, see WandB), plus the env-steps/s after every chunk. Rows come per table: "train" (metrics.csv: episode_return,
 episode_length), "eval" (eval.csv: mean_return) and "update" (updates.csv: the
 agent's metrics); each row has its env step and seed. A run without a run
 directory (`train(..., run_dir=None)`) writes nothing, to a logger neither.
@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import importlib.util
 import itertools
+import math
 import netrc
 import os
 from pathlib import Path
 from urllib.parse import urlparse
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from possjax.agents.base import ConfigError
@@ -60,21 +62,24 @@ class TensorBoard:
     env step per seed; the run's env-steps/s (all seeds together) in tensorboard/ itself, as perf/env_steps_per_second."""
 
     def __init__(self, run_dir: Path, num_seeds: int):
-        from tensorboardX import SummaryWriter
+        from tensorboardX import FileWriter
+        from tensorboardX.proto.summary_pb2 import Summary
 
         root = Path(run_dir) / "tensorboard"
-        self.run = SummaryWriter(str(root))
-        self.seeds = [SummaryWriter(str(root / f"seed_{s}")) for s in range(num_seeds)]
+        self.run = FileWriter(str(root))
+        self.seeds = [FileWriter(str(root / f"seed_{s}")) for s in range(num_seeds)]
+        self.Summary = Summary
 
     def rows(self, table: str, rows: list[dict]) -> None:
+        # One event per row holding all its values: a thousand episodes cost a thousand events, not two thousand
+        # (each event costs ~0.1 ms of Python; SummaryWriter.add_scalar writes one per value).
         for row in rows:
-            writer = self.seeds[int(row["seed"])]
-            for name, value in row.items():
-                if name not in ("step", "seed"):
-                    writer.add_scalar(f"{table}/{name}", value, int(row["step"]))
+            values = [self.Summary.Value(tag=f"{table}/{name}", simple_value=value) for name, value in row.items()
+                      if name not in ("step", "seed")]
+            self.seeds[int(row["seed"])].add_summary(self.Summary(value=values), int(row["step"]))
 
     def scalar(self, name: str, value: float, step: int) -> None:
-        self.run.add_scalar(name, value, step)
+        self.run.add_summary(self.Summary(value=[self.Summary.Value(tag=name, simple_value=value)]), step)
 
     def summary(self, summary: dict) -> None:
         pass  # the summary's numbers are the last points of the curves
@@ -89,9 +94,17 @@ class TensorBoard:
 
 
 class WandB:
-    """One W&B run per possjax run, its files in RUN_DIR/wandb/, the resolved config as its config. Each seed is its
-    own series, `<table>/<metric>/seed_<i>` (e.g. train/episode_return/seed_0), against the x-axis `env_step` (env
-    steps per seed); perf/env_steps_per_second is the run's; summary.json becomes the W&B summary."""
+    """One W&B run per possjax run, its files in RUN_DIR/wandb/, the resolved config as its config, summary.json as its
+    summary. Each seed is its own series, `<table>/<metric>/seed_<i>`, against the x-axis `env_step` (env steps per
+    seed): eval/mean_return and update/<metric> row by row; perf/env_steps_per_second (all seeds) after every chunk.
+
+    Episodes are many and a W&B row is dear: one per episode took 2.4 s of this process's CPU and 1.3 s of W&B's for
+    the 4,477 episodes of a 100k-step StochasticCartPole run that trains in 17 s. So they go as per-seed means over
+    windows of `log_every` env steps, at each window's end:
+    train/episode_return/seed_<i>, train/episode_length/seed_<i> and train/episodes/seed_<i> (how many ended there).
+    Windows are fixed in env steps, so a resumed run's carried-over episodes fill them as the first run did.
+    metrics.csv (and logger=tensorboard) keep every episode.
+    """
 
     def __init__(self, run_dir: Path, cfg: DictConfig):
         import wandb
@@ -104,9 +117,17 @@ class WandB:
             reinit="create_new")
         self.run.define_metric("env_step")
         self.run.define_metric("*", step_metric="env_step")
+        self.window = cfg.log_every
+        self.episodes = {}  # window end -> seed -> [(return, length), ...], until the window is complete
 
     def rows(self, table: str, rows: list[dict]) -> None:
-        for step, same_step in itertools.groupby(rows, key=lambda row: int(row["step"])):  # one W&B step per env step
+        if table == "train":
+            for row in rows:
+                end = (int(row["step"]) - 1) // self.window * self.window + self.window
+                self.episodes.setdefault(end, {}).setdefault(int(row["seed"]), []).append(
+                    (row["episode_return"], row["episode_length"]))
+            return
+        for step, same_step in itertools.groupby(rows, key=lambda row: int(row["step"])):  # one W&B row per env step
             data = {"env_step": step}
             for row in same_step:
                 data.update({f"{table}/{name}/seed_{int(row['seed'])}": value for name, value in row.items()
@@ -114,7 +135,18 @@ class WandB:
             self.run.log(data)
 
     def scalar(self, name: str, value: float, step: int) -> None:
+        self._log_episodes(upto=step)  # the windows that are complete by now
         self.run.log({"env_step": step, name: value})
+
+    def _log_episodes(self, upto: float) -> None:
+        for end in sorted(e for e in self.episodes if e <= upto):
+            data = {"env_step": end}
+            for seed, episodes in sorted(self.episodes.pop(end).items()):
+                returns, lengths = zip(*episodes)
+                data.update({f"train/episode_return/seed_{seed}": float(np.mean(returns)),
+                             f"train/episode_length/seed_{seed}": float(np.mean(lengths)),
+                             f"train/episodes/seed_{seed}": len(episodes)})
+            self.run.log(data)
 
     def summary(self, summary: dict) -> None:
         self.run.summary.update(summary)
@@ -123,6 +155,7 @@ class WandB:
         pass  # W&B's own process streams the rows
 
     def close(self, failed: bool = False) -> None:
+        self._log_episodes(upto=math.inf)  # the last window, if the run ended inside it
         self.run.finish(exit_code=1 if failed else 0)  # a stopped run shows as failed in W&B
 
 

@@ -2,6 +2,9 @@
 
 import json
 import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -178,3 +181,25 @@ def test_notebook_draws_a_reproduce_folder(small_out, monkeypatch):
     assert any("image/png" in o.get("data", {}) for o in shown)  # figB5 drawn
     assert any("atomic_policy_depends_on_sigma" in o.get("data", {}).get("text/markdown", "") for o in shown)
     assert (out / "figB5" / "claims.md").is_file()
+
+
+def test_a_launched_reproduce_runs_the_missing_run_as_a_job_with_the_same_numbers(small_out, tmp_path):
+    """`hydra/launcher=joblib`: only the run not yet there becomes a job, into its usual directory, bit for bit."""
+    pytest.importorskip("hydra_plugins.hydra_joblib_launcher", reason="pip install 'possjax[launchers]'")
+    out, _ = small_out
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    variant = reproduce.FIGURES["figB5"].variants[-1]
+    shutil.rmtree(reproduce.run_base(copy, "two_state", variant))
+    done = subprocess.run([sys.executable, "-m", "experiments.reproduce", "figB5", "scale=0.01", f"out={copy}",
+                           "hydra/launcher=joblib"], capture_output=True, text=True, cwd=Path(__file__).parent.parent,
+                          timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    (launch,) = (copy / "launches").iterdir()
+    jobs = json.loads((launch / "jobs.json").read_text())
+    assert [(j["env"], j["label"], j["episodes"]) for j in jobs] == [("two_state", variant.label, 10)]
+    (again,) = reproduce.attempts(reproduce.run_base(copy, "two_state", variant))
+    (alone,) = reproduce.attempts(reproduce.run_base(out, "two_state", variant))
+    for name in ("metrics.csv", "updates.csv", "config.yaml"):
+        assert (again / name).read_text() == (alone / name).read_text(), name
+    assert (copy / "figB5" / "figB5.png").stat().st_mtime > (out / "figB5" / "figB5.png").stat().st_mtime  # redrawn

@@ -186,7 +186,15 @@ def test_wandb_offline_run_holds_the_config_and_each_seeds_series(tensorboard_ru
                 elif key == "perf/env_steps_per_second":
                     speed.append((row["env_step"], value))
     root, full, _ = tensorboard_runs
-    assert series == csv_series(tmp_path / "run") == csv_series(root / "full")  # exact: W&B keeps float64
+    expected = csv_series(tmp_path / "run")
+    assert expected == csv_series(root / "full")  # the same run as logger=tensorboard's
+    for key in [k for k in expected if k[0].startswith("train/")]:  # episodes: per-seed means over log_every windows
+        windows = {}
+        for step, value in expected.pop(key):
+            windows.setdefault((step - 1) // 1000 * 1000 + 1000, []).append(value)
+        expected[key] = [(end, pytest.approx(np.mean(v), rel=1e-12)) for end, v in sorted(windows.items())]
+        expected["train/episodes", key[1]] = [(end, len(v)) for end, v in sorted(windows.items())]
+    assert series == expected  # eval and update rows exact: W&B keeps float64
     assert [s for s, _ in speed] == [1000, 2000, 3000]
     summary = {item.key: json.loads(item.value_json) for r in records if r.HasField("summary") for item in r.summary.update}
     assert summary["mean_return_mean"] == result.summary["mean_return_mean"]
