@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 
 from possjax.experiments import launchers
 
-launchers.register()  # before Hydra composes: conf/hydra/launcher/*.yaml extend the plugins' schemas
+launchers.register()  # before Hydra composes: possjax's launcher defaults (experiments/launcher_defaults/)
 
 
 class OutputDirCheck(Callback):
