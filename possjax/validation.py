@@ -109,6 +109,12 @@ RULES = {
     "env.terminal_reward": Text(),  # sparse_lunar_lander; its choices are checked by the env
     "protocol.name": Text(),  # paper or thesis_code, checked by possjax.config.check_config
     "algo.name": Text(),
+    # where the metrics also go (experiments/conf/logger/; the choices are checked by possjax.loggers.check)
+    "logger.name": Text(),
+    "logger.project": Text(),
+    "logger.entity": Text(nullable=True),
+    "logger.group": Text(nullable=True),
+    "logger.mode": Text(nullable=True),
     # networks and optimisation (every algo)
     "algo.hidden": POSITIVE,
     "algo.layers": COUNT,  # 0: a linear map

@@ -7,6 +7,7 @@ defaults:
   # thesis_code's settings per algo and env (protocol_algo/, protocol_env/); paper has none
   - optional protocol_algo@algo: ${protocol}_${algo}
   - optional protocol_env@env: ${protocol}_${env}
+  - logger: csv  # csv, tensorboard or wandb (experiments/conf/logger/)
   - override hydra/job_logging: stdout  # no run.log: a refused run must leave its directory empty
 
 seed: 0               # base seed: seed i of the run uses fold_in(PRNGKey(seed), i)
