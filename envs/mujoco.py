@@ -117,10 +117,13 @@ class MujocoState(NamedTuple):
 class MujocoEnv(Environment):
     """A planar MJX locomotion env with Gymnasium v5's obs, reward and termination."""
 
+    INTEGRATOR = mujoco.mjtIntegrator.mjINT_RK4  # what `physics` steps with (rk4_step); Gymnasium's model has it
+
     def __init__(self, name: str, xml: str, params: MujocoParams, solver: tuple[int, int] | None):
         mj_model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml))
-        if mj_model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4:
-            raise ValueError(f"{xml}: rk4_step needs the RK4 integrator, as Gymnasium's model has")
+        if mj_model.opt.integrator != self.INTEGRATOR:
+            raise ValueError(f"{xml}: {type(self).__name__}.physics steps with {self.INTEGRATOR.name}, "
+                             f"the model asks for {mujoco.mjtIntegrator(mj_model.opt.integrator).name}")
         if solver is not None:
             mj_model.opt.iterations, mj_model.opt.ls_iterations = solver
         self.mj_model = mj_model  # MuJoCo C model (rendering, reference checks)
@@ -315,6 +318,8 @@ HALF_CHEETAH_RESET_NOISE = 0.1
 
 class HalfCheetah(MujocoEnv):
     """HalfCheetah-v5 with Gymnasium's default arguments."""
+
+    INTEGRATOR = mujoco.mjtIntegrator.mjINT_EULER  # one forward pass per mjx.step: nothing to unroll
 
     def __init__(self, name="half_cheetah", params=MujocoParams(healthy_reward=0.0, ctrl_cost_weight=0.1),
                  solver=SOLVER["half_cheetah"]):
