@@ -116,8 +116,8 @@ def build(spec, cfg) -> AtomicParts:
     """Agent functions closed over the static config (atoms, γ); σ, α, ε come from the state."""
     c = _cfg(cfg)
     num_states, num_actions, n = spec.obs_shape[0], spec.num_actions, int(c["atoms"])
-    atoms = poss.uniform_atoms(float(c["v_min"]), float(c["v_max"]), n)
-    gamma = float(c["gamma"])
+    atoms = poss.uniform_atoms(c["v_min"], c["v_max"], n)
+    gamma = c["gamma"]
     aggregate = c["aggregate"]
     count_sigma = c["sigma_scaling"] == "count"
 

@@ -14,6 +14,13 @@ ensemble member); it must contain "loss", which the loop checks for NaN/inf.
 A module may also expose `check(spec, cfg)` raising `ConfigError` for settings it
 cannot run (e.g. a discrete-action algorithm on a continuous env); the loop calls
 it before compiling anything.
+
+Numeric hyperparameters (the keys in `possjax.sweep.SWEEPABLE`: rates, discounts,
+widths, ...) are inputs of the compiled program, not constants baked into it: the
+loop calls `make` inside its traced functions with those entries of `cfg` set to
+traced scalars, so one program serves every value and a sweep vmaps them. Read
+them as `cfg[key]` and use them only in jnp arithmetic: never `float()`, `int()`,
+`if` or a shape. Whether a nullable one is null (`max_grad_norm: null`) is static.
 """
 
 from __future__ import annotations

@@ -48,7 +48,7 @@ def check(spec, cfg) -> None:
         )
 
 
-def _lr_cfg(cfg, key):
+def lr_cfg(cfg, key):
     """The Adam config of one network: `<key>` overrides the shared `lr` when set."""
     lr = cfg.get(key)
     return {**cfg, "lr": cfg["lr"] if lr is None else lr}
@@ -75,8 +75,8 @@ def actor_critic(spec, cfg) -> ActorCritic:
     high = jnp.asarray(spec.action_high, jnp.float32)
     mid, half = (high + low) / 2.0, (high - low) / 2.0
     actor_net, critic_net = mlp(cfg, action_dim), mlp(cfg, 1)
-    actor_opt, critic_opt = adam(_lr_cfg(cfg, "actor_lr")), adam(_lr_cfg(cfg, "critic_lr"))
-    gamma, tau, noise = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["noise"])
+    actor_opt, critic_opt = adam(lr_cfg(cfg, "actor_lr")), adam(lr_cfg(cfg, "critic_lr"))
+    gamma, tau, noise = cfg["gamma"], cfg["tau"], cfg["noise"]
     use_target_actor = bool(cfg.get("target_actor", True))
 
     def init(key):

@@ -41,14 +41,14 @@ def td_target(reward, terminated, next_value, gamma):
 def adam(cfg) -> optax.GradientTransformation:
     """Adam at `lr`, after clipping the global gradient norm to `max_grad_norm` (if set)."""
     clip = cfg.get("max_grad_norm")
-    adam = optax.adam(float(cfg["lr"]))
-    return optax.chain(optax.clip_by_global_norm(float(clip)), adam) if clip else adam
+    adam = optax.adam(cfg["lr"])
+    return adam if clip is None else optax.chain(optax.clip_by_global_norm(clip), adam)
 
 
 def make(spec, cfg) -> Agent:
     net = mlp(cfg, spec.num_actions)
     optimiser = adam(cfg)
-    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
+    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
 
     def init(key):
         params = net.init(key, jnp.zeros(spec.obs_shape, jnp.float32))

@@ -99,7 +99,7 @@ def member_optimiser(optimiser, cfg):
     agree, all members step together); only per-member gradient clipping needs a vmap over members.
     (The unvmapped form is also the one that matches dqn bit for bit at size 1.)
     """
-    if cfg.get("max_grad_norm"):
+    if cfg.get("max_grad_norm") is not None:
         return jax.vmap(optimiser.init), jax.vmap(optimiser.update)
     return optimiser.init, optimiser.update
 
@@ -183,7 +183,7 @@ def resampler(cfg, size: int):
     """
     if cfg.get("resample_below") is None:
         return None
-    below, patience, noise = float(cfg["resample_below"]), int(cfg["resample_patience"]), float(cfg["resample_noise"])
+    below, patience, noise = cfg["resample_below"], cfg["resample_patience"], cfg["resample_noise"]
 
     def step(key, state, log_p):
         members = {"params": state.params, "target_params": state.target_params, "opt_state": state.opt_state}
@@ -233,9 +233,9 @@ def make(spec, cfg) -> Agent:
     net = mlp(cfg, spec.num_actions)
     optimiser = dqn.adam(cfg)
     size = int(cfg["size"])
-    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
+    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
     target_rule, possibility_rule = cfg.get("target", "conservative"), cfg.get("possibility_update", "ema")
-    action_rule, alpha = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9))
+    action_rule, alpha = cfg.get("action_selection", "mev"), cfg.get("alpha", 0.9)
 
     optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)
     resample = resampler(cfg, size)

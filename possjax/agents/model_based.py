@@ -129,7 +129,7 @@ def gaussian_nll(next_obs, mean, log_std):
 def state_model(spec, cfg) -> StateModel:
     dim = spec.obs_shape[-1]
     delta = bool(cfg.get("predict_delta", True))
-    lo_log_std, hi_log_std = float(cfg["min_log_std"]), float(cfg["max_log_std"])
+    lo_log_std, hi_log_std = cfg["min_log_std"], cfg["max_log_std"]
     example = concat(jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
 
     def offset(obs):
@@ -153,7 +153,7 @@ def state_model(spec, cfg) -> StateModel:
 
         return StateModel(lambda key: net.init(key, example), loss, sample)
 
-    tau = float(cfg["quantile_tau"])
+    tau = cfg["quantile_tau"]
     taus = jnp.array([tau, 1.0 - tau], jnp.float32)
     net = mlp(cfg, dim)
 
@@ -222,9 +222,9 @@ def build(spec, cfg) -> ModelBased:
     ac = ddpg.actor_critic(spec, cfg)
     model = state_model(spec, cfg)
     reward_net = mlp(cfg, 1)
-    model_opt = adam({**cfg, "lr": cfg.get("model_lr") or cfg["lr"]})
-    reward_opt = adam({**cfg, "lr": cfg.get("reward_lr") or cfg["lr"]})
-    gamma, n = float(cfg["gamma"]), int(cfg["samples"])
+    model_opt = adam(ddpg.lr_cfg(cfg, "model_lr"))
+    reward_opt = adam(ddpg.lr_cfg(cfg, "reward_lr"))
+    gamma, n = cfg["gamma"], int(cfg["samples"])
     obs0 = jnp.zeros(spec.obs_shape, jnp.float32)
     act0 = jnp.zeros((spec.action_dim,), jnp.float32)
 
@@ -283,7 +283,7 @@ def build(spec, cfg) -> ModelBased:
                                 value_fn_, gamma)
             return batch.obs, batch.action, y.max(0), y
         k_ball, k_model = jax.random.split(key)
-        neighbours = ball(k_ball, batch.obs, float(cfg["radius"]), int(cfg["neighbours"]))  # [K, B, d]
+        neighbours = ball(k_ball, batch.obs, cfg["radius"], int(cfg["neighbours"]))  # [K, B, d]
         actions = rowwise(lambda obs: ac.policy(s.actor, obs))(neighbours)  # a* = μ_φ(s*), whose value is learned
         successors = successors_of(neighbours, actions, k_model)  # [n, K, B, d]
         y = zerostep_targets(neighbours, actions, successors, rewards_, value_fn_, gamma)

@@ -138,10 +138,10 @@ def make(spec, cfg) -> Agent:
     net = mlp(cfg, 2 * num_actions)
     optimiser_init, optimiser_update = ensemble.member_optimiser(dqn.adam(cfg), cfg)
     size = int(cfg["size"])
-    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
-    var_floor, loss_fn_of = float(cfg["var_floor"]), pdqn.LOSS_FNS[cfg["loss"]]
-    target_rule, possibility_rule, alpha = cfg["target"], cfg["possibility_update"], float(cfg["alpha"])
-    action_rule, kappa = cfg["action_selection"], float(cfg["kappa"])
+    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
+    var_floor, loss_fn_of = cfg["var_floor"], pdqn.LOSS_FNS[cfg["loss"]]
+    target_rule, possibility_rule, alpha = cfg["target"], cfg["possibility_update"], cfg["alpha"]
+    action_rule, kappa = cfg["action_selection"], cfg["kappa"]
     scaler = pseudo_counts.batch_scaler(spec, cfg)
     resample = ensemble.resampler(cfg, size)
 

@@ -113,8 +113,8 @@ def make(spec, cfg) -> Agent:
     num_actions = spec.num_actions
     net = mlp(cfg, 2 * num_actions)
     optimiser = dqn.adam(cfg)
-    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
-    rule, beta, var_floor = cfg["action_selection"], float(cfg.get("beta", 0.0)), float(cfg["var_floor"])
+    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
+    rule, beta, var_floor = cfg["action_selection"], cfg.get("beta", 0.0), cfg["var_floor"]
     loss_fn_of = LOSS_FNS[cfg["loss"]]
     scaler = pseudo_counts.batch_scaler(spec, cfg)
 
