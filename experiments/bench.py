@@ -38,19 +38,19 @@ def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[s
 
     training = importlib.import_module("possjax.train")  # the module, not the `train` function
     cfg = _config(env, algo, steps, seeds, overrides)
-    programs = training._programs(training._program_key(cfg))
-    schedule = training.Schedule.of(cfg, programs.agent.plan_every)
-    runner = programs.init(training.seed_keys(jax.random.PRNGKey(0), seeds))
-    runner = jax.device_put(runner, NamedSharding(training.seed_mesh(seeds), PartitionSpec("seed")))
+    programs = training._programs(cfg, seeds)
+    schedule = training.Schedule.of(cfg, programs.plan_every)
+    hp = jax.device_put(training._lane_inputs([cfg]), NamedSharding(training.seed_mesh(seeds), PartitionSpec("seed")))
+    runner = programs.init(training.seed_keys(jax.random.PRNGKey(0), seeds), hp)
     blocks = schedule.chunk_steps // schedule.steps_per_block
     start = time.perf_counter()
-    chunk = programs.chunk(False, blocks).lower(runner).compile()
+    chunk = programs.chunk(False, blocks).lower(runner, hp).compile()
     compile_seconds = time.perf_counter() - start
-    runner = jax.block_until_ready(chunk(runner))[0]  # first run off the clock
+    runner = jax.block_until_ready(chunk(runner, hp))[0]  # first run off the clock
     chunks = max(1, steps // schedule.chunk_steps)
     start = time.perf_counter()
     for _ in range(chunks):
-        runner = jax.block_until_ready(chunk(runner))[0]
+        runner = jax.block_until_ready(chunk(runner, hp))[0]
     seconds = time.perf_counter() - start
     return {"compile_seconds": compile_seconds, "env_steps_per_second": chunks * schedule.chunk_steps * seeds / seconds}
 

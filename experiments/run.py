@@ -4,6 +4,8 @@ installed, `possjax-run ...` or `python -m possjax.experiments.run ...` from any
 Hydra builds the config from experiments/conf/ and the overrides; the run writes
 into Hydra's run directory (outputs/<env>-<algo>/<time>/). `resume=RUN_DIR`
 continues an earlier run from its latest checkpoint into a new directory.
+`sweep.algo.KEY=[v1,v2,...]` trains those values as one compiled program, one run
+directory per variant inside Hydra's (`possjax.sweep`).
 """
 
 from __future__ import annotations
@@ -35,8 +37,17 @@ class OutputDirCheck(Callback):
             _exit(1, f"error: cannot write the run directory {path}: {existing} is not writable (or read-only).")
 
 
+def main() -> None:
+    """The CLI: `sweep.algo.KEY=[...]` becomes `++sweep.algo.KEY=[...]` (config.yaml's `sweep` node is empty, and
+    Hydra adds a key there only with `++`), then Hydra runs `run`."""
+    from possjax.sweep import hydra_override
+
+    sys.argv = [sys.argv[0], *map(hydra_override, sys.argv[1:])]
+    run()
+
+
 @hydra.main(config_path="conf", config_name="config", version_base=None)
-def main(cfg: DictConfig) -> None:
+def run(cfg: DictConfig) -> None:
     import logging
     import warnings
 
@@ -48,7 +59,7 @@ def main(cfg: DictConfig) -> None:
     logging.getLogger().setLevel(logging.WARNING)  # and MJX its device on the root logger
     warnings.formatwarning = lambda message, *_: f"warning: {message}\n"
 
-    from possjax import ConfigError, TrainingDiverged, compose_config, train
+    from possjax import ConfigError, TrainingDiverged, compose_config, train, train_sweep
 
     if cfg.get("compile_cache"):  # MJX programs take minutes to compile: compile each config once
         jax.config.update("jax_compilation_cache_dir", os.path.expanduser(str(cfg.compile_cache)))
@@ -56,7 +67,8 @@ def main(cfg: DictConfig) -> None:
     try:
         if cfg.resume:  # the saved run's config, num_seeds included, before JAX sizes its devices
             cfg = compose_config(list(HydraConfig.get().overrides.task))
-        result = train(None, cfg, run_dir=run_dir)  # key None: PRNGKey(cfg.seed), made after the devices are set up
+        # key None: PRNGKey(cfg.seed), made after the devices are set up
+        results = train_sweep(None, cfg, run_dir=run_dir) if cfg.get("sweep") else [train(None, cfg, run_dir=run_dir)]
     except (ConfigError, TrainingDiverged) as err:
         _remove_if_empty(run_dir)  # Hydra made it; a refused run leaves nothing behind
         _exit(2, f"error: {err}")
@@ -66,24 +78,29 @@ def main(cfg: DictConfig) -> None:
         what = err.strerror or str(err)
         what += f": {err.filename}" if err.filename and str(err.filename) not in what else ""
         _exit(1, f"error: the run could not write its files ({what}). {_what_survived(cfg, run_dir)}")
-    s = result.summary
-    returns = ", ".join(f"{r:.1f}" for r in s["mean_return_last_20_episodes"])
-    print(f"{s['env']}/{s['algo']}: mean return of the last 20 episodes per seed: {returns}; "
-          f"{s['env_steps_per_second']:,.0f} env-steps/s after {s['compile_seconds']:.1f} s of compile. "
-          f"Run directory: {run_dir}")
+    for result in results:
+        s, variant = result.summary, " ".join(f"{k}={v}" for k, v in result.variant.items())
+        returns = ", ".join(f"{r:.1f}" for r in s["mean_return_last_20_episodes"])
+        print(f"{s['env']}/{s['algo']}{' ' + variant if variant else ''}: mean return of the last 20 episodes per "
+              f"seed: {returns}; {s['env_steps_per_second']:,.0f} env-steps/s after {s['compile_seconds']:.1f} s of "
+              f"compile. Run directory: {run_dir}")
 
 
 def _what_survived(cfg: DictConfig, run_dir: str) -> str:
     """Which checkpoint a stopped run can be resumed from, as a sentence."""
     import warnings
 
-    from possjax import checkpoint
+    from possjax import checkpoint, sweep
 
     for source in (run_dir, cfg.get("resume")):
         if source and os.path.isdir(source):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 try:
+                    if sweep.is_sweep_dir(source):
+                        step, _ = sweep.common_checkpoint([e.path for e in os.scandir(source) if e.is_dir()])
+                        return (f"Every variant of the sweep has an intact checkpoint at step {step}; continue "
+                                f"with: python -m experiments.run resume={source}")
                     step, path = checkpoint.latest(source)
                 except Exception:  # noqa: BLE001 - none intact there
                     continue

@@ -37,6 +37,6 @@ _map_checkout_folders()
 
 from possjax.agents.base import ConfigError  # noqa: E402
 from possjax.config import compose_config  # noqa: E402
-from possjax.train import TrainingDiverged, TrainResult, train  # noqa: E402
+from possjax.train import TrainingDiverged, TrainResult, train, train_sweep  # noqa: E402
 
-__all__ = ["ConfigError", "TrainResult", "TrainingDiverged", "compose_config", "train"]
+__all__ = ["ConfigError", "TrainResult", "TrainingDiverged", "compose_config", "train", "train_sweep"]

@@ -182,6 +182,11 @@ def latest(run_dir: str | Path) -> tuple[int, Path]:
     raise ConfigError(f"resume={run_dir}: every checkpoint of the run is damaged ({details}).")
 
 
+def intact(run_dir: str | Path) -> dict[int, Path]:
+    """{step: path} of every completed checkpoint whose files are as saved."""
+    return {step: path for step, path in completed(run_dir) if damage(path) is None}
+
+
 def restore(path: Path, template: Any) -> Any:
     """Load a checkpoint into the structure of `template` (arrays or ShapeDtypeStructs), checking shapes and dtypes."""
     leaves, treedef = jax.tree.flatten(template)

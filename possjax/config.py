@@ -11,6 +11,7 @@ from possjax import envs
 from possjax import agents
 from possjax import experiments  # the package of experiments/conf/
 from possjax.agents.base import ConfigError
+from possjax.sweep import SWEEP_CONFIG, hydra_override
 
 CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
 
@@ -23,7 +24,8 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
     """The config the CLI builds from the same override strings, e.g. ["algo=pdqn", "total_steps=1000"].
 
     With "resume=RUN_DIR" the base is that run's saved config instead of the
-    defaults, and the other overrides may only change the schedule keys.
+    defaults (a sweep's directory: the sweep's), and the other overrides may only
+    change the schedule keys. "sweep.algo.KEY=[values]" sets up a sweep (`possjax.sweep`).
     """
     resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
     if resume and resume[-1] not in ("", "null", "None"):
@@ -33,7 +35,7 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base=None):
-        cfg = compose(config_name="config", overrides=list(overrides))
+        cfg = compose(config_name="config", overrides=[hydra_override(o) for o in overrides])
     OmegaConf.set_struct(cfg, False)
     cfg.pop("hydra", None)
     return cfg
@@ -56,9 +58,12 @@ def check_config(cfg: DictConfig):
 
 
 def load_saved_config(run_dir: str) -> DictConfig:
+    """A run directory's config.yaml, or a sweep directory's sweep.yaml."""
     path = Path(run_dir) / "config.yaml"
     if not Path(run_dir).is_dir():
         raise ConfigError(f"resume={run_dir}: no such directory.")
+    if not path.is_file() and (Path(run_dir) / SWEEP_CONFIG).is_file():
+        path = Path(run_dir) / SWEEP_CONFIG
     if not path.is_file():
         raise ConfigError(f"resume={run_dir} is not a possjax run directory: it has no config.yaml.")
     try:

@@ -43,16 +43,18 @@ def prepare_cpu(num_seeds: int) -> None:
     unroll_threefry_on_cpu()
 
 
-def check_devices(num_seeds: int) -> None:
-    """Refuse a CPU run whose seeds cannot each have their own device (their numbers would change)."""
+def check_devices(num_seeds: int, what: str | None = None) -> None:
+    """Refuse a CPU run whose seeds (a sweep's lanes: `what` says so) cannot each have their own device
+    (their numbers would change)."""
     from possjax.agents.base import ConfigError
 
     have = len(jax.devices())
     if jax.default_backend() == "cpu" and have < num_seeds:
         raise ConfigError(
-            f"num_seeds={num_seeds} needs one CPU device per seed, but JAX started with {have} (it creates them at its "
-            "first computation, here before train could ask). Pass key=None to train (it then makes "
-            f"PRNGKey(cfg.seed) itself), or call possjax.devices.prepare_cpu({num_seeds}) before any JAX computation."
+            f"{what or f'num_seeds={num_seeds}'} needs one CPU device per seed, but JAX started with {have} (it "
+            "creates them at its first computation, here before train could ask). Pass key=None to train (it then "
+            f"makes PRNGKey(cfg.seed) itself), or call possjax.devices.prepare_cpu({num_seeds}) before any JAX "
+            "computation."
         )
 
 

@@ -175,6 +175,119 @@ class RunLog:
         return self.update_table.arrays()
 
 
+def _lanes(tree, variant: int, num_seeds: int):
+    """One variant's part of host arrays with a leading lane axis (variant-major, num_seeds lanes each)."""
+    if isinstance(tree, dict):
+        return {k: _lanes(v, variant, num_seeds) for k, v in tree.items()}
+    if isinstance(tree, (tuple, list)):
+        return type(tree)(_lanes(v, variant, num_seeds) for v in tree)
+    return np.asarray(tree)[variant * num_seeds:(variant + 1) * num_seeds]
+
+
+class SweepLog:
+    """The RunLogs of a sweep's variants behind RunLog's interface.
+
+    The loop hands it host arrays with a leading lane axis (variant-major,
+    num_seeds lanes per variant); each variant's RunLog gets its own part and
+    writes an ordinary run directory, `run_dir/<variant name>/`. The sweep's own
+    directory holds sweep.yaml (its config, what `resume=` reads) and sweep.json.
+    A single run is the sweep of one unnamed variant: exactly its RunLog, in `run_dir`.
+    """
+
+    def __init__(self, run_dir: str | Path | None, variants: list, sweep_cfg: DictConfig | None = None):
+        from possjax.sweep import SWEEP_CONFIG
+
+        self.num_seeds, self.logs, self.claim, self.bar = variants[0].cfg.num_seeds, [], None, None
+        self.dir = Path(run_dir) if run_dir is not None and sweep_cfg is not None else None
+        try:
+            if self.dir is not None:
+                self.claim = RunDir(self.dir)  # refuses a directory in use or already holding a run or sweep
+                OmegaConf.save(sweep_cfg, self.dir / SWEEP_CONFIG, resolve=True)
+            for variant in variants:
+                where = run_dir if run_dir is None or self.dir is None else self.dir / variant.name
+                self.logs.append(RunLog(where, variant.cfg))
+        except BaseException:
+            self.close()
+            raise
+
+    def _part(self, tree, variant: int):
+        return tree if len(self.logs) == 1 else _lanes(tree, variant, self.num_seeds)
+
+    def episodes(self, start_step: int, episodes) -> None:
+        for i, log in enumerate(self.logs):
+            log.episodes(start_step, self._part(episodes, i))
+
+    def updates(self, step: int, metrics: dict) -> None:
+        for i, log in enumerate(self.logs):
+            log.updates(step, self._part(metrics, i))
+
+    def evals(self, step: int, returns: np.ndarray) -> None:
+        for i, log in enumerate(self.logs):
+            log.evals(step, self._part(returns, i))
+
+    def carry_over(self, histories: list[dict]) -> None:
+        for log, history in zip(self.logs, histories):
+            log.carry_over(history)
+
+    @property
+    def episode_limit(self):
+        return self.logs[0].episode_limit
+
+    @episode_limit.setter
+    def episode_limit(self, value) -> None:
+        for log in self.logs:
+            log.episode_limit = value
+
+    def start(self, step: int, total: int, show: bool) -> None:
+        if len(self.logs) == 1:
+            self.logs[0].start(step, total, show)
+        elif show:
+            from tqdm import tqdm
+
+            cfg = self.logs[0].cfg
+            self.bar = tqdm(total=total, initial=step, desc=f"{cfg.env.name}/{cfg.algo.name} × {len(self.logs)}",
+                            unit="step", file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+            self._last_step = step
+
+    def progress(self, step: int, timing: dict) -> None:
+        if len(self.logs) == 1:
+            self.logs[0].progress(step, timing)
+            return
+        if self.bar is None:
+            return
+        self.bar.update(step - self._last_step)
+        self._last_step = step
+        rate = timing["train_env_steps"] / max(timing["train_seconds"], 1e-9)
+        recent = " ".join(f"{np.mean(log.recent_returns()):.1f}" for log in self.logs)
+        self.bar.set_postfix_str(f"{rate:,.0f} env-steps/s (all lanes) | return, last {RECENT} eps, mean over seeds, "
+                                 f"per variant: {recent}")
+
+    def summary(self, step: int, timing: dict) -> list[dict]:
+        """Each variant's summary.json (its env-steps/s: its own share of the sweep's), and the sweep's sweep.json."""
+        share = {**timing, "train_env_steps": timing["train_env_steps"] / len(self.logs)}
+        summaries = [log.summary(step, share if len(self.logs) > 1 else timing) for log in self.logs]
+        if self.dir is not None:
+            from possjax.sweep import SWEEP_SUMMARY
+
+            cfg = self.logs[0].cfg
+            (self.dir / SWEEP_SUMMARY).write_text(json.dumps({
+                "env": cfg.env.name, "algo": cfg.algo.name, "variants": [log.dir.name for log in self.logs],
+                "num_seeds": cfg.num_seeds, "lanes": len(self.logs) * cfg.num_seeds, "env_steps_per_seed": step,
+                "env_steps_per_second": timing["train_env_steps"] / max(timing["train_seconds"], 1e-9),
+                "compile_seconds": timing["compile_seconds"], "train_seconds": timing["train_seconds"],
+            }, indent=1))
+        return summaries
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+        for log in self.logs:
+            log.close()
+        if self.claim is not None:
+            self.claim.release()
+
+
 def read_history(old_dir: str | Path, upto_step: int) -> dict[str, list[dict]]:
     """An earlier run's rows up to the checkpoint a resumed run starts from, by file name."""
     history = {}

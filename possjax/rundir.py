@@ -16,7 +16,7 @@ from pathlib import Path
 from possjax.agents.base import ConfigError
 
 LOCK = ".lock"
-RUN_FILES = ("metrics.csv", "checkpoints", "summary.json")  # their presence means the directory holds a run
+RUN_FILES = ("metrics.csv", "checkpoints", "summary.json", "sweep.yaml")  # their presence: it holds a run (or a sweep)
 
 
 def refuse_if_taken(path: str | Path) -> None:

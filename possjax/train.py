@@ -2,9 +2,12 @@
 
 Shape: `jit(shard_map(vmap(scan(block))))`. A block is `plan_every` iterations (or
 one, for agents that do not plan), an iteration is `train_every` env steps followed
-by one update. The seed axis is vmapped and sharded across devices, on CPU one
-seed per device (see `possjax.devices`). A Python loop over compiled chunks of blocks does progress,
-logging, NaN checks, evaluation and checkpointing, never anything per env step.
+by one update. The lane axis (the seeds; in a sweep, variants × seeds, `possjax.sweep`)
+is vmapped and sharded across devices, on CPU one lane per device (see
+`possjax.devices`). The numeric hyperparameters are an input of the program, one
+value per lane, so configs that differ only in them share it. A Python loop over
+compiled chunks of blocks does progress, logging, NaN checks, evaluation and
+checkpointing, never anything per env step.
 
 Seeds run in lockstep, so every schedule counter (env steps, updates) is a
 Python integer outside the vmapped state: no batched `lax.cond` (which would run
@@ -31,13 +34,14 @@ from possjax import envs
 from possjax import agents
 from possjax import buffer as replay
 from possjax import checkpoint
+from possjax import sweep
 from possjax.agents.base import ConfigError, Transition
 from possjax.config import check_config, check_resumable, load_saved_config
 from possjax.devices import check_devices, prepare_cpu, seed_mesh
-from possjax.logs import RunLog, read_history
+from possjax.logs import SweepLog, read_history
 from possjax.rundir import refuse_if_taken
+from possjax.sweep import Variant
 from possjax.validation import check_values
-
 
 
 class TrainingDiverged(RuntimeError):
@@ -61,11 +65,12 @@ class Runner(NamedTuple):
 class TrainResult:
     """What `train` returns: the final state and per-seed metrics as numpy arrays."""
 
-    state: Runner  # every leaf has a leading seed axis
+    state: Runner  # every leaf has a leading seed axis (a sweep's variants: host arrays)
     episodes: dict[str, np.ndarray]  # step, seed, episode_return, episode_length: one entry per finished episode
     evals: dict[str, np.ndarray]  # step, seed, mean_return
     updates: dict[str, np.ndarray]  # step, seed and the agent's metrics, averaged over each chunk
     summary: dict
+    variant: dict = dataclasses.field(default_factory=dict)  # a sweep's variant: its values, e.g. {"algo.beta": 0.5}
 
     def returns(self, seed: int) -> np.ndarray:
         """Training-episode returns of one seed, in order."""
@@ -90,14 +95,17 @@ class Schedule:
 
 
 class Programs(NamedTuple):
-    """Compiled-on-demand functions of one config (cached: tests and sweeps reuse them)."""
+    """Compiled-on-demand functions of one config on a number of lanes (cached: tests and sweeps reuse them).
+
+    Every traced function takes the lanes' hyperparameter inputs `hp` (`possjax.sweep.inputs`, a leading lane axis).
+    """
 
     env: Any
-    agent: Any
-    init: Any  # keys[num_seeds] -> Runner
-    chunk: Any  # (learn: bool, num_blocks: int) -> jitted Runner -> (Runner, episodes, metrics, finite)
-    evaluate: Any  # (agent_state, eval_key, step) -> returns[num_seeds, eval_episodes]
-    compiled: dict  # (learn, num_blocks) -> the compiled chunk, shared by every run of this config
+    plan_every: int  # the agent's updates between planning updates (0: it never plans)
+    init: Any  # (keys[lanes], hp) -> Runner
+    chunk: Any  # (learn: bool, num_blocks: int) -> jitted (Runner, hp) -> (Runner, episodes, metrics, finite)
+    evaluate: Any  # (agent_state, eval_key, step, hp) -> returns[lanes, eval_episodes]
+    compiled: dict  # (learn, num_blocks) -> the compiled chunk, shared by every run of this program
 
 
 def _finite(tree) -> jax.Array:
@@ -105,23 +113,41 @@ def _finite(tree) -> jax.Array:
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
 
 
-def _program_key(cfg: DictConfig) -> str:
+def _program_key(cfg: DictConfig, lanes: int) -> str:
+    """What the compiled programs depend on: not the numeric hyperparameters' values (they are inputs)."""
     keep = {k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("env", "algo")}
-    keep.update(num_seeds=cfg.num_seeds, eval_episodes=cfg.eval_episodes)
+    keep["algo"] = sweep.program_part(keep["algo"])
+    keep.update(lanes=lanes, eval_episodes=cfg.eval_episodes)
     return json.dumps(keep, sort_keys=True)
 
 
-@functools.lru_cache(maxsize=16)
-def _programs(key: str) -> Programs:
-    cfg = OmegaConf.create(json.loads(key))
+_PROGRAMS: dict[str, Programs] = {}  # by _program_key, the 16 most recently used
+
+
+def _programs(cfg: DictConfig, lanes: int) -> Programs:
+    """The programs of `cfg` on `lanes` lanes, shared by every config that differs from it only in numeric values."""
+    key = _program_key(cfg, lanes)
+    _PROGRAMS[key] = _PROGRAMS.pop(key) if key in _PROGRAMS else _build_programs(cfg, lanes)  # last: most recent
+    while len(_PROGRAMS) > 16:
+        del _PROGRAMS[next(iter(_PROGRAMS))]
+    return _PROGRAMS[key]
+
+
+def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
     env, env_params = envs.make(cfg.env.name)
     algo = agents.get(cfg.algo.name)
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
-    agent = algo.make(env.spec, algo_cfg)
     train_every, batch_size = algo_cfg["train_every"], algo_cfg["batch_size"]
-    mesh = seed_mesh(cfg.num_seeds)
+    shape = algo.make(env.spec, algo_cfg)  # only for its schedule: never traced, its values are one config's
+    plan_every, plans = shape.plan_every, shape.plan is not None
+    mesh = seed_mesh(lanes)
 
-    def init_seed(key):
+    def agent_of(hp):
+        """The agent of one lane: the config with its numeric hyperparameters replaced by the lane's traced inputs."""
+        return algo.make(env.spec, {**algo_cfg, **hp})
+
+    def init_seed(key, hp):
+        agent = agent_of(hp)
         k_agent, k_env, k_loop, k_eval = jax.random.split(key, 4)
         agent_state = agent.init(k_agent)
         obs, env_state = env.reset(k_env, env_params)
@@ -130,7 +156,7 @@ def _programs(key: str) -> Programs:
         return Runner(agent_state, replay.init(example, algo_cfg["buffer_size"]), env_state, obs, k_loop, k_eval,
                       jnp.float32(0), jnp.int32(0))
 
-    def env_step(runner: Runner, keys):
+    def env_step(agent, runner: Runner, keys):
         k_act, k_env = keys
         action = agent.act(runner.agent, runner.obs, k_act, True)
         obs, env_state, reward, terminated, truncated, info = env.step(k_env, runner.env_state, action, env_params)
@@ -148,21 +174,22 @@ def _programs(key: str) -> Programs:
         agent_state, metrics = update(runner.agent, batch, k_update)
         return runner._replace(agent=agent_state, key=key), metrics
 
-    def iteration(runner, _, learn):
+    def iteration(agent, runner, _, learn):
         key, step_keys = jax.random.split(runner.key)
         # All keys of the iteration's env steps in one call: RNG calls dominate tiny CPU steps.
         step_keys = jax.random.split(step_keys, (train_every, 2))
-        runner, episodes = jax.lax.scan(env_step, runner._replace(key=key), (step_keys[:, 0], step_keys[:, 1]))
+        runner, episodes = jax.lax.scan(functools.partial(env_step, agent), runner._replace(key=key),
+                                        (step_keys[:, 0], step_keys[:, 1]))
         metrics = {}
         if learn:
             runner, metrics = learn_step(runner, agent.update)
         return runner, (episodes, metrics)
 
-    def block(runner, _, learn):
+    def block(agent, runner, _, learn):
         runner, (episodes, metrics) = jax.lax.scan(
-            functools.partial(iteration, learn=learn), runner, None, length=max(agent.plan_every, 1))
+            functools.partial(iteration, agent, learn=learn), runner, None, length=max(plan_every, 1))
         metrics = jax.tree.map(lambda m: m.mean(0), metrics)
-        if learn and agent.plan is not None:
+        if learn and plans:
             runner, plan_metrics = learn_step(runner, agent.plan)
             metrics.update({f"plan_{k}": v for k, v in plan_metrics.items()})
         # The metrics (a few scalars) are checked after every block: bad parameters show up in the next
@@ -170,15 +197,17 @@ def _programs(key: str) -> Programs:
         # once per chunk (see chunk_seed): per block, its dozens of reductions cost ~10% of a DQN step.
         return runner, (jax.tree.map(lambda x: x.reshape(-1), episodes), metrics, _finite(metrics))
 
-    def chunk_seed(runner, learn, num_blocks):
+    def chunk_seed(runner, hp, learn, num_blocks):
         runner, (episodes, metrics, finite) = jax.lax.scan(
-            functools.partial(block, learn=learn), runner, None, length=num_blocks)
+            functools.partial(block, agent_of(hp), learn=learn), runner, None, length=num_blocks)
         episodes = jax.tree.map(lambda x: x.reshape(-1), episodes)
         # Never save a chunk whose final state is bad, even if its last loss was still finite.
         finite = finite.at[-1].set(finite[-1] & _finite(runner.agent))
         return runner, episodes, metrics, finite
 
-    def evaluate_seed(agent_state, eval_key, step):
+    def evaluate_seed(agent_state, eval_key, step, hp):
+        agent = agent_of(hp)
+
         def episode(key):
             k_reset, key = jax.random.split(key)
             obs, env_state = env.reset(k_reset, env_params)
@@ -198,16 +227,18 @@ def _programs(key: str) -> Programs:
         keys = jax.random.split(jax.random.fold_in(eval_key, step), cfg.eval_episodes)
         return jax.vmap(episode)(keys)
 
+    def per_lane(fn, in_specs):
+        """`fn` of one lane, vmapped over the lanes and sharded across the mesh's devices (on CPU one lane each)."""
+        return jax.jit(jax.shard_map(jax.vmap(fn, in_axes=tuple(None if s == P() else 0 for s in in_specs)),
+                                     mesh=mesh, in_specs=in_specs, out_specs=P("seed"), check_vma=False))
+
     @functools.lru_cache(maxsize=None)
     def chunk(learn: bool, num_blocks: int):
-        return jax.jit(jax.shard_map(jax.vmap(functools.partial(chunk_seed, learn=learn, num_blocks=num_blocks)),
-                                     mesh=mesh, in_specs=P("seed"), out_specs=P("seed"), check_vma=False))
+        return per_lane(functools.partial(chunk_seed, learn=learn, num_blocks=num_blocks), (P("seed"), P("seed")))
 
-    init = jax.jit(jax.vmap(init_seed))
-    evaluate = jax.jit(jax.shard_map(jax.vmap(evaluate_seed, in_axes=(0, 0, None)), mesh=mesh,
-                                     in_specs=(P("seed"), P("seed"), P()), out_specs=P("seed"),
-                                     check_vma=False))
-    return Programs(env, agent, init, chunk, evaluate, {})
+    init = per_lane(init_seed, (P("seed"), P("seed")))
+    evaluate = per_lane(evaluate_seed, (P("seed"), P("seed"), P(), P("seed")))
+    return Programs(env, plan_every, init, chunk, evaluate, {})
 
 
 def seed_keys(key: jax.Array, num_seeds: int) -> jax.Array:
@@ -226,48 +257,90 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
     Everything is checked before `run_dir` is claimed (created and locked).
     """
     cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    check_values(cfg)  # every key in range, before JAX starts (num_seeds sizes the CPU devices)
-    prepare_cpu(cfg.num_seeds)
-    check_devices(cfg.num_seeds)  # on CPU one device per seed, or a clear refusal
-    check_config(cfg)  # raises ConfigError before anything is compiled or written
+    if cfg.get("sweep"):
+        raise ConfigError("cfg.sweep is set: a sweep trains several variants, so run it with possjax.train_sweep "
+                          "(one TrainResult per variant).")
+    return _train(key, [Variant("", {}, cfg)], run_dir, progress)[0]
+
+
+def train_sweep(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None,
+                progress: bool = True) -> list[TrainResult]:
+    """Train every variant of `cfg.sweep` in ONE compiled program: one TrainResult per variant, in grid order.
+
+    `cfg.sweep` lists values of the algo's numeric hyperparameters, e.g. {"algo": {"beta": [0.25, 0.5]}} (the
+    CLI's `sweep.algo.beta=[0.25,0.5]`); several keys make their grid. Keys that shape the program or pick its
+    code path are refused (`possjax.sweep`). Every variant's seeds get the keys of a run alone with `key`, and
+    its results are that run's (bit-identical on CPU, where each lane has its own device, as seeds do).
+    With `run_dir`, each variant writes an ordinary run directory `run_dir/<i>-<key>=<value>/` (resumable
+    alone), and `run_dir` holds sweep.yaml (what `resume=run_dir` continues: the whole sweep) and sweep.json.
+    """
+    cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    return _train(key, sweep.variants(cfg), run_dir, progress, sweep_cfg=cfg)
+
+
+def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: DictConfig | None = None):
+    """The training loop of `variants` (configs that differ only in numeric hyperparameters) on
+    len(variants) × num_seeds lanes; `sweep_cfg` is the sweep's own config (None: a single run)."""
+    cfgs = [v.cfg for v in variants]
+    cfg, num_variants, origin = cfgs[0], len(cfgs), (sweep_cfg or cfgs[0]).get("resume")
+    lanes = num_variants * cfg.num_seeds
+    for c in cfgs:
+        check_values(c)  # every key in range, before JAX starts (the lanes size the CPU devices)
+    prepare_cpu(lanes)
+    what = f"a sweep of {num_variants} variants × num_seeds={cfg.num_seeds}" if sweep_cfg is not None else None
+    check_devices(lanes, what)  # on CPU one device per lane, or a clear refusal
+    for c in cfgs:
+        check_config(c)  # raises ConfigError before anything is compiled or written
     if run_dir is not None:
         refuse_if_taken(run_dir)
     budget = Budget.of(cfg)
-    step, last_good, history, restored = 0, None, {}, None
+    step, last_good, histories, restored = 0, None, [{} for _ in cfgs], None
     if cfg.resume:  # everything about the old run is checked before the new directory is claimed
-        check_resumable(load_saved_config(cfg.resume), cfg, cfg.resume)
-        step, last_good = _resume_point(cfg.resume)
-        history = read_history(cfg.resume, upto_step=step)
+        if sweep_cfg is not None:
+            check_resumable(load_saved_config(origin), sweep_cfg, origin)
+        for c in cfgs:
+            check_resumable(load_saved_config(c.resume), c, c.resume)
+        step, last_good = _resume_point([c.resume for c in cfgs])
+        histories = [read_history(c.resume, upto_step=step) for c in cfgs]
         if not budget.episodes and step >= cfg.total_steps:
-            raise ConfigError(f"resume={cfg.resume} already reached step {step}; raise total_steps to train on.")
-        if budget.episodes and budget.reached(budget.counts(history.get("metrics.csv", []), cfg.num_seeds)):
-            raise ConfigError(f"resume={cfg.resume} already finished {budget.episodes} episodes per seed; "
+            raise ConfigError(f"resume={origin} already reached step {step}; raise total_steps to train on.")
+        if budget.episodes and budget.reached(_episode_counts(histories, cfg.num_seeds)):
+            raise ConfigError(f"resume={origin} already finished {budget.episodes} episodes per seed; "
                               "raise total_episodes to train on.")
-    programs = _programs(_program_key(cfg))  # traced lazily: nothing is compiled until the first chunk
+    programs = _programs(cfg, lanes)  # traced lazily: nothing is compiled until the first chunk
     key = jax.random.PRNGKey(cfg.seed) if key is None else key
+    keys = seed_keys(key, cfg.num_seeds)
+    if num_variants > 1:
+        keys = jnp.concatenate([keys] * num_variants)  # each variant's seeds: the keys of a run alone
+    lane_sharding = jax.sharding.NamedSharding(seed_mesh(lanes), P("seed"))
+    hp = jax.device_put(_lane_inputs(cfgs), lane_sharding)
     if cfg.resume:
-        restored = checkpoint.restore(last_good, jax.eval_shape(programs.init, seed_keys(key, cfg.num_seeds)))
-    log = RunLog(run_dir, cfg)  # claims run_dir: refuses one in use or already holding a run
+        lane_shapes = jax.eval_shape(programs.init, keys, hp)
+        template = jax.tree.map(lambda x: jax.ShapeDtypeStruct((cfg.num_seeds, *x.shape[1:]), x.dtype), lane_shapes)
+        parts = [checkpoint.restore(path, template) for path in last_good]
+        restored = parts[0] if num_variants == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
+    log = SweepLog(run_dir, variants, sweep_cfg)  # claims run_dir: refuses one in use or already holding a run
     try:
-        schedule = Schedule.of(cfg, programs.agent.plan_every)
-        runner = programs.init(seed_keys(key, cfg.num_seeds)) if restored is None else restored
-        log.carry_over(history)
-        runner = jax.device_put(runner, jax.sharding.NamedSharding(seed_mesh(cfg.num_seeds), P("seed")))
+        run_dirs = [variant_log.dir for variant_log in log.logs]
+        schedule = Schedule.of(cfg, programs.plan_every)
+        runner = programs.init(keys, hp) if restored is None else restored
+        log.carry_over(histories)
+        runner = jax.device_put(runner, lane_sharding)
 
         timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
 
         def run_chunk(runner, learn, num_blocks):
             if (learn, num_blocks) not in programs.compiled:
                 start = time.perf_counter()
-                programs.compiled[learn, num_blocks] = programs.chunk(learn, num_blocks).lower(runner).compile()
+                programs.compiled[learn, num_blocks] = programs.chunk(learn, num_blocks).lower(runner, hp).compile()
                 timing["compile_seconds"] += time.perf_counter() - start
             start = time.perf_counter()
-            out = jax.block_until_ready(programs.compiled[learn, num_blocks](runner))
+            out = jax.block_until_ready(programs.compiled[learn, num_blocks](runner, hp))
             timing["train_seconds"] += time.perf_counter() - start
-            timing["train_env_steps"] += num_blocks * schedule.steps_per_block * cfg.num_seeds
+            timing["train_env_steps"] += num_blocks * schedule.steps_per_block * lanes
             return out
 
-        counts = budget.counts(history.get("metrics.csv", []), cfg.num_seeds)  # episodes finished per seed
+        counts = _episode_counts(histories, cfg.num_seeds)  # episodes finished per lane
         log.start(step, None if budget.episodes else cfg.total_steps, progress)
         while not budget.finished(step, counts):
             learn = step >= schedule.warmup_steps
@@ -276,7 +349,7 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
                 steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
             num_blocks = steps // schedule.steps_per_block
             new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
-            _stop_if_diverged(step, schedule, metrics, finite, last_good)
+            _stop_if_diverged(step, schedule, metrics, finite, last_good, variants)
             runner, start_step, step = new_runner, step, step + steps
             episodes = jax.device_get(episodes)
             counts = counts + np.asarray(episodes[0]).sum(axis=1)
@@ -284,17 +357,47 @@ def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, pr
             if learn:
                 log.updates(step, jax.device_get(metrics))
             if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
-                log.evals(step, jax.device_get(programs.evaluate(runner.agent, runner.eval_key, step)))
+                log.evals(step, jax.device_get(programs.evaluate(runner.agent, runner.eval_key, step, hp)))
             if run_dir is not None and (budget.finished(step, counts) or (
                     cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
-                last_good = checkpoint.save(run_dir, step, runner, _meta(cfg), cfg.keep_checkpoints)
+                last_good = _save(run_dirs, cfgs, step, runner)
             log.progress(step, timing)
 
         log.episode_limit = budget.episodes  # the summary counts each seed's first N episodes only
-        summary = log.summary(step, timing)
+        summaries = log.summary(step, timing)
     finally:
         log.close()
-    return TrainResult(runner, budget.first(log.episode_arrays()), log.eval_arrays(), log.update_arrays(), summary)
+    states = [runner] if num_variants == 1 else _split_lanes(jax.device_get(runner), num_variants)
+    return [TrainResult(state, budget.first(variant_log.episode_arrays()), variant_log.eval_arrays(),
+                        variant_log.update_arrays(), summary, variant.values)
+            for state, variant_log, summary, variant in zip(states, log.logs, summaries, variants)]
+
+
+def _lane_inputs(cfgs: list[DictConfig]) -> dict[str, np.ndarray]:
+    """The hyperparameter inputs of every lane, variant-major: each variant's values once per seed."""
+    per_variant = [sweep.inputs(OmegaConf.to_container(c.algo, resolve=True)) for c in cfgs]
+    return {k: np.repeat(np.stack([inputs[k] for inputs in per_variant]), cfgs[0].num_seeds) for k in per_variant[0]}
+
+
+def _split_lanes(tree, num_variants: int) -> list:
+    """Host arrays with a leading lane axis, as one tree per variant (seed axis first)."""
+    def part(i):
+        return jax.tree.map(lambda x: x.reshape(num_variants, -1, *x.shape[1:])[i], tree)
+
+    return [part(i) for i in range(num_variants)]
+
+
+def _save(run_dirs: list[Path], cfgs: list[DictConfig], step: int, runner: Runner) -> list[Path]:
+    """Checkpoint every variant into its own run directory (as a run alone would); returns their paths."""
+    if len(run_dirs) == 1:
+        return [checkpoint.save(run_dirs[0], step, runner, _meta(cfgs[0]), cfgs[0].keep_checkpoints)]
+    parts = _split_lanes(jax.device_get(runner), len(run_dirs))
+    return [checkpoint.save(d, step, part, _meta(c), c.keep_checkpoints) for d, c, part in zip(run_dirs, cfgs, parts)]
+
+
+def _episode_counts(histories: list[dict], num_seeds: int) -> np.ndarray:
+    """Episodes per lane in the runs' carried-over metrics.csv rows."""
+    return np.concatenate([Budget.counts(h.get("metrics.csv", []), num_seeds) for h in histories])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -334,12 +437,16 @@ class Budget:
         return {k: v[rank < self.episodes] for k, v in episodes.items()}
 
 
-def _resume_point(run_dir: str) -> tuple[int, Path]:
-    """The step and path of the checkpoint a resumed run continues from (the newest intact one)."""
+def _resume_point(run_dirs: list[str]) -> tuple[int, list[Path]]:
+    """The step and paths of the checkpoints a resumed run (or sweep) continues from: the newest intact one
+    (for a sweep, the newest step at which every variant has one)."""
+    if len(run_dirs) > 1:
+        return sweep.common_checkpoint(run_dirs)
     try:
-        return checkpoint.latest(run_dir)
+        step, path = checkpoint.latest(run_dirs[0])
+        return step, [path]
     except ConfigError as err:
-        origin = load_saved_config(run_dir).get("resume")
+        origin = load_saved_config(run_dirs[0]).get("resume")
         if origin and checkpoint.completed(origin):
             raise ConfigError(f"{err} That run continued {origin}, whose checkpoints are still there: "
                               f"resume={origin} instead.") from None
@@ -351,8 +458,8 @@ def load_run(run_dir: str | Path) -> tuple[DictConfig, int, Runner, Programs]:
     cfg = load_saved_config(run_dir)
     step, path = checkpoint.latest(run_dir)
     prepare_cpu(cfg.num_seeds)
-    programs = _programs(_program_key(cfg))
-    template = jax.eval_shape(programs.init, seed_keys(jax.random.PRNGKey(0), cfg.num_seeds))
+    programs = _programs(cfg, cfg.num_seeds)
+    template = jax.eval_shape(programs.init, seed_keys(jax.random.PRNGKey(0), cfg.num_seeds), _lane_inputs([cfg]))
     return cfg, step, checkpoint.restore(path, template), programs
 
 
@@ -360,15 +467,18 @@ def _meta(cfg: DictConfig) -> dict:
     return {"env": cfg.env.name, "algo": cfg.algo.name, "num_seeds": cfg.num_seeds}
 
 
-def _stop_if_diverged(start_step, schedule, metrics, finite, last_good):
+def _stop_if_diverged(start_step, schedule, metrics, finite, last_good, variants):
     """Raise TrainingDiverged naming the first bad step and seed; nothing of the bad chunk is saved."""
-    finite = np.asarray(jax.device_get(finite))  # [seeds, blocks]: metrics finite (and, in the last block, the agent state)
+    finite = np.asarray(jax.device_get(finite))  # [lanes, blocks]: metrics finite (and, in the last block, the agent state)
     if finite.all():
         return
-    seeds, blocks = np.nonzero(~finite)
+    lanes, blocks = np.nonzero(~finite)
     first = np.argmin(blocks)
-    seed, bad_step = int(seeds[first]), start_step + (int(blocks[first]) + 1) * schedule.steps_per_block
-    loss = np.asarray(jax.device_get(metrics["loss"]))[seed, blocks[first]]
-    kept = f"the last good checkpoint is {last_good}" if last_good else "no checkpoint had been written yet"
-    raise TrainingDiverged(f"Training diverged: NaN/inf in the loss or parameters at env step {bad_step} of seed "
-                           f"{seed} (loss {loss}). The run stopped without saving the bad state; {kept}.")
+    lane, bad_step = int(lanes[first]), start_step + (int(blocks[first]) + 1) * schedule.steps_per_block
+    loss = np.asarray(jax.device_get(metrics["loss"]))[lane, blocks[first]]
+    variant, seed = divmod(lane, variants[0].cfg.num_seeds)
+    where = f"seed {seed}" + (f" of variant {variants[variant].name}" if variants[variant].name else "")
+    kept = ("no checkpoint had been written yet" if not last_good else f"the last good checkpoint is {last_good[0]}"
+            if len(last_good) == 1 else f"the last good checkpoints are {', '.join(map(str, last_good))}")
+    raise TrainingDiverged(f"Training diverged: NaN/inf in the loss or parameters at env step {bad_step} of {where} "
+                           f"(loss {loss}). The run stopped without saving the bad state; {kept}.")

@@ -104,6 +104,7 @@ RULES = {
     "keep_checkpoints": POSITIVE,
     "resume": Text(nullable=True),
     "compile_cache": Text(nullable=True),
+    # (`sweep`, empty unless set, is checked by possjax.sweep: each variant's values by these rules)
     "env.name": Text(),
     "algo.name": Text(),
     # networks and optimisation (every algo)

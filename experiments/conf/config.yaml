@@ -16,6 +16,7 @@ checkpoint_every: 50000  # env steps between checkpoints (0: only at the end)
 keep_checkpoints: 2   # how many of the latest checkpoints stay on disk
 resume: null          # path of an earlier run directory to continue
 compile_cache: ~/.cache/possjax/xla  # CLI only: XLA's persistent compilation cache, so a rerun or resume skips the compile (null: off)
+sweep: {}             # sweep.algo.KEY=[v1,v2,...]: train these values of numeric hyperparameters (several keys: their grid) as ONE compiled program, one run directory per variant
 
 hydra:
   run:

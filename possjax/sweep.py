@@ -1,0 +1,160 @@
+"""Sweeps of numeric hyperparameters, trained as ONE compiled program.
+
+The numeric hyperparameters (`SWEEPABLE`: rates, discounts, widths, ...) are
+inputs of the compiled training program, not constants baked into it: every lane
+(one seed of one variant) gets its own values, and the agents read them as traced
+scalars (`possjax.agents.base`). So configs that differ only in these values share
+one program, and a sweep `sweep.algo.KEY=[v1,v2,...]` (several keys: their grid)
+is the same program with more lanes: variants × seeds, variant-major.
+
+Everything else (sizes, layer counts, schedules, buffer sizes, action rules,
+losses, and whether a nullable value is null) shapes the program or picks its
+code path; such keys cannot share one program and are refused in a sweep with a
+pointer to `--multirun`.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from possjax.agents.base import ConfigError
+
+# Keys of the algo config the program takes as inputs: numbers used only in arithmetic.
+SWEEPABLE = frozenset({
+    "lr", "actor_lr", "critic_lr", "model_lr", "reward_lr", "max_grad_norm",  # optimisation
+    "gamma", "epsilon", "tau", "noise",  # discount, exploration, target updates
+    "beta", "var_floor", "alpha", "kappa", "sigma", "v_min", "v_max",  # possibilistic parts
+    "resample_below", "resample_patience", "resample_noise",  # ensemble resampling
+    "radius", "quantile_tau", "min_log_std", "max_log_std",  # model-based parts
+})
+INTEGER = frozenset({"resample_patience"})  # an int32 input; the others are float32
+INPUT = "<input>"  # stands for a value in a program's cache key
+
+SWEEP_CONFIG = "sweep.yaml"  # in a sweep's directory: its config (what resume= reads)
+SWEEP_SUMMARY = "sweep.json"
+
+
+def inputs(algo_cfg: dict) -> dict[str, np.ndarray]:
+    """The values the compiled program takes for one config: its SWEEPABLE keys that are set (not null)."""
+    return {k: np.asarray(v, np.int32 if k in INTEGER else np.float32)
+            for k, v in sorted(algo_cfg.items()) if k in SWEEPABLE and v is not None}
+
+
+def program_part(algo_cfg: dict) -> dict:
+    """The algo config as the compiled program sees it: the input values replaced by a marker (null stays null)."""
+    return {k: INPUT if k in SWEEPABLE and v is not None else v for k, v in algo_cfg.items()}
+
+
+def hydra_override(arg: str) -> str:
+    """`sweep.algo.lr=[...]` as Hydra accepts it: `++` adds the key to the (empty) `sweep` node of config.yaml."""
+    return "++" + arg if arg.startswith("sweep.") else arg
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One point of a sweep (a single run is the one variant with no name and no values)."""
+
+    name: str  # its run directory inside the sweep's directory, e.g. "0-beta=0.25"
+    values: dict  # the swept keys' values, e.g. {"algo.beta": 0.25}
+    cfg: DictConfig  # its whole config, an ordinary run's (sweep: {})
+
+
+def swept(cfg: DictConfig) -> dict[str, list]:
+    """`cfg.sweep` as {"algo.KEY": [values]} in the order given."""
+    out = {}
+
+    def walk(node, prefix):
+        for key, value in node.items():
+            if isinstance(value, dict) and value:
+                walk(value, f"{prefix}{key}.")
+            else:
+                out[f"{prefix}{key}"] = value
+
+    walk(OmegaConf.to_container(cfg.get("sweep") or {}, resolve=True), "")
+    return out
+
+
+def _multirun(key: str, values) -> str:
+    shown = ",".join(str(v) for v in values) if isinstance(values, list) else "a,b"
+    return f"use --multirun instead: python -m experiments.run --multirun {key}={shown}"
+
+
+def check_key(cfg: DictConfig, key: str, values) -> None:
+    """Raise ConfigError unless `sweep.KEY=values` can be vmapped in one program."""
+    if not key.startswith("algo.") or key.count(".") != 1:
+        raise ConfigError(f"sweep.{key}: only the algo's numeric hyperparameters (sweep.algo.KEY) are vmapped in one "
+                          f"program; {_multirun(key, values)}.")
+    name = key.removeprefix("algo.")
+    if name not in cfg.algo:
+        raise ConfigError(f"sweep.{key}: algo={cfg.algo.name} has no key {name!r} "
+                          f"(its keys: {', '.join(k for k in cfg.algo if k != 'name')}).")
+    if name not in SWEEPABLE:
+        raise ConfigError(f"sweep.{key}: {key} shapes the compiled program or picks its code path (sizes, layer "
+                          "counts, schedules, action rules, losses: anything but a number used in arithmetic), so "
+                          f"its values cannot share one program; {_multirun(key, values)}.")
+    if not isinstance(values, list) or not values:
+        raise ConfigError(f"sweep.{key} must be a list of values, e.g. sweep.{key}=[0.1,0.2], got {values!r}.")
+    if any(v is None for v in values):
+        raise ConfigError(f"sweep.{key}: null switches {key}'s code path off, so it cannot share one program with "
+                          f"numbers; {_multirun(key, values)}.")
+    if len({repr(v) for v in values}) < len(values):
+        raise ConfigError(f"sweep.{key} repeats a value: {values}.")
+
+
+def variants(cfg: DictConfig) -> list[Variant]:
+    """The grid of `cfg.sweep`'s values, one Variant per point (the last key varies fastest).
+
+    Each variant's config is `cfg` with its values set and `sweep: {}`: the record of an
+    ordinary run. Every variant is range-checked (`possjax.validation`), naming the
+    variant; a key that cannot be swept is refused (`check_key`).
+    """
+    from possjax.validation import check_values
+
+    grid = swept(cfg)
+    if not grid:
+        raise ConfigError("the sweep is empty: give at least one sweep.algo.KEY=[values].")
+    for key, values in grid.items():
+        check_key(cfg, key, values)
+    out = []
+    for index, point in enumerate(itertools.product(*grid.values())):
+        values = dict(zip(grid, point))
+        name = f"{index}-" + ",".join(f"{k.removeprefix('algo.')}={v!r}" for k, v in values.items())
+        variant = copy.deepcopy(cfg)
+        variant.sweep = {}
+        for key, value in values.items():
+            OmegaConf.update(variant, key, value)
+        if cfg.get("resume"):  # each variant continues its own run of the old sweep
+            variant.resume = str(Path(cfg.resume) / name)
+        try:
+            check_values(variant)
+        except ConfigError as err:
+            raise ConfigError(f"sweep variant {name}: {err}") from None
+        out.append(Variant(name, values, variant))
+    return out
+
+
+def is_sweep_dir(path: str | Path) -> bool:
+    return (Path(path) / SWEEP_CONFIG).is_file()
+
+
+def common_checkpoint(run_dirs: list[str | Path]) -> tuple[int, list[Path]]:
+    """The latest env step at which every run has an intact checkpoint, and those checkpoints.
+
+    A sweep saves its variants one after another, so a crash mid-save can leave the
+    last variants one checkpoint behind: the sweep continues from the step they share.
+    """
+    from possjax import checkpoint
+
+    intact = [checkpoint.intact(d) for d in run_dirs]
+    common = set.intersection(*(set(found) for found in intact)) if intact else set()
+    if not common:
+        steps = "; ".join(f"{Path(d).name}: {sorted(found) or 'none'}" for d, found in zip(run_dirs, intact))
+        raise ConfigError(f"resume: the variants of the sweep have no intact checkpoint at a common step ({steps}).")
+    step = max(common)
+    return step, [found[step] for found in intact]
