@@ -20,6 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from possjax.agents.base import ConfigError
 from possjax.rundir import RunDir
+from possjax.sweep import SWEEP_CONFIG, SWEEP_SUMMARY
 
 EPISODE_COLUMNS = ("step", "seed", "episode_return", "episode_length")
 EVAL_COLUMNS = ("step", "seed", "mean_return")
@@ -195,8 +196,6 @@ class SweepLog:
     """
 
     def __init__(self, run_dir: str | Path | None, variants: list, sweep_cfg: DictConfig | None = None):
-        from possjax.sweep import SWEEP_CONFIG
-
         self.num_seeds, self.logs, self.claim, self.bar = variants[0].cfg.num_seeds, [], None, None
         self.dir = Path(run_dir) if run_dir is not None and sweep_cfg is not None else None
         try:
@@ -265,10 +264,8 @@ class SweepLog:
     def summary(self, step: int, timing: dict) -> list[dict]:
         """Each variant's summary.json (its env-steps/s: its own share of the sweep's), and the sweep's sweep.json."""
         share = {**timing, "train_env_steps": timing["train_env_steps"] / len(self.logs)}
-        summaries = [log.summary(step, share if len(self.logs) > 1 else timing) for log in self.logs]
+        summaries = [log.summary(step, share) for log in self.logs]
         if self.dir is not None:
-            from possjax.sweep import SWEEP_SUMMARY
-
             cfg = self.logs[0].cfg
             (self.dir / SWEEP_SUMMARY).write_text(json.dumps({
                 "env": cfg.env.name, "algo": cfg.algo.name, "variants": [log.dir.name for log in self.logs],

@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from possjax import checkpoint
 from possjax.agents.base import ConfigError
+from possjax.validation import check_values
 
 # Keys of the algo config the program takes as inputs: numbers used only in arithmetic.
 SWEEPABLE = frozenset({
@@ -114,8 +116,6 @@ def variants(cfg: DictConfig) -> list[Variant]:
     ordinary run. Every variant is range-checked (`possjax.validation`), naming the
     variant; a key that cannot be swept is refused (`check_key`).
     """
-    from possjax.validation import check_values
-
     grid = swept(cfg)
     if not grid:
         raise ConfigError("the sweep is empty: give at least one sweep.algo.KEY=[values].")
@@ -149,8 +149,6 @@ def common_checkpoint(run_dirs: list[str | Path]) -> tuple[int, list[Path]]:
     A sweep saves its variants one after another, so a crash mid-save can leave the
     last variants one checkpoint behind: the sweep continues from the step they share.
     """
-    from possjax import checkpoint
-
     intact = [checkpoint.intact(d) for d in run_dirs]
     common = set.intersection(*(set(found) for found in intact)) if intact else set()
     if not common:

@@ -18,6 +18,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from possjax import ConfigError, checkpoint, compose_config, train, train_sweep
+from possjax.experiments import reproduce
 from possjax.experiments.plot import find_runs, labels
 from possjax.sweep import variants
 
@@ -85,8 +86,11 @@ def test_a_sweep_is_a_folder_of_ordinary_runs(runs):
         cfg = OmegaConf.load(run / "config.yaml")
         assert cfg.algo.lr == lr and not cfg.sweep and cfg.num_seeds == 2
         assert [s for s, _ in checkpoint.completed(run)] == [1000, 2000]
-    # experiments.plot and experiments.table read the sweep's folder as its runs, named by what differs
+    # experiments.plot and experiments.table read the sweep's folder as its runs, named by what differs;
+    # experiments.reproduce reads a variant as any run
     assert labels(find_runs([str(sweep_dir)])) == ["cartpole/dqn lr=0.001", "cartpole/dqn lr=0.003"]
+    data = reproduce.load_run_data(sweep_dir / NAMES[1], "cartpole", "lr=0.003", episodes=10)
+    assert data.num_seeds == 2 and np.all(np.isfinite(data.final())) and "loss" in data.updates
 
 
 def test_resume_the_whole_sweep_or_one_variant(runs, tmp_path):
