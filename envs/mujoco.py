@@ -54,10 +54,16 @@ Gymnasium's MuJoCo C (default solver), random full-range actions, fixed seeds:
   (3, 6) drifts by 1e-3, (2, 4) by 1e-1. (6, 12) matches to ~1e-14 on that case
   and to 3e-7 over 16 seeds x 100 steps. We use (6, 12).
 
-In float32 (our default) round-off alone keeps MJX within ~2e-5 of MuJoCo C on
-Hopper's observations and ~2e-4 on Walker2d's (its light, low-armature legs have
-joint velocities up to ~30); rewards agree to ~1e-5, termination steps exactly
-(tests/test_mujoco.py).
+Integration: `rk4_step` below, MuJoCo's RK4 with MJX's arithmetic written as one
+loop over the four stages, so each compiled program holds one forward pass instead of
+`mjx.step`'s four (half the compile time). With JAX x64 it matches MuJoCo C
+(default solver) to 2e-14 (Hopper) and 3e-12 (Walker2d) over 8 seeds x 60 env steps
+of random full-range actions.
+
+In float32 (our default) round-off keeps MJX within ~2e-5 of MuJoCo C on Hopper's
+observations and within 1.6e-4 * max(1, |x|) on Walker2d's (its light, low-armature
+legs have joint velocities up to ~30, and its contacts amplify round-off); rewards
+agree to ~1e-5, termination steps exactly (tests/test_mujoco.py).
 """
 
 from __future__ import annotations
@@ -76,6 +82,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
+from mujoco.mjx._src import forward as mjx_forward  # MJX's RK4 pieces (see `rk4_step`)
+from mujoco.mjx._src import scan as mjx_scan
 
 from possjax.envs.core import EnvSpec, Environment, TimeLimitState
 
@@ -88,6 +96,7 @@ MAX_EPISODE_STEPS = 1000
 SOLVER = {
     "hopper": (4, 8),
     "walker2d": (6, 12),
+    "half_cheetah": (4, 8),
 }
 
 
@@ -110,6 +119,8 @@ class MujocoEnv(Environment):
 
     def __init__(self, name: str, xml: str, params: MujocoParams, solver: tuple[int, int] | None):
         mj_model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml))
+        if mj_model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4:
+            raise ValueError(f"{xml}: rk4_step needs the RK4 integrator, as Gymnasium's model has")
         if solver is not None:
             mj_model.opt.iterations, mj_model.opt.ls_iterations = solver
         self.mj_model = mj_model  # MuJoCo C model (rendering, reference checks)
@@ -154,7 +165,7 @@ class MujocoEnv(Environment):
         )
 
         def substep(d, _):
-            return mjx.step(self.model, d), None
+            return rk4_step(self.model, d), None
 
         data, _ = jax.lax.scan(substep, data, None, length=FRAME_SKIP)
         return MujocoState(data.qpos, data.qvel, data.qacc_warmstart)
@@ -218,6 +229,49 @@ class Walker2d(MujocoEnv):
         return (0.8 < z) & (z < 2.0) & (-1.0 < angle) & (angle < 1.0)
 
 
+# Classic RK4 as a loop over its four stages. Stage 0 (a = 0) evaluates the
+# dynamics at the current state, the forward pass `mjx.step` makes before calling
+# `mjx_forward.rungekutta4`; stages 1-3 are that function's (a = 1/2, 1/2, 1).
+_RK4_STAGE_A = np.array([0.0, 0.5, 0.5, 1.0])  # float64 here; the arrays take the physics dtype
+_RK4_STAGE_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0])
+
+
+def rk4_step(model: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """One physics step, the same arithmetic as `mjx.step` with the RK4 integrator.
+
+    `mjx.step` calls `mjx.forward` once and then three times inside a scan that MJX
+    unrolls, so a program holds four copies of the whole forward pass (collision,
+    constraints, solver). Here the four evaluations are one `lax.scan` over the
+    stages, so one copy: half the compile time of every MuJoCo program, at
+    the same run time. Each stage does what MJX's stage does: intermediate state
+    x0 + a * dt * k_prev, a forward pass, and the B-weighted sums of velocity,
+    acceleration and activation rate; the step ends with MJX's own `_advance`.
+    """
+    d0 = d
+    dt = model.opt.timestep
+    times = d0.time + jnp.asarray(_RK4_STAGE_A) * dt
+    integrate = lambda *args: mjx_forward._integrate_pos(*args, dt=dt)  # noqa: E731
+
+    def stage(carry, x):
+        sums, k, d = carry
+        a, b, t = x
+        k_qvel, k_qacc, k_act_dot = k
+        qpos = mjx_scan.flat(model, integrate, "jqv", "q", model.jnt_type, d0.qpos, a * k_qvel)
+        act = d0.act + (a * k_act_dot) * dt
+        qvel = d0.qvel + (a * k_qacc) * dt
+        d = mjx_forward.forward(model, d.replace(qpos=qpos, qvel=qvel, act=act, time=t))
+        k = (qvel, d.qacc, d.act_dot)
+        sums = jax.tree.map(lambda s, y: s + b * y, sums, k)
+        return (sums, k, d), None
+
+    zeros = (jnp.zeros_like(d0.qvel), jnp.zeros_like(d0.qacc), jnp.zeros_like(d0.act_dot))
+    stages = (jnp.asarray(_RK4_STAGE_A), jnp.asarray(_RK4_STAGE_B), times)
+    (sums, _, d1), _ = jax.lax.scan(stage, (zeros, zeros, d0), stages)
+    qvel, qacc, act_dot = sums
+    d = d1.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time)
+    return mjx_forward._advance(model, d, act_dot, qacc, qvel)
+
+
 SPARSE_HOPPER_PARAMS = MujocoParams(forward_reward_weight=1.0, healthy_reward=0.0, ctrl_cost_weight=0.0)
 SPARSE_WALKER2D_PARAMS = MujocoParams(forward_reward_weight=1.0, healthy_reward=0.0, ctrl_cost_weight=1e-3)
 
@@ -236,3 +290,64 @@ def make_walker2d() -> Walker2d:
 
 def make_sparse_walker2d() -> Walker2d:
     return Walker2d(name="sparse_walker2d", params=SPARSE_WALKER2D_PARAMS)
+
+
+# ------------------------------------------------------------------ HalfCheetah
+# Gymnasium's HalfCheetah-v5 (`envs/assets/half_cheetah.xml`, a verbatim copy of its
+# `half_cheetah.xml`: Euler integrator, timestep 0.01 s), the thesis code's third
+# MuJoCo task (`custom_env.py`). It differs from Hopper/Walker2d in exactly these:
+# 5 frames per env step (dt = 0.05 s), observation concat(qpos[1:], qvel) with no
+# velocity clip (17 floats), reward = forward_reward_weight * x_velocity
+# - 0.1 * sum(action²) (no healthy reward), never terminates (truncation after 1000
+# steps), reset qpos = qpos0 + U(-0.1, 0.1), qvel = 0.1 * N(0, 1) per component.
+# `sparse_half_cheetah`: the forward reward only, no control cost (the code's SparseHalfCheetah).
+# Solver caps, measured as for Hopper/Walker2d above (JAX x64 against Gymnasium's MuJoCo C with its
+# default solver, 16 seeds x 100 steps of full-range random actions from v5's reset distribution):
+# (4, 8) matches to 1.4e-13 at step 10 and 6.4e-11 at step 30, exactly as (6, 12) and MJX with
+# MuJoCo's defaults (100, 50) do to every printed digit (the later growth, 4e-6 at step 60, is the
+# cheetah's chaotic dynamics amplifying round-off, the same for every cap); (3, 6) is off by 2.4e-3 at
+# step 10 and (2, 4) by 0.11. We use (4, 8). In float32 round-off grows to ~1e-4 in 10 full-range
+# random steps and a contact then differs a few steps later; tests/test_mujoco.py uses half-range actions.
+
+HALF_CHEETAH_FRAME_SKIP = 5
+HALF_CHEETAH_RESET_NOISE = 0.1
+
+
+class HalfCheetah(MujocoEnv):
+    """HalfCheetah-v5 with Gymnasium's default arguments."""
+
+    def __init__(self, name="half_cheetah", params=MujocoParams(healthy_reward=0.0, ctrl_cost_weight=0.1),
+                 solver=SOLVER["half_cheetah"]):
+        super().__init__(name, "half_cheetah.xml", params, solver)
+        self.dt = float(self.mj_model.opt.timestep) * HALF_CHEETAH_FRAME_SKIP
+
+    def obs(self, state):
+        return jnp.concatenate([state.qpos[1:], state.qvel]).astype(jnp.float32)
+
+    def is_healthy(self, state):
+        return jnp.bool_(True)  # HalfCheetah-v5 never terminates
+
+    def physics(self, state, action):
+        data = self._data0.replace(qpos=state.qpos, qvel=state.qvel, qacc_warmstart=state.qacc_warmstart,
+                                   ctrl=jnp.asarray(action, jnp.float32))
+        data, _ = jax.lax.scan(lambda d, _: (mjx.step(self.model, d), None), data, None,
+                               length=HALF_CHEETAH_FRAME_SKIP)
+        return MujocoState(data.qpos, data.qvel, data.qacc_warmstart)
+
+    def reset_env(self, key, params):
+        k_pos, k_vel = jax.random.split(key)
+        nq, nv, r = self._init_qpos.shape[0], self.mj_model.nv, HALF_CHEETAH_RESET_NOISE
+        qpos = self._init_qpos + jax.random.uniform(k_pos, (nq,), jnp.float32, -r, r)
+        state = self.state_from(qpos, r * jax.random.normal(k_vel, (nv,), jnp.float32))
+        return self.obs(state), state
+
+
+SPARSE_HALF_CHEETAH_PARAMS = MujocoParams(forward_reward_weight=1.0, healthy_reward=0.0, ctrl_cost_weight=0.0)
+
+
+def make_half_cheetah() -> HalfCheetah:
+    return HalfCheetah()
+
+
+def make_sparse_half_cheetah() -> HalfCheetah:
+    return HalfCheetah(name="sparse_half_cheetah", params=SPARSE_HALF_CHEETAH_PARAMS)

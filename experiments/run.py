@@ -5,7 +5,9 @@ Hydra builds the config from experiments/conf/ and the overrides; the run writes
 into Hydra's run directory (outputs/<env>-<algo>/<time>/). `resume=RUN_DIR`
 continues an earlier run from its latest checkpoint into a new directory.
 `sweep.algo.KEY=[v1,v2,...]` trains those values as one compiled program, one run
-directory per variant inside Hydra's (`possjax.sweep`).
+directory per variant inside Hydra's (`possjax.sweep`). `--multirun` runs a sweep,
+one job per run, through Hydra's basic launcher or
+`hydra/launcher=joblib|submitit_local|submitit_slurm` (possjax.experiments.launchers).
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
+
+from possjax.experiments import launchers
+
+launchers.register()  # before Hydra composes: possjax's launcher defaults (experiments/launcher_defaults/)
 
 
 class OutputDirCheck(Callback):
@@ -38,16 +44,21 @@ class OutputDirCheck(Callback):
 
 
 def main() -> None:
-    """The CLI: `sweep.algo.KEY=[...]` becomes `++sweep.algo.KEY=[...]` (config.yaml's `sweep` node is empty, and
-    Hydra adds a key there only with `++`), then Hydra runs `run`."""
+    """The CLI: a launcher whose plugin is not installed is refused in one line; `sweep.algo.KEY=[...]` becomes
+    `++sweep.algo.KEY=[...]` (config.yaml's `sweep` node is empty, and Hydra adds a key there only with `++`);
+    then Hydra runs `run`."""
     from possjax.sweep import hydra_override
 
+    problem = launchers.missing_plugin(sys.argv[1:])
+    if problem:
+        _exit(2, f"error: {problem}")
     sys.argv = [sys.argv[0], *map(hydra_override, sys.argv[1:])]
     run()
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def run(cfg: DictConfig) -> None:
+    """One run or one vmapped sweep (a Hydra job): train the composed config into Hydra's output directory."""
     import logging
     import warnings
 

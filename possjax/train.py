@@ -44,6 +44,11 @@ from possjax.sweep import Variant
 from possjax.validation import check_values
 
 
+DIAGNOSE_KEY = 0x6D6E  # folded into a chunk's final key for `agent.diagnose`, leaving the training keys alone
+# A greedy evaluation episode is cut here: an env without a time limit (env.time_limit=0) could run forever.
+MAX_EVAL_STEPS = 10_000
+
+
 class TrainingDiverged(RuntimeError):
     """A loss or parameter became NaN/inf; the run stopped before saving the bad state."""
 
@@ -134,12 +139,13 @@ def _programs(cfg: DictConfig, lanes: int) -> Programs:
 
 
 def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
-    env, env_params = envs.make(cfg.env.name)
+    env, env_params = envs.make(cfg.env.name, **envs.options(cfg.env))
     algo = agents.get(cfg.algo.name)
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     train_every, batch_size = algo_cfg["train_every"], algo_cfg["batch_size"]
-    shape = algo.make(env.spec, algo_cfg)  # only for its schedule: never traced, its values are one config's
+    shape = algo.make(env.spec, algo_cfg)  # only for its schedule and hooks: never traced, its values are one config's
     plan_every, plans = shape.plan_every, shape.plan is not None
+    steps_per_block = train_every * max(plan_every, 1)
     mesh = seed_mesh(lanes)
 
     def agent_of(hp):
@@ -183,6 +189,10 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
         metrics = {}
         if learn:
             runner, metrics = learn_step(runner, agent.update)
+            if agent.episode_end is not None:  # e.g. a target update once per episode (the thesis code's)
+                ended = episodes[0].any()
+                after = agent.episode_end(runner.agent)
+                runner = runner._replace(agent=jax.tree.map(lambda a, b: jnp.where(ended, a, b), after, runner.agent))
         return runner, (episodes, metrics)
 
     def block(agent, runner, _, learn):
@@ -198,9 +208,14 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
         return runner, (jax.tree.map(lambda x: x.reshape(-1), episodes), metrics, _finite(metrics))
 
     def chunk_seed(runner, hp, learn, num_blocks):
+        agent = agent_of(hp)
         runner, (episodes, metrics, finite) = jax.lax.scan(
-            functools.partial(block, agent_of(hp), learn=learn), runner, None, length=num_blocks)
+            functools.partial(block, agent, learn=learn), runner, None, length=num_blocks)
         episodes = jax.tree.map(lambda x: x.reshape(-1), episodes)
+        if learn and agent.diagnose is not None:  # once per chunk, on its own env steps; reads, never changes
+            diagnostics = agent.diagnose(runner.agent, runner.buffer, jax.random.fold_in(runner.key, DIAGNOSE_KEY),
+                                         num_blocks * steps_per_block)
+            metrics.update({k: jnp.broadcast_to(v, (num_blocks,)) for k, v in diagnostics.items()})
         # Never save a chunk whose final state is bad, even if its last loss was still finite.
         finite = finite.at[-1].set(finite[-1] & _finite(runner.agent))
         return runner, episodes, metrics, finite
@@ -221,7 +236,7 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
                 return (obs, env_state, key, total, running & ~(terminated | truncated)), None
 
             carry = (obs, env_state, key, jnp.float32(0), jnp.bool_(True))
-            carry, _ = jax.lax.scan(body, carry, None, length=env.spec.max_episode_steps)
+            carry, _ = jax.lax.scan(body, carry, None, length=min(env.spec.max_episode_steps, MAX_EVAL_STEPS))
             return carry[3]
 
         keys = jax.random.split(jax.random.fold_in(eval_key, step), cfg.eval_episodes)

@@ -32,11 +32,49 @@ optimistic targets, then one actor step and the Polyak update (Algorithm 3 lines
 
 Targets use the target critic Q⁻ (Algorithms 3-4; the prose writes Q_θ) and the
 actor DDPG bootstraps with (`target_actor`, see ddpg.py). Neither model predicts
-termination, so imagined transitions never terminate (as in the thesis).
+termination, so imagined transitions never terminate (as in the thesis), unless
+`imagined_termination: true` (off by default; MuJoCo envs only): an imagined
+successor that the env's own termination predicate, written on observations
+(`possjax.envs.termination`), calls terminal gets no bootstrap, Q⁻(S) -> 0, as a
+real terminal transition gets none.
+
+Known failure, measured (issue 18; README "Lost seeds on Hopper"): on Hopper
+the method loses seeds (3 of 6 below the zero-action return at 200k steps), by
+two channels of its optimistic targets. (1) Imagined falls do not end. A seed
+whose early episodes are short gets a state model that imagines a fall from most
+real successors (`imagined_terminal` up to 0.94 in `diagnose`). The targets
+bootstrap those fallen states as if the episode went on, and the max picks them
+(`argmax_terminal` 0.95). (2) The max over samples also picks wherever Q⁻
+extrapolates high (`plan_optimism` up to 101). Either way the imagined targets
+run far above the real ones (`target_gap` up to 136), Q overestimates the
+observed return (up to 591), and the actor saturates at the action bounds
+(`actor_saturation` 1.0) while the hopper falls after 6-10 steps. Those falls
+keep the buffer full of falls. `imagined_termination: true` closes channel (1)
+with the env's own predicate on imagined observations and damps (2)
+(`target_gap` at most 35; 1 of the same 6 seeds collapsed), but it does not
+remove it.
 
 `predict_delta: true` (default) parameterises the state model's location as
 s + net(s, a) (for quantiles: both bounds), a reparameterisation of the same
 model class that is much easier to fit than s' itself; `false` is the literal one.
+
+The thesis's code (`loss_func.py`, ActorCriticLossMaxMaxFix_*) runs differently;
+each difference is an option (protocol=thesis_code sets them, README):
+
+- `plan_probability: p` (null: off): no separate planning update; each update
+  regresses on the imagined targets instead of the real ones with probability p
+  (the code's rl_p), else on r + γ Q⁻(s', μ⁻(s')). Under vmap one coin per seed
+  selects between both targets, so the imagined ones are computed every update.
+- `reward_inputs: ss`: the reward model is R(s, s') (the code's RewardModel), not g(s, a, s').
+- `neighbourhood: cube`: neighbours uniform in s + [-ε, ε]^d, not the Euclidean ball.
+- `neighbour_max: true` (with `zerostep_q_at: real`): one target per real pair,
+  the max over neighbours and successors (the code takes max over both), not the
+  mean over neighbours of the squared errors (Algorithm 3 line 36).
+- `neighbour_actor: target`: a*_k = μ⁻(s*_k), the target actor, as the code does.
+- `sample_aggregate: min`: min instead of max over the imagined targets (the
+  code's pessimistic use_min; with neighbour_max also over neighbours).
+- `model_layers`, `model_activation` (null: `layers`, `activation`): the state
+  model's own hidden layers and activation (the code's Gaussian model: 2 ReLU layers).
 """
 
 from __future__ import annotations
@@ -48,14 +86,17 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from possjax import buffer as replay
 from possjax.agents import ddpg
 from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.agents.ddpg import ACState
-from possjax.agents.dqn import adam
+from possjax.agents.dqn import adam, td_target
+from possjax.envs import termination
 from possjax.networks import concat, mlp
 
 VARIANTS = ("zerostep", "onestep")
 STATE_MODELS = ("gaussian", "quantile")
+AGGREGATES = {"max": jnp.max, "min": jnp.min}
 
 
 class MBState(NamedTuple):
@@ -81,8 +122,20 @@ def check(spec, cfg) -> None:
         raise ConfigError(
             f"algo.plan_every ({plan_every}) must be a positive multiple of algo.train_every ({train_every}): "
             "a planning update happens after every plan_every/train_every real-transition updates.")
+    check_choice(cfg, "reward_inputs", ("sas", "ss"), "sas")
+    check_choice(cfg, "sample_aggregate", tuple(AGGREGATES), "max")
+    if cfg.get("model_activation") is not None:
+        check_choice(cfg, "model_activation", ("relu", "sigmoid"))
     if cfg["name"] == "zerostep":
         check_choice(cfg, "zerostep_q_at", ("neighbour", "real"))
+        check_choice(cfg, "neighbourhood", ("ball", "cube"), "ball")
+        check_choice(cfg, "neighbour_actor", ("online", "target"), "online")
+        if cfg.get("neighbour_max", False) and cfg["zerostep_q_at"] != "real":
+            raise ConfigError("algo.neighbour_max=true needs algo.zerostep_q_at=real: one target per real pair "
+                              "(s, a), the max over its neighbours; Q(s*, a*) of each neighbour has its own target.")
+    if cfg.get("imagined_termination") and termination.terminated(spec.name) is None:
+        raise ConfigError(f"algo.imagined_termination needs the env's termination predicate on observations; "
+                          f"env={spec.name} has none (the MuJoCo envs have: {', '.join(termination.PREDICATES)}).")
 
 
 # ----------------------------------------------------------------- state models
@@ -113,6 +166,7 @@ class StateModel(NamedTuple):
     init: Callable  # key -> params
     loss: Callable  # (params, obs[B, d], action[B, A], next_obs[B, d]) -> scalar
     sample: Callable  # (params, obs[..., d], action[..., A], key, n) -> next obs [n, ..., d]
+    predict: Callable  # (params, obs[..., d], action[..., A]) -> point prediction of s' (mean; quantiles: midpoint)
 
 
 def pinball(target, prediction, tau):
@@ -129,6 +183,8 @@ def gaussian_nll(next_obs, mean, log_std):
 def state_model(spec, cfg) -> StateModel:
     dim = spec.obs_shape[-1]
     delta = bool(cfg.get("predict_delta", True))
+    own = {"layers": cfg.get("model_layers"), "activation": cfg.get("model_activation")}  # null: the shared ones
+    cfg = {**cfg, **{k: v for k, v in own.items() if v is not None}}
     lo_log_std, hi_log_std = cfg["min_log_std"], cfg["max_log_std"]
     example = concat(jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
 
@@ -151,7 +207,7 @@ def state_model(spec, cfg) -> StateModel:
             mean, log_std = head(params, obs, action)
             return mean + jnp.exp(log_std) * normal(key, (n, *mean.shape))
 
-        return StateModel(lambda key: net.init(key, example), loss, sample)
+        return StateModel(lambda key: net.init(key, example), loss, sample, lambda *x: head(*x)[0])
 
     tau = cfg["quantile_tau"]
     taus = jnp.array([tau, 1.0 - tau], jnp.float32)
@@ -171,29 +227,46 @@ def state_model(spec, cfg) -> StateModel:
         lo, hi = bounds(params, obs, action)
         return lo + (hi - lo) * jax.random.uniform(key, (n, *lo.shape), lo.dtype)
 
-    return StateModel(lambda key: jax.vmap(lambda k: net.init(k, example))(jax.random.split(key, 2)), loss, sample)
+    def predict(params, obs, action):
+        return bounds(params, obs, action).mean(0)
+
+    return StateModel(lambda key: jax.vmap(lambda k: net.init(k, example))(jax.random.split(key, 2)), loss, sample,
+                      predict)
 
 
 # ----------------------------------------------------------------- imagined targets
 
 
-def onestep_targets(reward, terminated, next_obs, successors, policy, reward_fn, value_fn, gamma):
-    """Two-step returns y_i = r + γ (1 - terminated) [g(s', μ(s'), S_i) + γ Q⁻(S_i, μ(S_i))]: [n, B].
+def continuation(successors, terminal_fn):
+    """1 where an imagined successor bootstraps, 0 where `terminal_fn` (None: never) calls it terminal."""
+    if terminal_fn is None:
+        return 1.0
+    return 1.0 - terminal_fn(successors).astype(jnp.float32)
+
+
+def onestep_targets(reward, terminated, next_obs, successors, policy, reward_fn, value_fn, gamma, terminal_fn=None):
+    """Two-step returns y_i = r + γ (1 - terminated) [g(s', μ(s'), S_i) + γ c(S_i) Q⁻(S_i, μ(S_i))]: [n, B].
 
     `successors` [n, B, d] are the S_i ~ P(·|s', μ(s')); `policy`, `reward_fn`,
-    `value_fn` are the bootstrap policy, the reward model and Q⁻(S, μ(S)).
+    `value_fn` are the bootstrap policy, the reward model and Q⁻(S, μ(S));
+    c(S) = 1 unless `terminal_fn(S)` (see `continuation`).
     """
     first = jnp.broadcast_to(next_obs, successors.shape)
     action = policy(first)
-    imagined = reward_fn(first, action, successors) + gamma * value_fn(successors)
+    imagined = reward_fn(first, action, successors) + gamma * continuation(successors, terminal_fn) * value_fn(successors)
     return reward + gamma * (1.0 - terminated.astype(jnp.float32)) * imagined
 
 
-def zerostep_targets(neighbours, actions, successors, reward_fn, value_fn, gamma):
-    """One-step returns y_{k,i} = g(s*_k, a*_k, s'_{k,i}) + γ Q⁻(s'_{k,i}, μ(s'_{k,i})): [n, K, B]."""
+def zerostep_targets(neighbours, actions, successors, reward_fn, value_fn, gamma, terminal_fn=None):
+    """One-step returns y_{k,i} = g(s*_k, a*_k, s'_{k,i}) + γ c(s'_{k,i}) Q⁻(s'_{k,i}, μ(s'_{k,i})): [n, K, B]."""
     first = jnp.broadcast_to(neighbours, successors.shape)
     action = jnp.broadcast_to(actions, (*successors.shape[:-1], actions.shape[-1]))
-    return reward_fn(first, action, successors) + gamma * value_fn(successors)
+    return reward_fn(first, action, successors) + gamma * continuation(successors, terminal_fn) * value_fn(successors)
+
+
+def cube(key, centre, radius, k):
+    """k points uniform in the cube centre + [-radius, radius]^d around each centre: [k, *centre.shape]."""
+    return centre + radius * jax.random.uniform(key, (k, *centre.shape), centre.dtype, -1.0, 1.0)
 
 
 def ball(key, centre, radius, k):
@@ -213,6 +286,7 @@ class ModelBased(NamedTuple):
     reward_fn: Callable  # (reward params, s, a, s') -> r̂
     imagine: Callable  # (MBState, Transition, key) -> (q_obs, q_action, target, all targets)
     agent: Agent
+    diagnose: Callable  # (MBState, ReplayBuffer, key, window) -> metrics (see `build`)
 
 
 def build(spec, cfg) -> ModelBased:
@@ -225,16 +299,24 @@ def build(spec, cfg) -> ModelBased:
     model_opt = adam(ddpg.lr_cfg(cfg, "model_lr"))
     reward_opt = adam(ddpg.lr_cfg(cfg, "reward_lr"))
     gamma, n = cfg["gamma"], int(cfg["samples"])
+    env_terminated = termination.terminated(spec.name)  # diagnostics; also the targets' with imagined_termination
+    terminal_fn = env_terminated if cfg.get("imagined_termination", False) else None
     obs0 = jnp.zeros(spec.obs_shape, jnp.float32)
     act0 = jnp.zeros((spec.action_dim,), jnp.float32)
+    reward_of_ss = cfg.get("reward_inputs", "sas") == "ss"
+    aggregate = AGGREGATES[cfg.get("sample_aggregate", "max")]
+    pick = jnp.argmin if cfg.get("sample_aggregate", "max") == "min" else jnp.argmax  # the aggregate's sample
+    plan_probability = cfg.get("plan_probability")
+    neighbourhood = cube if cfg.get("neighbourhood", "ball") == "cube" else ball
 
     def reward_fn(params, obs, action, next_obs):
-        return reward_net.apply(params, concat(obs, action, next_obs))[..., 0]
+        inputs = concat(obs, next_obs) if reward_of_ss else concat(obs, action, next_obs)
+        return reward_net.apply(params, inputs)[..., 0]
 
     def init(key):
         k_ac, k_model, k_reward = jax.random.split(key, 3)
         model_params = model.init(k_model)
-        reward_params = reward_net.init(k_reward, concat(obs0, act0, obs0))
+        reward_params = reward_net.init(k_reward, concat(obs0, obs0) if reward_of_ss else concat(obs0, act0, obs0))
         return MBState(ac.init(k_ac), model_params, reward_params, model_opt.init(model_params),
                        reward_opt.init(reward_params))
 
@@ -254,15 +336,38 @@ def build(spec, cfg) -> ModelBased:
         updates, r_opt = reward_opt.update(reward_grads, state.reward_opt, state.reward)
         reward_params = optax.apply_updates(state.reward, updates)
 
-        ac_state, metrics = ac.update(state.ac, batch, key)
+        new = MBState(state.ac, model_params, reward_params, m_opt, r_opt)
+        if plan_probability is None:
+            ac_state, metrics = ac.update(state.ac, batch, key)
+        else:
+            ac_state, metrics = real_or_imagined(new, batch, key)
         metrics.update(model_loss=model_loss, reward_loss=reward_loss)
-        return MBState(ac_state, model_params, reward_params, m_opt, r_opt), metrics
+        return new._replace(ac=ac_state), metrics
 
-    def imagine(state, batch: Transition, key):
+    def real_or_imagined(state, batch: Transition, key):
+        """`plan_probability`: one critic step on the imagined targets (with the models just trained, as the
+        code orders it) with probability p, else on the real ones; then the actor step. The real pairs are
+        repeated as often as the imagined regression has pairs per sample, so one critic step serves both."""
+        k_coin, k_imagine = jax.random.split(key)
+        q_obs, q_action, plan_target, _ = imagine(state, batch, k_imagine)
+        real_target = td_target(batch.reward, batch.terminated, ac.target_value(state.ac, batch.next_obs), gamma)
+        copies = q_obs.shape[0] // batch.obs.shape[0]
+        tile = lambda x: jnp.broadcast_to(x, (copies, *x.shape)).reshape(-1, *x.shape[1:])  # noqa: E731
+        planned = jax.random.uniform(k_coin) < plan_probability
+        pick = lambda imagined, real: jnp.where(planned, imagined, tile(real))  # noqa: E731
+        ac_state, loss, value = ac.critic_step(state.ac, pick(q_obs, batch.obs), pick(q_action, batch.action),
+                                               pick(plan_target, real_target))
+        ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
+        metrics = {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean(),
+                   "planned": planned.astype(jnp.float32)}
+        return ac.after_update(ac_state), metrics
+
+    def imagine_with_successors(state, batch: Transition, key):
         """The optimistic imagined targets of one planning update.
 
         Returns the (obs, action) pairs the critic regresses, their targets
-        (max over samples) and all targets before the max (samples first).
+        (max over samples), all targets before the max (samples first) and the
+        imagined successors they bootstrap from ([n, ..., d], aligned with them).
         """
         s = state.ac
         policy = rowwise(lambda obs: ac.bootstrap_policy(s, obs))
@@ -280,21 +385,28 @@ def build(spec, cfg) -> ModelBased:
             first_action = policy(batch.next_obs)
             successors = successors_of(batch.next_obs, first_action, key)  # [n, B, d]
             y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, policy, rewards_,
-                                value_fn_, gamma)
-            return batch.obs, batch.action, y.max(0), y
+                                value_fn_, gamma, terminal_fn)
+            return batch.obs, batch.action, aggregate(y, axis=0), y, successors
         k_ball, k_model = jax.random.split(key)
-        neighbours = ball(k_ball, batch.obs, cfg["radius"], int(cfg["neighbours"]))  # [K, B, d]
-        actions = rowwise(lambda obs: ac.policy(s.actor, obs))(neighbours)  # a* = μ_φ(s*), whose value is learned
+        neighbours = neighbourhood(k_ball, batch.obs, cfg["radius"], int(cfg["neighbours"]))  # [K, B, d]
+        # a* = μ_φ(s*), whose value is learned (Algorithm 3 line 27); the code's a* = μ⁻(s*) with neighbour_actor=target
+        actor = s.target_actor if cfg.get("neighbour_actor", "online") == "target" else s.actor
+        actions = rowwise(lambda obs: ac.policy(actor, obs))(neighbours)
         successors = successors_of(neighbours, actions, k_model)  # [n, K, B, d]
-        y = zerostep_targets(neighbours, actions, successors, rewards_, value_fn_, gamma)
-        target = y.max(0)  # [K, B]
+        y = zerostep_targets(neighbours, actions, successors, rewards_, value_fn_, gamma, terminal_fn)
+        target = aggregate(y, axis=0)  # [K, B]
+        if cfg.get("neighbour_max", False):  # the code: one target per real pair, also aggregated over neighbours
+            return batch.obs, batch.action, aggregate(target, axis=0), y, successors
         if cfg.get("zerostep_q_at", "neighbour") == "real":  # Algorithm 3 line 36's reading
             q_obs = jnp.broadcast_to(batch.obs, neighbours.shape)
             q_action = jnp.broadcast_to(batch.action, actions.shape)
         else:  # Section 5.1's: Q_θ(s*_k, a*_k)
             q_obs, q_action = neighbours, actions
         flat = lambda x: x.reshape(-1, x.shape[-1])  # noqa: E731
-        return flat(q_obs), flat(q_action), target.reshape(-1), y
+        return flat(q_obs), flat(q_action), target.reshape(-1), y, successors
+
+    def imagine(state, batch: Transition, key):
+        return imagine_with_successors(state, batch, key)[:4]
 
     def plan(state, batch: Transition, key):
         """Planning update: critic on the imagined targets (mean over neighbours and batch), actor, targets."""
@@ -303,10 +415,48 @@ def build(spec, cfg) -> ModelBased:
         ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
         metrics = {"loss": loss, "actor_loss": actor_loss, "target_mean": target.mean(),
                    "optimism": (y.max(0) - y.mean(0)).mean()}
-        return state._replace(ac=ac.soft_update(ac_state)), metrics
+        return state._replace(ac=ac.after_update(ac_state)), metrics
 
-    agent = Agent(init=init, act=act, update=update, plan=plan, plan_every=plan_every_updates(cfg))
-    return ModelBased(ac, model, reward_fn, imagine, agent)
+    def diagnose(state, buffer, key, window):
+        """DDPG's diagnostics (ddpg.py) and, on a batch drawn like a planning batch (held out: no model or
+        critic step saw it as its batch), the models' and the imagined targets':
+
+        - `model_error`: mean squared error of the state model's point prediction of s' (per component);
+        - `reward_error`: mean squared error of g(s, a, s') against the observed r;
+        - `target_gap`: imagined optimistic target minus the real-transition target
+          r + γ (1 - terminated) Q⁻(s', μ⁻(s')) of the same batch transition (zerostep: of every
+          neighbour target against its centre's real target; the neighbour's action is μ(s*), not a);
+        - with an env predicate (`possjax.envs.termination`): `imagined_terminal`, the fraction of
+          imagined successors it calls terminal, and `argmax_terminal`, the fraction of targets whose
+          maximising successor is one: above `imagined_terminal`, the optimistic max prefers falls.
+        """
+        k_recent, k_batch, k_imagine = jax.random.split(key, 3)
+        metrics = ac.diagnose(state.ac, buffer, k_recent, window)
+        batch = replay.sample(buffer, k_batch, ddpg.DIAGNOSTIC_SAMPLES)
+        predicted = model.predict(state.model, batch.obs, batch.action)
+        reward = reward_fn(state.reward, batch.obs, batch.action, batch.next_obs)
+        _, _, target, y, successors = imagine_with_successors(state, batch, k_imagine)
+        real = td_target(batch.reward, batch.terminated, ac.target_value(state.ac, batch.next_obs), gamma)
+        metrics.update(model_error=jnp.mean((predicted - batch.next_obs) ** 2),
+                       reward_error=jnp.mean((reward - batch.reward) ** 2),
+                       target_gap=jnp.mean(target.reshape(-1, real.shape[0]) - real))
+        if env_terminated is not None:
+            falls = env_terminated(successors).astype(jnp.float32)  # [n, ..., B], aligned with y
+            picked = jnp.take_along_axis(falls, pick(y, axis=0)[None], axis=0)[0]
+            # onestep imagines nothing after a real terminal transition (its target is r): leave those out
+            live = jnp.broadcast_to(1.0 - batch.terminated.astype(jnp.float32) if variant == "onestep" else 1.0,
+                                    picked.shape)
+            metrics.update(imagined_terminal=(falls * live).sum() / (falls.shape[0] * live.sum()),
+                           argmax_terminal=(picked * live).sum() / live.sum())
+        return metrics
+
+    episode_end = None if ac.episode_end is None else (lambda state: state._replace(ac=ac.episode_end(state.ac)))
+    if plan_probability is None:
+        agent = Agent(init=init, act=act, update=update, plan=plan, plan_every=plan_every_updates(cfg),
+                      diagnose=diagnose, episode_end=episode_end)
+    else:  # planning happens inside `update` (real_or_imagined)
+        agent = Agent(init=init, act=act, update=update, diagnose=diagnose, episode_end=episode_end)
+    return ModelBased(ac, model, reward_fn, imagine, agent, diagnose)
 
 
 def make(spec, cfg) -> Agent:
