@@ -32,8 +32,8 @@ SWEEPABLE = frozenset({
     "lr", "actor_lr", "critic_lr", "model_lr", "reward_lr", "max_grad_norm",  # optimisation
     "gamma", "epsilon", "tau", "noise",  # discount, exploration, target updates
     "beta", "var_floor", "alpha", "kappa", "sigma", "v_min", "v_max",  # possibilistic parts
-    "resample_below", "resample_patience", "resample_noise",  # ensemble resampling
-    "radius", "quantile_tau", "min_log_std", "max_log_std",  # model-based parts
+    "resample_below", "resample_patience", "resample_noise", "weight_floor",  # ensemble weights
+    "radius", "quantile_tau", "min_log_std", "max_log_std", "plan_probability",  # model-based parts
 })
 INTEGER = frozenset({"resample_patience"})  # an int32 input; the others are float32
 INPUT = "<input>"  # stands for a value in a program's cache key

@@ -166,8 +166,7 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
         elif rule != "bayes":
             raise ValueError(f"possibility_update must be one of {POSSIBILITY_UPDATES}, got {rule!r}")
     new = poss.sup_normalise_log(jnp.maximum(new, LOG_P_MIN))
-    if floor > 0:
-        new = jnp.maximum(new, jnp.log(floor))
+    new = jnp.maximum(new, jnp.log(floor))  # floor 0: log 0 = -inf, no floor (no `if`: a sweep's floor is traced)
     if normalisation == "sum":
         new = new - jax.nn.logsumexp(new)
     return new
@@ -175,7 +174,7 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
 
 def weight_options(cfg) -> dict:
     """The keyword options of `update_log_possibility` an algo config sets (absent keys: the defaults)."""
-    return {"ema_prior": bool(cfg.get("ema_prior", True)), "floor": float(cfg.get("weight_floor", 0.0)),
+    return {"ema_prior": bool(cfg.get("ema_prior", True)), "floor": cfg.get("weight_floor", 0.0),
             "normalisation": cfg.get("weight_normalisation", "max")}
 
 
