@@ -142,15 +142,19 @@ class RunLog:
     def progress(self, step: int, timing: dict) -> None:
         """After every chunk: the env-steps/s so far to the logger (which then writes out its rows), and the bar."""
         rate = timing["train_env_steps"] / max(timing["train_seconds"], 1e-9)
-        if self.logger is not None:
-            self.logger.scalar("perf/env_steps_per_second", rate, step)
-            self.logger.flush()
+        self.log_rate(step, rate)
         if self.bar is None:
             return
         self.bar.update(step - self._last_step)
         self._last_step = step
         recent = " ".join(f"{r:.1f}" for r in self.recent_returns())
         self.bar.set_postfix_str(f"{rate:,.0f} env-steps/s (all seeds) | return, last {RECENT} eps per seed: {recent}")
+
+    def log_rate(self, step: int, rate: float) -> None:
+        """The env-steps/s so far to the logger, which then writes out its rows."""
+        if self.logger is not None:
+            self.logger.scalar("perf/env_steps_per_second", rate, step)
+            self.logger.flush()
 
     def close(self) -> None:
         """Close the progress bar and the logger, and give the run directory back."""
@@ -214,6 +218,8 @@ class SweepLog:
     writes an ordinary run directory, `run_dir/<variant name>/`. The sweep's own
     directory holds sweep.yaml (its config, what `resume=` reads) and sweep.json.
     A single run is the sweep of one unnamed variant: exactly its RunLog, in `run_dir`.
+    Each variant's logger (`logger=`) is that of its run directory, as for a run alone: TensorBoard
+    event files in it, or one W&B run per variant.
     """
 
     def __init__(self, run_dir: str | Path | None, variants: list, sweep_cfg: DictConfig | None = None):
@@ -273,11 +279,13 @@ class SweepLog:
         if len(self.logs) == 1:
             self.logs[0].progress(step, timing)
             return
+        rate = timing["train_env_steps"] / max(timing["train_seconds"], 1e-9)
+        for log in self.logs:  # each variant's logger: its share of the lanes' env-steps/s, as in its summary.json
+            log.log_rate(step, rate / len(self.logs))
         if self.bar is None:
             return
         self.bar.update(step - self._last_step)
         self._last_step = step
-        rate = timing["train_env_steps"] / max(timing["train_seconds"], 1e-9)
         recent = " ".join(f"{np.mean(log.recent_returns()):.1f}" for log in self.logs)
         self.bar.set_postfix_str(f"{rate:,.0f} env-steps/s (all lanes) | return, last {RECENT} eps, mean over seeds, "
                                  f"per variant: {recent}")
