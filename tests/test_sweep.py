@@ -6,6 +6,7 @@ rate is an input of the program); resuming reuses them.
 """
 
 import csv
+import importlib.util
 import os
 import subprocess
 import sys
@@ -21,12 +22,14 @@ from possjax import ConfigError, checkpoint, compose_config, train, train_sweep
 from possjax.experiments import reproduce
 from possjax.experiments.plot import find_runs, labels
 from possjax.sweep import variants
+from test_train_loggers import as_float32, csv_series, tensorboard_series
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ["env=cartpole", "algo=dqn", "num_seeds=2", "log_every=1000", "eval_every=0", "checkpoint_every=1000",
         "keep_checkpoints=3", "algo.learning_starts=0", "algo.buffer_size=2000", "algo.batch_size=32",
         "algo.hidden=32"]
 RATES = (0.001, 0.003)
+HAVE_TENSORBOARD = all(importlib.util.find_spec(p) for p in ("tensorboardX", "tensorboard"))  # possjax[tensorboard]
 NAMES = ("0-lr=0.001", "1-lr=0.003")
 
 
@@ -94,10 +97,12 @@ def test_a_sweep_is_a_folder_of_ordinary_runs(runs):
 
 
 def test_resume_the_whole_sweep_or_one_variant(runs, tmp_path):
-    """The sweep stopped at 2000; continued to 3000 as a whole, or one variant alone, it is the 3000-step run."""
+    """The sweep stopped at 2000; continued to 3000 as a whole (with logger=tensorboard: each variant its own
+    events, equal to its CSVs), or one variant alone, it is the 3000-step run."""
     base, _, alone = runs
-    resumed = train_sweep(None, compose_config([f"resume={base / 'sweep'}", "total_steps=3000"]), tmp_path / "all",
-                          progress=False)
+    logger = ["logger=tensorboard"] if HAVE_TENSORBOARD else []
+    resumed = train_sweep(None, compose_config([f"resume={base / 'sweep'}", "total_steps=3000", *logger]),
+                          tmp_path / "all", progress=False)
     one = train(None, compose_config([f"resume={base / 'sweep' / NAMES[1]}", "total_steps=3000"]), tmp_path / "one",
                 progress=False)
     cases = [(resumed[0], tmp_path / "all" / NAMES[0], 0), (resumed[1], tmp_path / "all" / NAMES[1], 1),
@@ -108,6 +113,9 @@ def test_resume_the_whole_sweep_or_one_variant(runs, tmp_path):
         for file in ("metrics.csv", "updates.csv"):
             assert read(run / file) == read(base / f"alone_{RATES[rate]}" / file), (run, file)
     assert OmegaConf.load(tmp_path / "all" / NAMES[0] / "config.yaml").resume == str(base / "sweep" / NAMES[0])
+    for name in NAMES if HAVE_TENSORBOARD else ():  # the carried-over rows too, as for a resumed run alone
+        assert tensorboard_series(tmp_path / "all" / name, 2) == as_float32(csv_series(tmp_path / "all" / name)), name
+    assert not (tmp_path / "all" / "tensorboard").exists() and not (tmp_path / "one" / "tensorboard").exists()
 
 
 @pytest.mark.parametrize("overrides, message", [
@@ -123,8 +131,6 @@ def test_resume_the_whole_sweep_or_one_variant(runs, tmp_path):
     (["sweep.algo.tau=[0.5,0]"], r"sweep variant 1-tau=0: algo.tau must be a number in \(0, 1\], got 0"),
 ])
 def test_what_cannot_be_swept_is_refused_before_anything_runs(monkeypatch, overrides, message):
-    import importlib
-
     monkeypatch.setattr(importlib.import_module("possjax.train"), "_programs",
                         lambda *_: pytest.fail("a program was built for a refused sweep"))
     with pytest.raises(ConfigError, match=message):

@@ -31,6 +31,8 @@ def csv_series(run_dir: Path) -> dict[tuple[str, int], list[tuple[int, float]]]:
     """{(tag, seed): [(step, value), ...]} from a run's CSV files, tags named as the loggers name them."""
     series = {}
     for table, name in TABLES.items():
+        if not (run_dir / name).exists():  # eval_every=0: no eval.csv
+            continue
         with (run_dir / name).open() as f:
             for row in csv.DictReader(f):
                 for column, value in row.items():
