@@ -104,6 +104,7 @@ RULES = {
     "keep_checkpoints": POSITIVE,
     "resume": Text(nullable=True),
     "compile_cache": Text(nullable=True),
+    # (`sweep`, empty unless set, is checked by possjax.sweep: each variant's values by these rules)
     "env.name": Text(),
     "env.time_limit": Integer(0, nullable=True),  # null: the env's own limit; 0: none
     "env.terminal_reward": Text(),  # sparse_lunar_lander; its choices are checked by the env

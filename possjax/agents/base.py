@@ -18,6 +18,13 @@ logged chunk, `window` being the chunk's env steps; its scalars join updates.csv
 A module may also expose `check(spec, cfg)` raising `ConfigError` for settings it
 cannot run (e.g. a discrete-action algorithm on a continuous env); the loop calls
 it before compiling anything.
+
+Numeric hyperparameters (the keys in `possjax.sweep.SWEEPABLE`: rates, discounts,
+widths, ...) are inputs of the compiled program, not constants baked into it: the
+loop calls `make` inside its traced functions with those entries of `cfg` set to
+traced scalars, so one program serves every value and a sweep vmaps them. Read
+them as `cfg[key]` and use them only in jnp arithmetic: never `float()`, `int()`,
+`if` or a shape. Whether a nullable one is null (`max_grad_norm: null`) is static.
 """
 
 from __future__ import annotations

@@ -111,7 +111,7 @@ def member_optimiser(optimiser, cfg):
     agree, all members step together); only per-member gradient clipping needs a vmap over members.
     (The unvmapped form is also the one that matches dqn bit for bit at size 1.)
     """
-    if cfg.get("max_grad_norm"):
+    if cfg.get("max_grad_norm") is not None:
         return jax.vmap(optimiser.init), jax.vmap(optimiser.update)
     return optimiser.init, optimiser.update
 
@@ -166,8 +166,7 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
         elif rule != "bayes":
             raise ValueError(f"possibility_update must be one of {POSSIBILITY_UPDATES}, got {rule!r}")
     new = poss.sup_normalise_log(jnp.maximum(new, LOG_P_MIN))
-    if floor > 0:
-        new = jnp.maximum(new, jnp.log(floor))
+    new = jnp.maximum(new, jnp.log(floor))  # floor 0: log 0 = -inf, no floor (no `if`: a sweep's floor is traced)
     if normalisation == "sum":
         new = new - jax.nn.logsumexp(new)
     return new
@@ -175,7 +174,7 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
 
 def weight_options(cfg) -> dict:
     """The keyword options of `update_log_possibility` an algo config sets (absent keys: the defaults)."""
-    return {"ema_prior": bool(cfg.get("ema_prior", True)), "floor": float(cfg.get("weight_floor", 0.0)),
+    return {"ema_prior": bool(cfg.get("ema_prior", True)), "floor": cfg.get("weight_floor", 0.0),
             "normalisation": cfg.get("weight_normalisation", "max")}
 
 
@@ -227,7 +226,7 @@ def resampler(cfg, size: int):
     """
     if cfg.get("resample_below") is None:
         return None
-    below, patience, noise = float(cfg["resample_below"]), int(cfg["resample_patience"]), float(cfg["resample_noise"])
+    below, patience, noise = cfg["resample_below"], cfg["resample_patience"], cfg["resample_noise"]
 
     def step(key, state, log_p):
         members = {"params": state.params, "target_params": state.target_params, "opt_state": state.opt_state}
@@ -279,9 +278,9 @@ def make(spec, cfg) -> Agent:
     net = mlp(cfg, spec.num_actions)
     optimiser = dqn.adam(cfg)
     size = int(cfg["size"])
-    gamma, tau, epsilon = float(cfg["gamma"]), float(cfg["tau"]), float(cfg["epsilon"])
+    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
     target_rule, possibility_rule = cfg.get("target", "conservative"), cfg.get("possibility_update", "ema")
-    action_rule, alpha = cfg.get("action_selection", "mev"), float(cfg.get("alpha", 0.9))
+    action_rule, alpha = cfg.get("action_selection", "mev"), cfg.get("alpha", 0.9)
     order, weights = cfg.get("conservative_target", "max_min"), weight_options(cfg)
 
     optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)

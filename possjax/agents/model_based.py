@@ -185,7 +185,7 @@ def state_model(spec, cfg) -> StateModel:
     delta = bool(cfg.get("predict_delta", True))
     own = {"layers": cfg.get("model_layers"), "activation": cfg.get("model_activation")}  # null: the shared ones
     cfg = {**cfg, **{k: v for k, v in own.items() if v is not None}}
-    lo_log_std, hi_log_std = float(cfg["min_log_std"]), float(cfg["max_log_std"])
+    lo_log_std, hi_log_std = cfg["min_log_std"], cfg["max_log_std"]
     example = concat(jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
 
     def offset(obs):
@@ -209,7 +209,7 @@ def state_model(spec, cfg) -> StateModel:
 
         return StateModel(lambda key: net.init(key, example), loss, sample, lambda *x: head(*x)[0])
 
-    tau = float(cfg["quantile_tau"])
+    tau = cfg["quantile_tau"]
     taus = jnp.array([tau, 1.0 - tau], jnp.float32)
     net = mlp(cfg, dim)
 
@@ -296,9 +296,9 @@ def build(spec, cfg) -> ModelBased:
     ac = ddpg.actor_critic(spec, cfg)
     model = state_model(spec, cfg)
     reward_net = mlp(cfg, 1)
-    model_opt = adam({**cfg, "lr": cfg.get("model_lr") or cfg["lr"]})
-    reward_opt = adam({**cfg, "lr": cfg.get("reward_lr") or cfg["lr"]})
-    gamma, n = float(cfg["gamma"]), int(cfg["samples"])
+    model_opt = adam(ddpg.lr_cfg(cfg, "model_lr"))
+    reward_opt = adam(ddpg.lr_cfg(cfg, "reward_lr"))
+    gamma, n = cfg["gamma"], int(cfg["samples"])
     env_terminated = termination.terminated(spec.name)  # diagnostics; also the targets' with imagined_termination
     terminal_fn = env_terminated if cfg.get("imagined_termination", False) else None
     obs0 = jnp.zeros(spec.obs_shape, jnp.float32)
@@ -388,7 +388,7 @@ def build(spec, cfg) -> ModelBased:
                                 value_fn_, gamma, terminal_fn)
             return batch.obs, batch.action, aggregate(y, axis=0), y, successors
         k_ball, k_model = jax.random.split(key)
-        neighbours = neighbourhood(k_ball, batch.obs, float(cfg["radius"]), int(cfg["neighbours"]))  # [K, B, d]
+        neighbours = neighbourhood(k_ball, batch.obs, cfg["radius"], int(cfg["neighbours"]))  # [K, B, d]
         # a* = μ_φ(s*), whose value is learned (Algorithm 3 line 27); the code's a* = μ⁻(s*) with neighbour_actor=target
         actor = s.target_actor if cfg.get("neighbour_actor", "online") == "target" else s.actor
         actions = rowwise(lambda obs: ac.policy(actor, obs))(neighbours)
