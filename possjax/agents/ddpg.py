@@ -33,6 +33,9 @@ policy of that chunk, exploration noise included; an episode not terminated in
 the buffer, i.e. truncated or still running, gets the one bootstrapped tail
 γ^k Q⁻(s_k, μ⁻(s_k)) at its last stored transition); `overestimation`, their mean
 difference; `observed_complete`, the fraction whose return needed no tail.
+On Hopper one DDPG seed of six (200k steps) stayed in that saturated state from its
+first chunk with an accurate critic, and fell after 22 steps ever after: a tanh actor
+at its bounds gets no gradient (README, "Lost seeds on Hopper").
 """
 
 from __future__ import annotations
