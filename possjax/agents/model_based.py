@@ -96,7 +96,7 @@ from possjax.networks import concat, mlp
 
 VARIANTS = ("zerostep", "onestep")
 STATE_MODELS = ("gaussian", "quantile")
-AGGREGATES = {"max": jnp.max, "min": jnp.min}
+AGGREGATES = {"max": (jnp.max, jnp.argmax), "min": (jnp.min, jnp.argmin)}  # the aggregate and the index of its sample
 
 
 class MBState(NamedTuple):
@@ -304,8 +304,7 @@ def build(spec, cfg) -> ModelBased:
     obs0 = jnp.zeros(spec.obs_shape, jnp.float32)
     act0 = jnp.zeros((spec.action_dim,), jnp.float32)
     reward_of_ss = cfg.get("reward_inputs", "sas") == "ss"
-    aggregate = AGGREGATES[cfg.get("sample_aggregate", "max")]
-    pick = jnp.argmin if cfg.get("sample_aggregate", "max") == "min" else jnp.argmax  # the aggregate's sample
+    aggregate, aggregated_sample = AGGREGATES[cfg.get("sample_aggregate", "max")]
     plan_probability = cfg.get("plan_probability")
     neighbourhood = cube if cfg.get("neighbourhood", "ball") == "cube" else ball
 
@@ -442,7 +441,7 @@ def build(spec, cfg) -> ModelBased:
                        target_gap=jnp.mean(target.reshape(-1, real.shape[0]) - real))
         if env_terminated is not None:
             falls = env_terminated(successors).astype(jnp.float32)  # [n, ..., B], aligned with y
-            picked = jnp.take_along_axis(falls, pick(y, axis=0)[None], axis=0)[0]
+            picked = jnp.take_along_axis(falls, aggregated_sample(y, axis=0)[None], axis=0)[0]
             # onestep imagines nothing after a real terminal transition (its target is r): leave those out
             live = jnp.broadcast_to(1.0 - batch.terminated.astype(jnp.float32) if variant == "onestep" else 1.0,
                                     picked.shape)
@@ -451,11 +450,9 @@ def build(spec, cfg) -> ModelBased:
         return metrics
 
     episode_end = None if ac.episode_end is None else (lambda state: state._replace(ac=ac.episode_end(state.ac)))
-    if plan_probability is None:
-        agent = Agent(init=init, act=act, update=update, plan=plan, plan_every=plan_every_updates(cfg),
-                      diagnose=diagnose, episode_end=episode_end)
-    else:  # planning happens inside `update` (real_or_imagined)
-        agent = Agent(init=init, act=act, update=update, diagnose=diagnose, episode_end=episode_end)
+    planning = plan_probability is None  # else the imagined targets are used inside `update` (real_or_imagined)
+    agent = Agent(init=init, act=act, update=update, plan=plan if planning else None,
+                  plan_every=plan_every_updates(cfg) if planning else 0, diagnose=diagnose, episode_end=episode_end)
     return ModelBased(ac, model, reward_fn, imagine, agent, diagnose)
 
 
