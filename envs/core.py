@@ -59,6 +59,8 @@ class Environment:
     """Base class: subclasses set `spec` and implement the two dynamics methods."""
 
     spec: EnvSpec
+    # XLA compile options every program that steps this env is compiled with (`jax.jit(..., compiler_options=)`).
+    xla_options: dict = {}
 
     @property
     def default_params(self) -> Any:
@@ -110,6 +112,7 @@ class ObservationNoise(Environment):
         self.env = env
         self.std = std
         self.spec = dataclasses.replace(env.spec, name=name)
+        self.xla_options = env.xla_options
 
     @property
     def default_params(self):

@@ -118,6 +118,11 @@ class MujocoEnv(Environment):
     """A planar MJX locomotion env with Gymnasium v5's obs, reward and termination."""
 
     INTEGRATOR = mujoco.mjtIntegrator.mjINT_RK4  # what `physics` steps with (rk4_step); Gymnasium's model has it
+    # No YNNPACK dot fusions in programs that step MJX: the Newton solver's Hessian J^T D J (6 x 38 x 6 on
+    # Hopper) would become one, a library call that keeps the whole physics step from compiling into a
+    # single loop kernel (possjax.devices.CPU_XLA_FLAGS): 610 instead of 2,950 env-steps/s, one env, one device.
+    # The networks' dots in those programs then use XLA's own dot emitter.
+    xla_options = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
     def __init__(self, name: str, xml: str, params: MujocoParams, solver: tuple[int, int] | None):
         mj_model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml))

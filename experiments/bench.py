@@ -2,10 +2,14 @@
 
 Trains each (env, algo) pair in memory (no files, no evaluation) and prints its
 compile seconds and env-steps/s: all seeds together, after compile, updates
-included. `--collect` also times the same compiled loop with updates switched off
-(env steps, acting, buffer writes: the cost of the environment alone) and prints
-how much the updates add on top. `-o` passes config overrides to every pair
-(e.g. `-o algo.size=5`).
+included. `--collect` then runs the same compiled program with updates switched off
+(env steps, acting, buffer writes: the cost of the environment alone; the warm-up
+runs this way) and prints how much the updates add on top. Its compile column
+says "same": a run compiles one program for warm-up and learning. `-o` passes
+config overrides to every pair (e.g. `-o algo.size=5`).
+
+Compiles are cold: only the CLI (`experiments.run`, its `compile_cache` option)
+switches on XLA's persistent compilation cache, never this command.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ def bench(env: str, algo: str, steps: int, seeds: int, overrides: list[str]) -> 
 
 
 def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[str]) -> dict:
-    """The training loop's program with updates off: compile seconds and env-steps/s (all seeds)."""
+    """The training loop's program with updates off: env-steps/s (all seeds); compiled here unless `bench` did."""
     import jax
     from jax.sharding import NamedSharding, PartitionSpec
 
@@ -44,13 +48,13 @@ def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[s
     runner = programs.init(training.seed_keys(jax.random.PRNGKey(0), seeds), hp)
     blocks = schedule.chunk_steps // schedule.steps_per_block
     start = time.perf_counter()
-    chunk = programs.chunk(False, blocks).lower(runner, hp).compile()
+    chunk = programs.compiled.get(blocks) or programs.chunk(blocks).lower(runner, hp, False, blocks).compile()
     compile_seconds = time.perf_counter() - start
-    runner = jax.block_until_ready(chunk(runner, hp))[0]  # first run off the clock
+    runner = jax.block_until_ready(chunk(runner, hp, False, blocks))[0]  # first run off the clock
     chunks = max(1, steps // schedule.chunk_steps)
     start = time.perf_counter()
     for _ in range(chunks):
-        runner = jax.block_until_ready(chunk(runner, hp))[0]
+        runner = jax.block_until_ready(chunk(runner, hp, False, blocks))[0]
     seconds = time.perf_counter() - start
     return {"compile_seconds": compile_seconds, "env_steps_per_second": chunks * schedule.chunk_steps * seeds / seconds}
 
@@ -71,18 +75,16 @@ def main(argv=None) -> None:
           f"{'updates add':>13}")
     for pair in args.pairs:
         env, _, algo = pair.partition(":")
-        collect = None
-        if args.collect:
-            collect = bench_collect(env, algo, args.steps, args.seeds, args.override)
-            print(f"{env:<22}{algo:<12}{'collect':<10}{args.seeds:>6}{args.steps:>12}"
-                  f"{collect['compile_seconds']:>11.1f}{collect['env_steps_per_second']:>14,.0f}", flush=True)
         s = bench(env, algo, args.steps, args.seeds, args.override)
         extra = ""
-        if collect:
+        if args.collect:
+            collect = bench_collect(env, algo, args.steps, args.seeds, args.override)
             extra = f"{collect['env_steps_per_second'] / s['env_steps_per_second'] - 1:>+12.0%}"
         print(f"{env:<22}{algo:<12}{'train':<10}{args.seeds:>6}{s['env_steps_per_seed']:>12}"
               f"{s['compile_seconds']:>11.1f}{s['env_steps_per_second']:>14,.0f}{extra}", flush=True)
-
+        if args.collect:
+            print(f"{env:<22}{algo:<12}{'collect':<10}{args.seeds:>6}{args.steps:>12}{'same':>11}"
+                  f"{collect['env_steps_per_second']:>14,.0f}", flush=True)
 
 if __name__ == "__main__":
     main()

@@ -108,9 +108,9 @@ class Programs(NamedTuple):
     env: Any
     plan_every: int  # the agent's updates between planning updates (0: it never plans)
     init: Any  # (keys[lanes], hp) -> Runner
-    chunk: Any  # (learn: bool, num_blocks: int) -> jitted (Runner, hp) -> (Runner, episodes, metrics, finite)
+    chunk: Any  # max_blocks -> jitted (Runner, hp, learn, num_blocks) -> (Runner, episodes, metrics, finite)
     evaluate: Any  # (agent_state, eval_key, step, hp) -> returns[lanes, eval_episodes]
-    compiled: dict  # (learn, num_blocks) -> the compiled chunk, shared by every run of this program
+    compiled: dict  # max_blocks -> the compiled chunk, shared by every run of this program
 
 
 def _finite(tree) -> jax.Array:
@@ -180,44 +180,72 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
         agent_state, metrics = update(runner.agent, batch, k_update)
         return runner._replace(agent=agent_state, key=key), metrics
 
+    def update_metrics_shape(agent, runner, update):
+        """The metrics `update` returns, as zeros (the value of a step that does not learn)."""
+        shapes = jax.eval_shape(lambda r: learn_step(r, update)[1], runner)
+        return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
     def iteration(agent, runner, _, learn):
         key, step_keys = jax.random.split(runner.key)
         # All keys of the iteration's env steps in one call: RNG calls dominate tiny CPU steps.
         step_keys = jax.random.split(step_keys, (train_every, 2))
         runner, episodes = jax.lax.scan(functools.partial(env_step, agent), runner._replace(key=key),
                                         (step_keys[:, 0], step_keys[:, 1]))
-        metrics = {}
-        if learn:
+
+        def learning(runner):
             runner, metrics = learn_step(runner, agent.update)
             if agent.episode_end is not None:  # e.g. a target update once per episode (the thesis code's)
                 ended = episodes[0].any()
                 after = agent.episode_end(runner.agent)
                 runner = runner._replace(agent=jax.tree.map(lambda a, b: jnp.where(ended, a, b), after, runner.agent))
+            return runner, metrics
+
+        # `learn` is a program input (one value for all lanes, so this stays a branch under vmap): the
+        # warm-up and the learning chunks are one compiled program.
+        zeros = update_metrics_shape(agent, runner, agent.update)
+        runner, metrics = jax.lax.cond(learn, learning, lambda r: (r, zeros), runner)
         return runner, (episodes, metrics)
 
     def block(agent, runner, _, learn):
         runner, (episodes, metrics) = jax.lax.scan(
             functools.partial(iteration, agent, learn=learn), runner, None, length=max(plan_every, 1))
         metrics = jax.tree.map(lambda m: m.mean(0), metrics)
-        if learn and plans:
-            runner, plan_metrics = learn_step(runner, agent.plan)
+        if plans:
+            zeros = update_metrics_shape(agent, runner, agent.plan)
+            runner, plan_metrics = jax.lax.cond(learn, lambda r: learn_step(r, agent.plan), lambda r: (r, zeros),
+                                                runner)
             metrics.update({f"plan_{k}": v for k, v in plan_metrics.items()})
         # The metrics (a few scalars) are checked after every block: bad parameters show up in the next
         # block's loss, so a divergence is pinned to within one update. The whole agent state is checked
         # once per chunk (see chunk_seed): per block, its dozens of reductions cost ~10% of a DQN step.
         return runner, (jax.tree.map(lambda x: x.reshape(-1), episodes), metrics, _finite(metrics))
 
-    def chunk_seed(runner, hp, learn, num_blocks):
+    def chunk_seed(runner, hp, learn, num_blocks, max_blocks):
+        """`num_blocks` (<= max_blocks, a program input) blocks; the outputs have max_blocks rows, zeros after
+        num_blocks. One program runs the warm-up, every learning chunk and the shorter last one."""
         agent = agent_of(hp)
-        runner, (episodes, metrics, finite) = jax.lax.scan(
-            functools.partial(block, agent, learn=learn), runner, None, length=num_blocks)
+
+        def maybe_block(runner, index):
+            def skipped(runner):
+                out = jax.eval_shape(lambda r: block(agent, r, None, learn)[1], runner)
+                return runner, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), out)
+
+            return jax.lax.cond(index < num_blocks, lambda r: block(agent, r, None, learn), skipped, runner)
+
+        runner, (episodes, metrics, finite) = jax.lax.scan(maybe_block, runner, jnp.arange(max_blocks))
         episodes = jax.tree.map(lambda x: x.reshape(-1), episodes)
-        if learn and agent.diagnose is not None:  # once per chunk, on its own env steps; reads, never changes
-            diagnostics = agent.diagnose(runner.agent, runner.buffer, jax.random.fold_in(runner.key, DIAGNOSE_KEY),
-                                         num_blocks * steps_per_block)
-            metrics.update({k: jnp.broadcast_to(v, (num_blocks,)) for k, v in diagnostics.items()})
+        if agent.diagnose is not None:  # once per learning chunk, on its own env steps; reads, never changes
+            def diagnose(runner):
+                return agent.diagnose(runner.agent, runner.buffer, jax.random.fold_in(runner.key, DIAGNOSE_KEY),
+                                      num_blocks * steps_per_block)
+
+            shapes = jax.eval_shape(diagnose, runner)
+            diagnostics = jax.lax.cond(learn, diagnose, lambda r: jax.tree.map(
+                lambda s: jnp.zeros(s.shape, s.dtype), shapes), runner)
+            metrics.update({k: jnp.broadcast_to(v, (max_blocks,)) for k, v in diagnostics.items()})
         # Never save a chunk whose final state is bad, even if its last loss was still finite.
-        finite = finite.at[-1].set(finite[-1] & _finite(runner.agent))
+        last = num_blocks - 1
+        finite = finite.at[last].set(finite[last] & _finite(runner.agent))
         return runner, episodes, metrics, finite
 
     def evaluate_seed(agent_state, eval_key, step, hp):
@@ -245,11 +273,12 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
     def per_lane(fn, in_specs):
         """`fn` of one lane, vmapped over the lanes and sharded across the mesh's devices (on CPU one lane each)."""
         return jax.jit(jax.shard_map(jax.vmap(fn, in_axes=tuple(None if s == P() else 0 for s in in_specs)),
-                                     mesh=mesh, in_specs=in_specs, out_specs=P("seed"), check_vma=False))
+                                     mesh=mesh, in_specs=in_specs, out_specs=P("seed"), check_vma=False),
+                       compiler_options=env.xla_options or None)
 
     @functools.lru_cache(maxsize=None)
-    def chunk(learn: bool, num_blocks: int):
-        return per_lane(functools.partial(chunk_seed, learn=learn, num_blocks=num_blocks), (P("seed"), P("seed")))
+    def chunk(max_blocks: int):
+        return per_lane(functools.partial(chunk_seed, max_blocks=max_blocks), (P("seed"), P("seed"), P(), P()))
 
     init = per_lane(init_seed, (P("seed"), P("seed")))
     evaluate = per_lane(evaluate_seed, (P("seed"), P("seed"), P(), P("seed")))
@@ -344,22 +373,28 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
 
         timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
 
+        max_blocks = schedule.chunk_steps // schedule.steps_per_block
+
         def run_chunk(runner, learn, num_blocks):
-            if (learn, num_blocks) not in programs.compiled:
+            if max_blocks not in programs.compiled:
                 start = time.perf_counter()
-                programs.compiled[learn, num_blocks] = programs.chunk(learn, num_blocks).lower(runner, hp).compile()
+                programs.compiled[max_blocks] = programs.chunk(max_blocks).lower(runner, hp, True, max_blocks).compile()
                 timing["compile_seconds"] += time.perf_counter() - start
             start = time.perf_counter()
-            out = jax.block_until_ready(programs.compiled[learn, num_blocks](runner, hp))
+            runner, episodes, metrics, finite = jax.block_until_ready(
+                programs.compiled[max_blocks](runner, hp, learn, num_blocks))
             timing["train_seconds"] += time.perf_counter() - start
             timing["train_env_steps"] += num_blocks * schedule.steps_per_block * lanes
-            return out
+            # the rows after num_blocks are the program's padding
+            steps = num_blocks * schedule.steps_per_block
+            episodes = jax.tree.map(lambda x: x[:, :steps], episodes)
+            return runner, episodes, jax.tree.map(lambda x: x[:, :num_blocks], metrics), finite[:, :num_blocks]
 
         counts = _episode_counts(histories, cfg.num_seeds)  # episodes finished per lane
         log.start(step, None if budget.episodes else cfg.total_steps, progress)
         while not budget.finished(step, counts):
             learn = step >= schedule.warmup_steps
-            steps = schedule.chunk_steps if learn else schedule.warmup_steps
+            steps = schedule.chunk_steps if learn else min(schedule.chunk_steps, schedule.warmup_steps - step)
             if not budget.episodes:
                 steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
             num_blocks = steps // schedule.steps_per_block
