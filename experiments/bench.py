@@ -48,7 +48,7 @@ def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[s
     runner = programs.init(training.seed_keys(jax.random.PRNGKey(0), seeds), hp)
     blocks = schedule.chunk_steps // schedule.steps_per_block
     start = time.perf_counter()
-    chunk = programs.compiled.get(blocks) or programs.chunk(blocks).lower(runner, hp, False, blocks).compile()
+    chunk = programs.compiled.get(("chunk", blocks)) or programs.chunk(blocks).lower(runner, hp, False, blocks).compile()
     compile_seconds = time.perf_counter() - start
     runner = jax.block_until_ready(chunk(runner, hp, False, blocks))[0]  # first run off the clock
     chunks = max(1, steps // schedule.chunk_steps)

@@ -25,6 +25,8 @@ import os
 import jax
 from jax.sharding import Mesh
 
+from possjax import cpu_linalg
+
 
 # Asked for at `import possjax`: the default num_seeds, so the README's `train(jax.random.PRNGKey(0), cfg)`, whose
 # key starts JAX before `train` can ask, gets its one device per seed. Not more: idle extra CPU devices slowed
@@ -46,7 +48,7 @@ def jax_started() -> bool:
 #   loop iteration...), and dispatching them is what MJX's physics spent its time on (~8,000 thunks per
 #   Hopper env step, each doing a few flops). A while loop whose one iteration touches fewer bytes than this
 #   threshold is compiled into a single kernel instead; at 1e9 every loop qualifies that has no scatter, sort,
-#   custom call or library fusion inside. `small_linalg_on_cpu` removes the LAPACK custom calls from the
+#   custom call or library fusion inside. `possjax.cpu_linalg` removes the LAPACK custom calls from the
 #   physics and MuJoCo envs compile without YNNPACK dot fusions (`MujocoEnv.xla_options`), so the whole MJX
 #   step becomes one kernel: Hopper's physics went from 568 to 2,950 env-steps/s (one env, one device).
 CPU_XLA_FLAGS = {
@@ -61,7 +63,7 @@ def prepare_cpu(num_seeds: int) -> None:
         jax.config.update("jax_num_cpu_devices", int(num_seeds))
         _add_xla_flags(CPU_XLA_FLAGS)
     unroll_threefry_on_cpu()
-    small_linalg_on_cpu()
+    cpu_linalg.install()
 
 
 def _add_xla_flags(flags: dict[str, str]) -> None:
@@ -101,38 +103,6 @@ def unroll_threefry_on_cpu() -> None:
         from jax._src.random import threefry2x32 as threefry
 
         mlir.register_lowering(threefry.threefry2x32_p, threefry._threefry2x32_lowering_rule, platform="cpu")
-    except (ImportError, AttributeError):
-        pass
-
-
-# Matrices up to this size get XLA's own Cholesky and triangular solve on CPU (see `small_linalg_on_cpu`).
-CPU_SMALL_LINALG = 32
-
-
-def small_linalg_on_cpu() -> None:
-    """Lower Cholesky factorisations and triangular solves of small matrices on CPU as XLA's own loops.
-
-    JAX calls LAPACK (potrf, trsm) for these on CPU. MJX factors its mass matrix and the Newton
-    solver's Hessian (6x6 for Hopper, 9x9 for Walker2d) several times per physics step; each call is a
-    custom call, and a loop with a custom call inside cannot be compiled into one kernel (`CPU_XLA_FLAGS`).
-    XLA's HLO Cholesky and triangular solve (what JAX emits on every other platform) compute the same
-    factorisation in plain loops. Larger matrices keep LAPACK. If JAX's internals move, this does nothing.
-    """
-    try:
-        from jax._src.interpreters import mlir
-        from jax._src.lax import linalg
-
-        def cholesky(ctx, operand):
-            small = ctx.avals_in[0].shape[-1] <= CPU_SMALL_LINALG
-            return (linalg._cholesky_lowering if small else linalg._cholesky_cpu_lowering)(ctx, operand)
-
-        def triangular_solve(ctx, a, b, **params):
-            small = ctx.avals_in[0].shape[-1] <= CPU_SMALL_LINALG
-            rule = linalg._triangular_solve_lowering if small else linalg._triangular_solve_cpu_lower
-            return rule(ctx, a, b, **params)
-
-        mlir.register_lowering(linalg.cholesky_p, cholesky, platform="cpu")
-        mlir.register_lowering(linalg.triangular_solve_p, triangular_solve, platform="cpu")
     except (ImportError, AttributeError):
         pass
 

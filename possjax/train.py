@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.extend.core import jaxpr_as_fun
 from jax.sharding import PartitionSpec as P
 from omegaconf import DictConfig, OmegaConf
 
@@ -110,12 +111,25 @@ class Programs(NamedTuple):
     init: Any  # (keys[lanes], hp) -> Runner
     chunk: Any  # max_blocks -> jitted (Runner, hp, learn, num_blocks) -> (Runner, episodes, metrics, finite)
     evaluate: Any  # (agent_state, eval_key, step, hp) -> returns[lanes, eval_episodes]
-    compiled: dict  # max_blocks -> the compiled chunk, shared by every run of this program
+    compiled: dict  # ("chunk", max_blocks) or ("evaluate",) -> compiled program, shared by every run of it
 
 
 def _finite(tree) -> jax.Array:
     leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
+
+
+def _when(condition, fn, runner):
+    """`fn(runner)` -> (runner, out) where `condition` holds, else (runner unchanged, zeros shaped like out).
+
+    For `lax.cond` on a program input. `fn` is traced once (its output's shape comes from the same trace):
+    it may hold the MJX physics, whose trace alone takes a second or two.
+    """
+    closed, shapes = jax.make_jaxpr(fn, return_shape=True)(runner)
+    tree = jax.tree.structure(shapes)
+    zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes[1])
+    return jax.lax.cond(condition, lambda r: jax.tree.unflatten(tree, jaxpr_as_fun(closed)(*jax.tree.leaves(r))),
+                        lambda r: (r, zeros), runner)
 
 
 def _program_key(cfg: DictConfig, lanes: int) -> str:
@@ -180,11 +194,6 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
         agent_state, metrics = update(runner.agent, batch, k_update)
         return runner._replace(agent=agent_state, key=key), metrics
 
-    def update_metrics_shape(agent, runner, update):
-        """The metrics `update` returns, as zeros (the value of a step that does not learn)."""
-        shapes = jax.eval_shape(lambda r: learn_step(r, update)[1], runner)
-        return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
-
     def iteration(agent, runner, _, learn):
         key, step_keys = jax.random.split(runner.key)
         # All keys of the iteration's env steps in one call: RNG calls dominate tiny CPU steps.
@@ -202,18 +211,15 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
 
         # `learn` is a program input (one value for all lanes, so this stays a branch under vmap): the
         # warm-up and the learning chunks are one compiled program.
-        zeros = update_metrics_shape(agent, runner, agent.update)
-        runner, metrics = jax.lax.cond(learn, learning, lambda r: (r, zeros), runner)
+        runner, metrics = _when(learn, learning, runner)
         return runner, (episodes, metrics)
 
-    def block(agent, runner, _, learn):
+    def block(agent, runner, learn):
         runner, (episodes, metrics) = jax.lax.scan(
             functools.partial(iteration, agent, learn=learn), runner, None, length=max(plan_every, 1))
         metrics = jax.tree.map(lambda m: m.mean(0), metrics)
         if plans:
-            zeros = update_metrics_shape(agent, runner, agent.plan)
-            runner, plan_metrics = jax.lax.cond(learn, lambda r: learn_step(r, agent.plan), lambda r: (r, zeros),
-                                                runner)
+            runner, plan_metrics = _when(learn, lambda r: learn_step(r, agent.plan), runner)
             metrics.update({f"plan_{k}": v for k, v in plan_metrics.items()})
         # The metrics (a few scalars) are checked after every block: bad parameters show up in the next
         # block's loss, so a divergence is pinned to within one update. The whole agent state is checked
@@ -224,24 +230,16 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
         """`num_blocks` (<= max_blocks, a program input) blocks; the outputs have max_blocks rows, zeros after
         num_blocks. One program runs the warm-up, every learning chunk and the shorter last one."""
         agent = agent_of(hp)
-
-        def maybe_block(runner, index):
-            def skipped(runner):
-                out = jax.eval_shape(lambda r: block(agent, r, None, learn)[1], runner)
-                return runner, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), out)
-
-            return jax.lax.cond(index < num_blocks, lambda r: block(agent, r, None, learn), skipped, runner)
-
-        runner, (episodes, metrics, finite) = jax.lax.scan(maybe_block, runner, jnp.arange(max_blocks))
+        runner, (episodes, metrics, finite) = jax.lax.scan(
+            lambda r, index: _when(index < num_blocks, lambda r: block(agent, r, learn), r), runner,
+            jnp.arange(max_blocks))
         episodes = jax.tree.map(lambda x: x.reshape(-1), episodes)
         if agent.diagnose is not None:  # once per learning chunk, on its own env steps; reads, never changes
             def diagnose(runner):
-                return agent.diagnose(runner.agent, runner.buffer, jax.random.fold_in(runner.key, DIAGNOSE_KEY),
-                                      num_blocks * steps_per_block)
+                return runner, agent.diagnose(runner.agent, runner.buffer, jax.random.fold_in(runner.key, DIAGNOSE_KEY),
+                                              num_blocks * steps_per_block)
 
-            shapes = jax.eval_shape(diagnose, runner)
-            diagnostics = jax.lax.cond(learn, diagnose, lambda r: jax.tree.map(
-                lambda s: jnp.zeros(s.shape, s.dtype), shapes), runner)
+            _, diagnostics = _when(learn, diagnose, runner)
             metrics.update({k: jnp.broadcast_to(v, (max_blocks,)) for k, v in diagnostics.items()})
         # Never save a chunk whose final state is bad, even if its last loss was still finite.
         last = num_blocks - 1
@@ -375,14 +373,18 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
 
         max_blocks = schedule.chunk_steps // schedule.steps_per_block
 
-        def run_chunk(runner, learn, num_blocks):
-            if max_blocks not in programs.compiled:
+        def compiled(name, lower):
+            """A program compiled once per process (its compile seconds counted in this run's)."""
+            if name not in programs.compiled:
                 start = time.perf_counter()
-                programs.compiled[max_blocks] = programs.chunk(max_blocks).lower(runner, hp, True, max_blocks).compile()
+                programs.compiled[name] = lower().compile()
                 timing["compile_seconds"] += time.perf_counter() - start
+            return programs.compiled[name]
+
+        def run_chunk(runner, learn, num_blocks):
+            chunk = compiled(("chunk", max_blocks), lambda: programs.chunk(max_blocks).lower(runner, hp, True, max_blocks))
             start = time.perf_counter()
-            runner, episodes, metrics, finite = jax.block_until_ready(
-                programs.compiled[max_blocks](runner, hp, learn, num_blocks))
+            runner, episodes, metrics, finite = jax.block_until_ready(chunk(runner, hp, learn, num_blocks))
             timing["train_seconds"] += time.perf_counter() - start
             timing["train_env_steps"] += num_blocks * schedule.steps_per_block * lanes
             # the rows after num_blocks are the program's padding
@@ -407,7 +409,8 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
             if learn:
                 log.updates(step, jax.device_get(metrics))
             if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
-                log.evals(step, jax.device_get(programs.evaluate(runner.agent, runner.eval_key, step, hp)))
+                evaluate = compiled(("evaluate",), lambda: programs.evaluate.lower(runner.agent, runner.eval_key, step, hp))
+                log.evals(step, jax.device_get(evaluate(runner.agent, runner.eval_key, step, hp)))
             if run_dir is not None and (budget.finished(step, counts) or (
                     cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
                 last_good = _save(run_dirs, cfgs, step, runner)

@@ -72,6 +72,19 @@ def test_outputs_of_a_run(full_run):
     assert ep["step"].max() <= 6000 and np.all(np.diff(ep["step"]) >= 0)
 
 
+def test_warm_up_learning_and_a_short_last_chunk_run_one_compiled_program():
+    """Warm-up (no updates), full chunks and the shorter last chunk are one program: learning and the block
+    count are its inputs (each MJX compile takes tens of seconds)."""
+    cfg = small("total_steps=2500", "eval_every=0")
+    result = train(jax.random.PRNGKey(3), cfg, progress=False)
+    programs = train_module._programs(cfg, 3)
+    blocks = train_module.Schedule.of(cfg, programs.plan_every)
+    assert [k for k in programs.compiled if k[0] == "chunk"] == [("chunk", blocks.chunk_steps // blocks.steps_per_block)]
+    assert result.summary["env_steps_per_seed"] == 2500
+    assert sorted(set(result.updates["step"].tolist())) == [2000, 2500]  # no update metrics for the warm-up chunk
+    assert result.episodes["step"].max() <= 2500 and len(result.returns(0)) > 0
+
+
 def test_resume_is_bit_identical(full_run, tmp_path):
     run_dir, result = full_run
     half = tmp_path / "half"
