@@ -45,12 +45,14 @@ def jax_started() -> bool:
 #   (MJX Hopper's physics compiled in 11 s instead of 16 s and ran 10-18% faster, CartPole DQN compiled in 8 s
 #   instead of 10.5 s and LunarLander MV-PDQN in 21 s instead of 32 s, at the same env-steps/s).
 # - Small while loops as one kernel: XLA CPU runs a program as a sequence of "thunks" (one per fusion, dot,
-#   loop iteration...), and dispatching them is what MJX's physics spent its time on (~8,000 thunks per
-#   Hopper env step, each doing a few flops). A while loop whose one iteration touches fewer bytes than this
-#   threshold is compiled into a single kernel instead; at 1e9 every loop qualifies that has no scatter, sort,
-#   custom call or library fusion inside. `possjax.cpu_linalg` removes the LAPACK custom calls from the
-#   physics and MuJoCo envs compile without YNNPACK dot fusions (`MujocoEnv.xla_options`), so the whole MJX
-#   step becomes one kernel: Hopper's physics went from 568 to 2,950 env-steps/s (one env, one device).
+#   loop iteration...). MJX's physics is ~8,000 tiny thunks per Hopper env step, and dispatching them was
+#   where its time went. A while loop whose one iteration touches fewer bytes than the threshold, and holds no
+#   scatter, sort, custom call or library fusion, is compiled into one kernel instead. 1 MB takes the env
+#   loops (one Hopper env step touches ~120 KB, Walker2d ~210 KB, plus the acting network) and leaves the
+#   networks' updates (2-60 MB per update: dqn, ddpg, ensemble, planning) to the thunks, whose matmuls are
+#   faster. `possjax.cpu_linalg` takes the LAPACK custom calls out of MJX, and MuJoCo envs compile without
+#   YNNPACK dot fusions (`MujocoEnv.xla_options`), so a whole MJX env step is one kernel: one Hopper env on
+#   one device went from 568 to 4,400 env-steps/s, and 3-seed CartPole DQN from 60,000 to 72,000.
 CPU_XLA_FLAGS = {
     "--xla_cpu_use_fusion_emitters": "false",
     "--xla_backend_extra_options": "xla_cpu_small_while_loop_byte_threshold=1000000",
@@ -58,7 +60,8 @@ CPU_XLA_FLAGS = {
 
 
 def prepare_cpu(num_seeds: int) -> None:
-    """Ask for exactly one CPU device per seed and set `CPU_XLA_FLAGS` if JAX has not started yet; unroll threefry."""
+    """Ask for exactly one CPU device per seed and set `CPU_XLA_FLAGS` if JAX has not started yet; unroll threefry
+    and small Cholesky factorisations (`possjax.cpu_linalg`)."""
     if not jax_started():
         jax.config.update("jax_num_cpu_devices", int(num_seeds))
         _add_xla_flags(CPU_XLA_FLAGS)

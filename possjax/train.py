@@ -266,12 +266,22 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
             return carry[3]
 
         keys = jax.random.split(jax.random.fold_in(eval_key, step), cfg.eval_episodes)
-        return jax.vmap(episode)(keys)
+        # One episode after the other: vmap would re-batch every loop of the env (MJX's are many) each
+        # time the program is traced, seconds of every run's start-up, and on CPU it does not run faster.
+        return jax.lax.map(episode, keys)
 
     def per_lane(fn, in_specs):
         """`fn` of one lane, vmapped over the lanes and sharded across the mesh's devices (on CPU one lane each)."""
-        return jax.jit(jax.shard_map(jax.vmap(fn, in_axes=tuple(None if s == P() else 0 for s in in_specs)),
-                                     mesh=mesh, in_specs=in_specs, out_specs=P("seed"), check_vma=False),
+        lane_axes = tuple(None if s == P() else 0 for s in in_specs)
+        if lanes == mesh.size:  # one lane per device (always on CPU): the lane axis of each shard has size 1
+            # Index it away rather than vmap over it: the same program, but vmap's batching of every nested
+            # loop (MJX's many, over and over to a fixed point) took most of a cached run's start-up.
+            def on_device(*args):
+                out = fn(*(a if axis is None else jax.tree.map(lambda x: x[0], a) for a, axis in zip(args, lane_axes)))
+                return jax.tree.map(lambda x: x[None], out)
+        else:
+            on_device = jax.vmap(fn, in_axes=lane_axes)
+        return jax.jit(jax.shard_map(on_device, mesh=mesh, in_specs=in_specs, out_specs=P("seed"), check_vma=False),
                        compiler_options=env.xla_options or None)
 
     @functools.lru_cache(maxsize=None)
