@@ -278,7 +278,7 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
             # loop (MJX's many, over and over to a fixed point) took most of a cached run's start-up.
             def on_device(*args):
                 out = fn(*(a if axis is None else jax.tree.map(lambda x: x[0], a) for a, axis in zip(args, lane_axes)))
-                return jax.tree.map(lambda x: x[None], out)
+                return jax.tree.map(lambda x: jnp.asarray(x)[None], out)
         else:
             on_device = jax.vmap(fn, in_axes=lane_axes)
         return jax.jit(jax.shard_map(on_device, mesh=mesh, in_specs=in_specs, out_specs=P("seed"), check_vma=False),
