@@ -58,7 +58,11 @@ Integration: `rk4_step` below, MuJoCo's RK4 with MJX's arithmetic written as one
 loop over the four stages, so each compiled program holds one forward pass instead of
 `mjx.step`'s four (half the compile time). With JAX x64 it matches MuJoCo C
 (default solver) to 2e-14 (Hopper) and 3e-12 (Walker2d) over 8 seeds x 60 env steps
-of random full-range actions.
+of random full-range actions. Measured again when the physics became one loop kernel
+(`possjax.devices`, `possjax.cpu_linalg`), on 8 other seeds (numpy seeds 0-7, reset
+noise U(+-5e-3), random full-range actions, 60 env steps): 5.5e-8 (Hopper) and 1.5e-12
+(Walker2d), the same digits as the code before that change, and for Hopper also with
+MuJoCo's default solver caps.
 
 In float32 (our default) round-off keeps MJX within ~2e-5 of MuJoCo C on Hopper's
 observations and within 1.6e-4 * max(1, |x|) on Walker2d's (its light, low-armature
@@ -120,7 +124,7 @@ class MujocoEnv(Environment):
     INTEGRATOR = mujoco.mjtIntegrator.mjINT_RK4  # what `physics` steps with (rk4_step); Gymnasium's model has it
     # No YNNPACK dot fusions in programs that step MJX: the Newton solver's Hessian J^T D J (6 x 38 x 6 on
     # Hopper) would become one, a library call that keeps the whole physics step from compiling into a
-    # single loop kernel (possjax.devices.CPU_XLA_FLAGS): 610 instead of 2,950 env-steps/s, one env, one device.
+    # single loop kernel (possjax.devices.CPU_XLA_FLAGS): 607 instead of 4,377 env-steps/s, one env, one device.
     # The networks' dots in those programs then use XLA's own dot emitter.
     xla_options = {"xla_cpu_experimental_ynn_fusion_type": ""}
 

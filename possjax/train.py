@@ -3,15 +3,18 @@
 Shape: `jit(shard_map(vmap(scan(block))))`. A block is `plan_every` iterations (or
 one, for agents that do not plan), an iteration is `train_every` env steps followed
 by one update. The lane axis (the seeds; in a sweep, variants × seeds, `possjax.sweep`)
-is vmapped and sharded across devices, on CPU one lane per device (see
-`possjax.devices`). The numeric hyperparameters are an input of the program, one
-value per lane, so configs that differ only in them share it. A Python loop over
-compiled chunks of blocks does progress, logging, NaN checks, evaluation and
-checkpointing, never anything per env step.
+is sharded across devices and vmapped within each; on CPU each device holds one lane,
+which the program indexes instead of vmapping (see `possjax.devices`). The numeric
+hyperparameters are an input of the program, one value per lane, so configs that
+differ only in them share it. A Python loop over compiled chunks of blocks does
+progress, logging, NaN checks, evaluation and checkpointing, never anything per env
+step. One chunk program serves the whole run: whether it learns (the warm-up does
+not) and how many of its blocks it runs (the last chunk may be shorter) are inputs.
 
 Seeds run in lockstep, so every schedule counter (env steps, updates) is a
-Python integer outside the vmapped state: no batched `lax.cond` (which would run
-both branches) is ever needed.
+Python integer outside the vmapped state, and the program's branches (learn or
+not, run a block or not) test unbatched inputs: a batched `lax.cond` (which runs
+both branches) never occurs.
 """
 
 from __future__ import annotations
