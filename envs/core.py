@@ -60,7 +60,7 @@ class Environment:
 
     spec: EnvSpec
     # XLA compile options every program that steps this env is compiled with (`jax.jit(..., compiler_options=)`).
-    xla_options: dict = {}
+    xla_options: dict | None = None
 
     @property
     def default_params(self) -> Any:

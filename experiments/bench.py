@@ -46,17 +46,15 @@ def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[s
     schedule = training.Schedule.of(cfg, programs.plan_every)
     hp = jax.device_put(training._lane_inputs([cfg]), NamedSharding(training.seed_mesh(seeds), PartitionSpec("seed")))
     runner = programs.init(training.seed_keys(jax.random.PRNGKey(0), seeds), hp)
-    blocks = schedule.chunk_steps // schedule.steps_per_block
-    start = time.perf_counter()
+    blocks = schedule.chunk_blocks
     chunk = programs.compiled.get(("chunk", blocks)) or programs.chunk(blocks).lower(runner, hp, False, blocks).compile()
-    compile_seconds = time.perf_counter() - start
     runner = jax.block_until_ready(chunk(runner, hp, False, blocks))[0]  # first run off the clock
     chunks = max(1, steps // schedule.chunk_steps)
     start = time.perf_counter()
     for _ in range(chunks):
         runner = jax.block_until_ready(chunk(runner, hp, False, blocks))[0]
     seconds = time.perf_counter() - start
-    return {"compile_seconds": compile_seconds, "env_steps_per_second": chunks * schedule.chunk_steps * seeds / seconds}
+    return {"env_steps_per_second": chunks * schedule.chunk_steps * seeds / seconds}
 
 
 def main(argv=None) -> None:
@@ -85,6 +83,7 @@ def main(argv=None) -> None:
         if args.collect:
             print(f"{env:<22}{algo:<12}{'collect':<10}{args.seeds:>6}{args.steps:>12}{'same':>11}"
                   f"{collect['env_steps_per_second']:>14,.0f}", flush=True)
+
 
 if __name__ == "__main__":
     main()

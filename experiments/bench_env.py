@@ -42,7 +42,7 @@ def make_rollout(env, params, num_envs: int, steps: int):
         state, rewards = jax.lax.scan(body, state, jax.random.split(k_run, steps))
         return rewards.sum()
 
-    return jax.jit(lambda key: jax.vmap(one_env)(jax.random.split(key, num_envs)), compiler_options=env.xla_options or None)
+    return jax.jit(lambda key: jax.vmap(one_env)(jax.random.split(key, num_envs)), compiler_options=env.xla_options)
 
 
 def bench_ours(name: str, num_envs: int, steps: int, seed: int = 0) -> dict:

@@ -63,7 +63,7 @@ def zero_action_return(env_name: str, episodes: int = 32) -> float:
                                         length=env.spec.max_episode_steps)
         return total
 
-    return float(np.mean(jax.jit(jax.vmap(episode), compiler_options=env.xla_options or None)(jax.random.split(jax.random.PRNGKey(0), episodes))))
+    return float(np.mean(jax.jit(jax.vmap(episode), compiler_options=env.xla_options)(jax.random.split(jax.random.PRNGKey(0), episodes))))
 
 
 def final_returns(run: Path) -> tuple[np.ndarray, int, bool]:

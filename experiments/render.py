@@ -41,7 +41,7 @@ def main(argv=None) -> None:
     params = env.default_params
     agent_state = jax.tree.map(lambda x: x[args.seed], state.agent)
     act = jax.jit(lambda s, o, k: agent.act(s, o, k, False))
-    step_env = jax.jit(env.step, compiler_options=env.xla_options or None)
+    step_env = jax.jit(env.step, compiler_options=env.xla_options)
     limit = args.max_steps or min(env.spec.max_episode_steps, MAX_EVAL_STEPS)  # an env may have no time limit
 
     frames, returns = [], []

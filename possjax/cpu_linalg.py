@@ -39,26 +39,25 @@ def cholesky(a):
 def triangular_solve(a, b, *, left_side, lower, transpose_a, conjugate_a, unit_diagonal):
     """X with op(a) X = b (left_side) or X op(a) = b, op(a) = a or aᵀ, a triangular (..., n, n)."""
     del conjugate_a  # real dtypes only (see `install`)
-    a_t = jnp.swapaxes(a, -1, -2)
     if not left_side:  # X op(a) = b  <=>  op(a)ᵀ Xᵀ = bᵀ
         x = triangular_solve(a, jnp.swapaxes(b, -1, -2), left_side=True, lower=lower, transpose_a=not transpose_a,
                              conjugate_a=False, unit_diagonal=unit_diagonal)
         return jnp.swapaxes(x, -1, -2)
-    m = a_t if transpose_a else a  # solve m x = b, m lower-triangular iff `forward`
+    m = jnp.swapaxes(a, -1, -2) if transpose_a else a  # solve m x = b, m lower-triangular iff `forward`
     forward = lower != transpose_a
     n = a.shape[-1]
     order = range(n) if forward else range(n - 1, -1, -1)
     x = [None] * n  # x[i] = X[..., i, :]
     done = []
     for i in order:
-        row = b[..., i, :] - sum((m[..., i, j, None] * x[j] for j in done), jnp.zeros_like(b[..., i, :]))
+        row = b[..., i, :] - sum(m[..., i, j, None] * x[j] for j in done)
         x[i] = row if unit_diagonal else row / m[..., i, i, None]
         done.append(i)
     return jnp.stack(x, -2)
 
 
 def _dot(xs, ys):
-    return sum((x * y for x, y in zip(xs, ys)), jnp.float32(0)) if xs else 0.0
+    return sum(x * y for x, y in zip(xs, ys))  # 0 (a Python int: keeps the dtype) when empty
 
 
 def install() -> None:

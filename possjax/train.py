@@ -102,6 +102,11 @@ class Schedule:
         chunk = max(block, cfg.log_every // block * block)
         return cls(block, warmup, chunk, cfg.total_steps)
 
+    @property
+    def chunk_blocks(self) -> int:
+        """Blocks per chunk: the size of the run's one compiled chunk program (`Programs.chunk`)."""
+        return self.chunk_steps // self.steps_per_block
+
 
 class Programs(NamedTuple):
     """Compiled-on-demand functions of one config on a number of lanes (cached: tests and sweeps reuse them).
@@ -285,7 +290,7 @@ def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
         else:
             on_device = jax.vmap(fn, in_axes=lane_axes)
         return jax.jit(jax.shard_map(on_device, mesh=mesh, in_specs=in_specs, out_specs=P("seed"), check_vma=False),
-                       compiler_options=env.xla_options or None)
+                       compiler_options=env.xla_options)
 
     @functools.lru_cache(maxsize=None)
     def chunk(max_blocks: int):
@@ -384,7 +389,7 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
 
         timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
 
-        max_blocks = schedule.chunk_steps // schedule.steps_per_block
+        max_blocks = schedule.chunk_blocks
 
         def compiled(name, lower):
             """A program compiled once per process (its compile seconds counted in this run's)."""
