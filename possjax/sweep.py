@@ -10,7 +10,9 @@ is the same program with more lanes: variants × seeds, variant-major.
 Everything else (sizes, layer counts, schedules, buffer sizes, action rules,
 losses, and whether a nullable value is null) shapes the program or picks its
 code path; such keys cannot share one program and are refused in a sweep with a
-pointer to `--multirun`.
+pointer to `--multirun`. So is a key that the config's code path never reads (β of
+pdqn's logvar rule under action_selection=mev): every variant would be the same run.
+Each algo module declares those keys (`READ_ONLY_WITH`, `possjax.agents.base`).
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from possjax import checkpoint
-from possjax.agents.base import ConfigError
+from possjax import agents, checkpoint
+from possjax.agents.base import SET, ConfigError
 from possjax.validation import check_values
 
 # Keys of the algo config the program takes as inputs: numbers used only in arithmetic.
@@ -51,6 +53,59 @@ def inputs(algo_cfg: dict) -> dict[str, np.ndarray]:
 def program_part(algo_cfg: dict) -> dict:
     """The algo config as the compiled program sees it: the input values replaced by a marker (null stays null)."""
     return {k: INPUT if k in SWEEPABLE and v is not None else v for k, v in algo_cfg.items()}
+
+
+def unread(algo_cfg: dict) -> dict[str, dict]:
+    """The SWEEPABLE keys of `algo_cfg` that are set but that its code path never reads, each with the
+    choices that would read it (its algo module's `READ_ONLY_WITH`, see `possjax.agents.base`)."""
+    declared = getattr(agents.get(algo_cfg["name"]), "READ_ONLY_WITH", {})
+    return {key: condition for key, condition in declared.items()
+            if algo_cfg.get(key) is not None and not any(_holds(algo_cfg.get(option), values)
+                                                         for option, values in condition.items())}
+
+
+def _holds(value, values) -> bool:
+    return any(value is not None if v == SET else value is None if v is None else value == v for v in values)
+
+
+def _show(value) -> str:
+    """A config value as it is written on the command line."""
+    return "null" if value is None else str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def _choices(option: str, values) -> str:
+    """`algo.loss=kl or w2`, `algo.resample_below set`."""
+    if tuple(values) == (SET,):
+        return f"algo.{option} set"
+    shown = [_show(v) for v in values]
+    return f"algo.{option}=" + (shown[0] if len(shown) == 1 else f"{', '.join(shown[:-1])} or {shown[-1]}")
+
+
+def _fix(option: str, values) -> str:
+    value = values[0]
+    return f"set algo.{option} to a number" if value == SET else f"add algo.{option}={_show(value)}"
+
+
+def check_read(cfg: DictConfig, key: str, point: dict) -> None:
+    """Raise ConfigError if the config's code path never reads the swept `key` (every variant would be the same
+    run), naming the option that would make it count. `point`: the algo config of the sweep's first variant
+    (every variant reads the same keys: the swept values are numbers, and the code paths are not swept)."""
+    name = key.removeprefix("algo.")
+    condition = unread(point).get(name)
+    if condition is None:
+        return
+    algo = cfg.algo.name
+    if not condition:
+        raise ConfigError(f"sweep.{key}: algo={algo} never reads {name}, so every variant would be the same run.")
+    sweeping = {k.removeprefix("algo.") for k in swept(cfg)}  # a swept option is a number in every variant
+    has = ", ".join(f"{option} swept" if option in sweeping else
+                    f"{option}={_show(point.get(option))}" if len(condition) > 1 else _show(point.get(option))
+                    for option in condition)
+    settable = [(option, values) for option, values in condition.items() if option not in sweeping]
+    fix = _fix(*settable[0]) if settable else f"drop sweep.{key}"
+    raise ConfigError(f"sweep.{key}: algo={algo} reads {name} only with "
+                      f"{', or with '.join(_choices(o, v) for o, v in condition.items())} (this config has {has}), "
+                      f"so every variant would be the same run; {fix}.")
 
 
 def hydra_override(arg: str) -> str:
@@ -114,13 +169,17 @@ def variants(cfg: DictConfig) -> list[Variant]:
 
     Each variant's config is `cfg` with its values set and `sweep: {}`: the record of an
     ordinary run. Every variant is range-checked (`possjax.validation`), naming the
-    variant; a key that cannot be swept is refused (`check_key`).
+    variant; a key that cannot be swept is refused (`check_key`), and so is one the
+    config's code path never reads (`check_read`).
     """
     grid = swept(cfg)
     if not grid:
         raise ConfigError("the sweep is empty: give at least one sweep.algo.KEY=[values].")
     for key, values in grid.items():
         check_key(cfg, key, values)
+    first = OmegaConf.to_container(cfg.algo, resolve=True) | {k.removeprefix("algo."): v[0] for k, v in grid.items()}
+    for key in grid:
+        check_read(cfg, key, first)
     out = []
     for index, point in enumerate(itertools.product(*grid.values())):
         values = dict(zip(grid, point))

@@ -13,16 +13,24 @@ import sys
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 from omegaconf import OmegaConf
 
-from possjax import ConfigError, checkpoint, compose_config, train, train_sweep
+from possjax import ConfigError, agents, checkpoint, compose_config, sweep, train, train_sweep
+from possjax.agents.base import SET, Transition
+from possjax.envs import EnvSpec
 from possjax.experiments import reproduce
 from possjax.experiments.plot import find_runs, labels
 from possjax.sweep import variants
 from test_train_loggers import as_float32, csv_series, tensorboard_series
+
+try:  # private, for the completeness check of READ_ONLY_WITH only (test_read_only_with_is_what_the_agent_reads)
+    from jax._src.interpreters.partial_eval import dce_jaxpr
+except ImportError:  # pragma: no cover - moved in a later JAX
+    dce_jaxpr = None
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ["env=cartpole", "algo=dqn", "num_seeds=2", "log_every=1000", "eval_every=0", "checkpoint_every=1000",
@@ -158,3 +166,178 @@ def test_cli_refuses_a_shape_changing_sweep_in_one_line(tmp_path):
         "counts, schedules, action rules, losses: anything but a number used in arithmetic), so its values cannot "
         "share one program; use --multirun instead: python -m experiments.run --multirun algo.layers=1,2."]
     assert not (tmp_path / "refused").exists()
+
+
+# ---------------------------------------------------------------- keys the config's code path never reads
+
+BETA_REFUSAL = ("sweep.algo.beta: algo=pdqn reads beta only with algo.action_selection=logvar or std (this config "
+                "has mev), so every variant would be the same run; add algo.action_selection=logvar.")
+
+
+def test_a_sweep_over_a_key_the_code_path_never_reads_is_refused(monkeypatch, tmp_path):
+    """pdqn reads β only in its logvar and std action rules: under the default mev the variants would be one run."""
+    monkeypatch.setattr(importlib.import_module("possjax.train"), "_programs",
+                        lambda *_: pytest.fail("a program was built for a refused sweep"))
+    cfg = compose_config(TINY + ["algo=pdqn", "total_steps=2000", "sweep.algo.beta=[0.25,0.5]"])
+    with pytest.raises(ConfigError) as refused:
+        train_sweep(None, cfg, run_dir=tmp_path / "sweep", progress=False)
+    assert str(refused.value) == BETA_REFUSAL
+    assert not (tmp_path / "sweep").exists()
+
+
+def test_the_option_named_makes_the_sweep_count():
+    grid = variants(compose_config(TINY + ["algo=pdqn", "algo.action_selection=logvar", "sweep.algo.beta=[0.25,0.5]"]))
+    assert [v.name for v in grid] == ["0-beta=0.25", "1-beta=0.5"]
+    assert [v.cfg.algo.beta for v in grid] == [0.25, 0.5]
+    # a key that reads another swept key: the patience counts because resample_below is swept with it
+    grid = variants(compose_config(["algo=ensemble", "sweep.algo.resample_below=[0.1]",
+                                    "sweep.algo.resample_patience=[10,20]"]))
+    assert [v.name for v in grid] == ["0-resample_below=0.1,resample_patience=10",
+                                      "1-resample_below=0.1,resample_patience=20"]
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["algo=ensemble", "sweep.algo.resample_patience=[10,20]"],
+     "sweep.algo.resample_patience: algo=ensemble reads resample_patience only with algo.resample_below set (this "
+     "config has null), so every variant would be the same run; set algo.resample_below to a number."),
+    (["algo=mv_ensemble", "algo.loss=nll", "algo.possibility_update=none", "sweep.algo.var_floor=[0.01,0.1]"],
+     "sweep.algo.var_floor: algo=mv_ensemble reads var_floor only with algo.loss=kl or w2, or with "
+     "algo.possibility_update=bayes, ema or avg_likelihood_ema (this config has loss=nll, possibility_update=none), "
+     "so every variant would be the same run; add algo.loss=kl."),
+    (["algo=ddpg", "algo.critic_lr=0.001", "sweep.algo.actor_lr=[0.001,0.0001]", "sweep.algo.lr=[0.001,0.01]"],
+     "sweep.algo.lr: algo=ddpg reads lr only with algo.actor_lr=null, or with algo.critic_lr=null (this config has "
+     "actor_lr swept, critic_lr=0.001), so every variant would be the same run; add algo.critic_lr=null."),
+    (["algo=onestep", "sweep.algo.actor_lr=[0.001]", "sweep.algo.critic_lr=[0.001]", "sweep.algo.model_lr=[0.001]",
+      "sweep.algo.reward_lr=[0.001]", "sweep.algo.lr=[0.001,0.01]"],
+     "sweep.algo.lr: algo=onestep reads lr only with algo.actor_lr=null, or with algo.critic_lr=null, or with "
+     "algo.model_lr=null, or with algo.reward_lr=null (this config has actor_lr swept, critic_lr swept, model_lr "
+     "swept, reward_lr swept), so every variant would be the same run; drop sweep.algo.lr."),
+    (["algo=pdqn", "protocol=thesis_code", "algo.action_selection=logvar", "sweep.algo.var_floor=[0.01,0.1]"],
+     "sweep.algo.var_floor: algo=pdqn reads var_floor only with algo.loss=kl or w2 (this config has mse_var), so "
+     "every variant would be the same run; add algo.loss=kl."),
+])
+def test_the_refusal_names_the_option_that_would_make_the_key_count(overrides, message):
+    with pytest.raises(ConfigError) as refused:
+        variants(compose_config(overrides))
+    assert str(refused.value) == message
+
+
+def test_a_key_declared_never_read_is_refused(monkeypatch):
+    monkeypatch.setattr(agents.get("dqn"), "READ_ONLY_WITH", {"tau": {}})
+    with pytest.raises(ConfigError) as refused:
+        variants(compose_config(["sweep.algo.tau=[0.05,0.01]"]))
+    assert str(refused.value) == "sweep.algo.tau: algo=dqn never reads tau, so every variant would be the same run."
+
+
+# The completeness check: trace each agent's functions with the numeric hyperparameters as arguments, drop
+# what no output needs (dead-code elimination), and compare the inputs left unread with READ_ONLY_WITH.
+# Abstract shapes only: nothing is compiled or run. Tiny networks; hand-made specs (no env is built).
+SMALL = {"hidden": 8, "batch_size": 4, "buffer_size": 16}
+DISCRETE = EnvSpec(name="box", obs_shape=(3,), max_episode_steps=10, num_actions=2)
+SPECS = {"atomic": EnvSpec(name="tabular", obs_shape=(2,), max_episode_steps=10, num_actions=2),
+         **dict.fromkeys(("ddpg", "zerostep", "onestep"),
+                         EnvSpec(name="box", obs_shape=(3,), max_episode_steps=10, action_low=(-1.0, -1.0),
+                                 action_high=(1.0, 1.0)))}
+READ_CASES = [(name, ()) for name in agents.names()] + [  # every algo at its defaults, then the other paths
+    ("pdqn", ("algo.action_selection=std", "algo.loss=nll")),  # beta read, var_floor not
+    ("ensemble", ("algo.possibility_update=bayes", "algo.resample_below=0.1", "algo.max_grad_norm=1.0")),
+    ("mv_ensemble", ("algo.action_selection=mean", "algo.loss=mse_var", "algo.possibility_update=none")),
+    ("mv_ensemble", ("algo.loss=nll", "algo.possibility_update=avg_likelihood_ema")),  # var_floor via ℓ_i
+    ("ddpg", ("algo.actor_lr=0.001", "algo.critic_lr=0.001", "algo.target_update=episode")),  # tau in episode_end
+    ("onestep", ("algo.state_model=quantile", "algo.plan_probability=0.1")),
+    ("zerostep", ("algo.actor_lr=0.001", "algo.critic_lr=0.001", "algo.model_lr=0.001", "algo.reward_lr=0.001")),
+]
+
+
+def abstract(x):
+    return jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x))
+
+
+def used_inputs(fn, args, live_outputs=None) -> list[bool]:
+    """For every leaf of `args`: whether the outputs of `fn` that count (`live_outputs(out)`, flat; None: all) use it."""
+    closed, out = jax.make_jaxpr(fn, return_shape=True)(*args)
+    live = [True] * len(jax.tree.leaves(out)) if live_outputs is None else live_outputs(out)
+    try:
+        _, used = dce_jaxpr(closed.jaxpr, live)
+    except TypeError as err:  # pragma: no cover - its signature changed
+        pytest.fail(f"jax._src.interpreters.partial_eval.dce_jaxpr changed in jax {jax.__version__} ({err}); "
+                    "update used_inputs in tests/test_sweep.py")
+    return used
+
+
+def never_read(module, spec, algo_cfg) -> set[str]:
+    """The hyperparameter inputs (`possjax.sweep.inputs`) no output of training depends on.
+
+    Training is init, then act (exploring, and greedy in evaluation), update, plan and episode_end, the
+    last three carrying the agent state. A state leaf counts once an action, a metric or a counted leaf
+    of a next state needs it (a fixed point: a value only passed along from state to state counts not).
+    """
+    hp = {k: abstract(v) for k, v in sweep.inputs(algo_cfg).items()}
+    names, n = sorted(hp), len(hp)  # a dict's leaves: its sorted keys
+    shape = module.make(spec, algo_cfg)  # which of the optional functions this config has
+
+    def agent(hp):  # the agent of one lane, as possjax.train builds it
+        return module.make(spec, {**algo_cfg, **hp})
+
+    key = abstract(jax.random.PRNGKey(0))
+    state = jax.eval_shape(lambda hp, key: agent(hp).init(key), hp, key)
+    leaves, treedef = jax.tree.flatten(state)
+    obs = jax.ShapeDtypeStruct(spec.obs_shape, jnp.float32)
+    b = algo_cfg["batch_size"]
+    batch = Transition(jax.ShapeDtypeStruct((b, *spec.obs_shape), jnp.float32),
+                       jax.ShapeDtypeStruct((b,), jnp.int32) if spec.discrete else
+                       jax.ShapeDtypeStruct((b, spec.action_dim), jnp.float32),
+                       jax.ShapeDtypeStruct((b,), jnp.float32), jax.ShapeDtypeStruct((b, *spec.obs_shape), jnp.float32),
+                       jax.ShapeDtypeStruct((b,), jnp.bool_), jax.ShapeDtypeStruct((b,), jnp.bool_))
+    steps = [lambda hp, state, batch, key: agent(hp).update(state, batch, key)]  # each -> (state, metrics)
+    if shape.plan is not None:
+        steps.append(lambda hp, state, batch, key: agent(hp).plan(state, batch, key))
+    if shape.episode_end is not None:
+        steps.append(lambda hp, state, batch, key: (agent(hp).episode_end(state), {}))
+    read, live = [False] * n, [False] * len(leaves)
+
+    def note(used):
+        read[:] = map(max, read, used[:n])
+        live[:] = map(max, live, used[n:n + len(leaves)])
+
+    for explore in (True, False):
+        note(used_inputs(lambda hp, state, obs, key: agent(hp).act(state, obs, key, explore), (hp, state, obs, key)))
+    while True:
+        before = list(live)
+        for step in steps:
+            def counted(out):
+                assert jax.tree.structure(out[0]) == treedef, "a step changed the structure of the agent state"
+                return live + [True] * len(jax.tree.leaves(out[1]))
+
+            note(used_inputs(step, (hp, state, batch, key), counted))
+        if live == before:
+            break
+    note(used_inputs(lambda hp, key: agent(hp).init(key), (hp, key), lambda _: list(live)))
+    return {name for name, r in zip(names, read) if not r}
+
+
+@pytest.mark.parametrize("name, overrides", READ_CASES, ids=[" ".join((n, *o)) for n, o in READ_CASES])
+def test_read_only_with_is_what_the_agent_reads(name, overrides):
+    """READ_ONLY_WITH is true and complete: the inputs it calls unread for a config are the ones its traced
+    functions never read, no more, no fewer."""
+    if dce_jaxpr is None:
+        pytest.fail(f"jax._src.interpreters.partial_eval.dce_jaxpr is gone in jax {jax.__version__}; "
+                    "update the import at the top of tests/test_sweep.py")
+    algo_cfg = OmegaConf.to_container(compose_config([f"algo={name}", *overrides]).algo, resolve=True)
+    algo_cfg.update({k: v for k, v in SMALL.items() if k in algo_cfg})
+    assert never_read(agents.get(name), SPECS.get(name, DISCRETE), algo_cfg) == set(sweep.unread(algo_cfg))
+
+
+@pytest.mark.parametrize("name", agents.names())
+def test_read_only_with_names_keys_and_options_of_the_algo(name):
+    module = agents.get(name)
+    assert hasattr(module, "READ_ONLY_WITH"), f"{module.__name__} declares no READ_ONLY_WITH (possjax.agents.base)"
+    algo = compose_config([f"algo={name}"]).algo
+    for key, condition in module.READ_ONLY_WITH.items():
+        assert key in sweep.SWEEPABLE, (name, key)
+        if key not in algo:  # a key only another algo of the same module has
+            continue
+        for option, values in condition.items():
+            assert option in algo, (name, key, option)
+            assert isinstance(values, tuple) and values, (name, key, option)
+            assert SET not in values or values == (SET,), (name, key, option)

@@ -49,6 +49,9 @@ DEFAULTS = {
 
 SIGMA_SCALINGS = ("none", "count")
 
+# σ, α, ε, γ, v_min and v_max are read under every choice (see possjax.agents.base).
+READ_ONLY_WITH = {}
+
 
 def count_scaled_sigma(sigma, n):
     """Kernel width σ / √(1 + N(s, a)) of `sigma_scaling=count`: the standard error of a mean of N draws of

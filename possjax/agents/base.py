@@ -25,6 +25,14 @@ loop calls `make` inside its traced functions with those entries of `cfg` set to
 traced scalars, so one program serves every value and a sweep vmaps them. Read
 them as `cfg[key]` and use them only in jnp arithmetic: never `float()`, `int()`,
 `if` or a shape. Whether a nullable one is null (`max_grad_norm: null`) is static.
+
+Every module declares `READ_ONLY_WITH`, next to the code that reads them: the numeric
+hyperparameters its config has that some choice of code path never reads, each with the
+choices that do read it, `{key: {option: values}}` (read when ANY listed option has one of
+its values; `SET` stands for any value but null; `{}`: never read). A key not listed is
+read whenever it is set. `possjax.sweep` refuses a sweep over a key the config does not
+read (every variant would be the same run); tests/test_sweep.py checks the declarations
+against the traced functions.
 """
 
 from __future__ import annotations
@@ -32,6 +40,9 @@ from __future__ import annotations
 from typing import Any, Callable, NamedTuple
 
 import jax
+
+
+SET = "<set>"  # in a READ_ONLY_WITH condition: the option has any value but null
 
 
 class ConfigError(ValueError):

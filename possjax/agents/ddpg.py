@@ -81,6 +81,11 @@ def lr_cfg(cfg, key):
     return {**cfg, "lr": cfg["lr"] if lr is None else lr}
 
 
+# The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
+# `lr` is only what a null actor_lr or critic_lr falls back to (`lr_cfg`).
+READ_ONLY_WITH = {"lr": {"actor_lr": (None,), "critic_lr": (None,)}}
+
+
 class ActorCritic(NamedTuple):
     """Pure pieces of a DDPG actor-critic, closed over the env spec and algo config."""
 

@@ -12,6 +12,10 @@ from possjax.agents.base import Agent, ConfigError, Transition, check_choice
 from possjax.networks import ACTIVATIONS, mlp
 
 
+# Every numeric hyperparameter of dqn.yaml is read whenever it is set (see possjax.agents.base).
+READ_ONLY_WITH = {}
+
+
 class DQNState(NamedTuple):
     params: dict
     target_params: dict

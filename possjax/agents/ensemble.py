@@ -52,7 +52,7 @@ import optax
 
 from possjax import possibility as poss
 from possjax.agents import dqn
-from possjax.agents.base import Agent, Transition, check_choice
+from possjax.agents.base import SET, Agent, Transition, check_choice
 from possjax.networks import mlp
 
 TARGETS = ("independent", "conservative")
@@ -61,6 +61,15 @@ CONSERVATIVE_TARGETS = ("max_min", "min_max")
 NORMALISATIONS = ("max", "sum")
 AVG_EMA_FLOOR = 0.1  # avg_likelihood_ema keeps every weight >= 0.1 (the code's constant)
 ACTION_SELECTIONS = ("mev", "vote")
+
+# The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
+# α is the EMA of those two weight rules (`update_log_possibility`); the patience and the noise exist
+# only with resampling on (`resampler`).
+READ_ONLY_WITH = {
+    "alpha": {"possibility_update": ("ema", "avg_likelihood_ema")},
+    "resample_patience": {"resample_below": (SET,)},
+    "resample_noise": {"resample_below": (SET,)},
+}
 
 # log p never goes below this (finite, so the loop's NaN/inf check stays quiet);
 # exp of anything under about -104 is already 0 in float32.

@@ -98,6 +98,16 @@ VARIANTS = ("zerostep", "onestep")
 STATE_MODELS = ("gaussian", "quantile")
 AGGREGATES = {"max": (jnp.max, jnp.argmax), "min": (jnp.min, jnp.argmin)}  # the aggregate and the index of its sample
 
+# The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
+# `lr` is only what a null actor_lr, critic_lr, model_lr or reward_lr falls back to (`ddpg.lr_cfg`);
+# quantile_tau is the quantile state model's, the log σ clip the Gaussian one's (`state_model`).
+READ_ONLY_WITH = {
+    "lr": {"actor_lr": (None,), "critic_lr": (None,), "model_lr": (None,), "reward_lr": (None,)},
+    "quantile_tau": {"state_model": ("quantile",)},
+    "min_log_std": {"state_model": ("gaussian",)},
+    "max_log_std": {"state_model": ("gaussian",)},
+}
+
 
 class MBState(NamedTuple):
     ac: ACState

@@ -68,6 +68,16 @@ from possjax.networks import mlp
 TARGETS = ("independent", "conservative")
 ACTION_SELECTIONS = ("disagreement", "mean")
 
+# The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
+# the ensemble's; κ of the disagreement rule (`action_scores`); var_floor, the floor of σ²_tgt, which
+# the members' loss reads unless it ignores σ²_tgt (mse_var, nll) and the likelihood ℓ_i reads unless
+# possibility_update=none leaves the weights alone.
+READ_ONLY_WITH = {
+    **ensemble.READ_ONLY_WITH,
+    "kappa": {"action_selection": ("disagreement",)},
+    "var_floor": {"loss": ("kl", "w2"), "possibility_update": ("bayes", "ema", "avg_likelihood_ema")},
+}
+
 
 class MVEnsembleState(NamedTuple):
     params: dict  # flax params of the MV network, every leaf [N, ...]

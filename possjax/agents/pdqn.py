@@ -27,6 +27,14 @@ ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative", "std")
 LOSSES = ("kl", "w2", "mse_var", "nll")
 LOG_VAR_RANGE = (-20.0, 20.0)  # keeps exp(log σ²) finite whatever the network outputs
 
+# The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
+# β weighs log σ² or σ in those two action rules only (`action_scores`); var_floor floors σ²_tgt,
+# which the mse_var and nll losses ignore (`LOSS_FNS`).
+READ_ONLY_WITH = {
+    "beta": {"action_selection": ("logvar", "std")},
+    "var_floor": {"loss": ("kl", "w2")},
+}
+
 
 class CountedState(NamedTuple):
     """The pdqn state with `variance_scaling=count` (with `none` it is `dqn.DQNState`, as it always was)."""
