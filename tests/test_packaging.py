@@ -1,19 +1,39 @@
 """One import name: the wheel installs `possjax` only (envs/ and experiments/ inside it as possjax.envs and
 possjax.experiments), with its configs and MJCF assets, and its CLI trains from a folder outside the checkout.
 
-The wheel test builds from a copy of the sources with the installed setuptools (no build isolation, no
-index: nothing is downloaded) into a venv that sees this interpreter's packages; `-m "not packaging"`
-deselects it.
+The wheel test builds from a copy of the sources with this interpreter's setuptools (its PEP 517 backend called
+directly: no build isolation, no index, no pip needed), installs the wheel into a new venv with no index (nothing
+is downloaded) and trains from it; `-m "not packaging"` deselects it.
+
+The new venv must see the packages of the interpreter running the tests (jax, brax, mujoco, ...), wherever they
+live: a plain or system interpreter, a venv, a `uv venv` or a conda env. `python -m venv --system-site-packages`
+does not give that: from inside a venv it exposes the BASE interpreter's site-packages, not the venv's, so the
+wheel would find no jax there. So the venv is made without pip and without system site packages, and a .pth file
+in its own site-packages (`PARENT_PTH`) adds this interpreter's site dirs (`site.getsitepackages()`, the user
+site if enabled, sysconfig's purelib and platlib) after it, processing their .pth files as `site` would. Nothing
+in that depends on how this interpreter was made: only on its site dirs, which every kind of Python has.
+
+Two things keep the checkout's possjax from shadowing the wheel's: the new venv's own site-packages comes first
+on its sys.path (the parent dirs are appended after it), and the parent's `__editable__*possjax*` .pth files
+(the finder or path entry of `pip install -e .`) are skipped. `possjax.envs.__file__` etc. are checked to lie in
+the new venv.
+
+The wheel goes in with this interpreter's pip (seen through the .pth) or, where there is none (a `uv venv`
+holds no pip), with `uv pip` if uv is on PATH; pip, run in the new venv, does not uninstall the parent's
+editable possjax: it is outside that environment.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import re
 import shutil
+import site
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -57,6 +77,50 @@ def _run(cmd, cwd, env, timeout=300):
     return out.stdout
 
 
+PARENT_PTH = "_possjax_test_parent_site.pth"  # the one file in the new venv's site-packages that is not the wheel's
+
+
+def _parent_site_dirs() -> list[str]:
+    """This interpreter's site dirs, in the order its own sys.path has them: the user site if it is enabled, then
+    those of its prefix (a venv's own, plus the base's only if it was made with --system-site-packages), then
+    sysconfig's purelib/platlib (the same dirs, unless a distribution moved them)."""
+    dirs = [site.getusersitepackages()] if site.ENABLE_USER_SITE else []
+    dirs += site.getsitepackages() + [sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
+    seen, out = set(), []
+    for d in dirs:
+        if os.path.isdir(d) and os.path.realpath(d) not in seen:
+            seen.add(os.path.realpath(d))
+            out.append(os.path.abspath(d))
+    return out
+
+
+def _parent_pth(dirs: list[str]) -> str:
+    """One `import` line, which site executes at start-up once the venv's own site dir is on sys.path: append each
+    dir and process its .pth files as site.addsitedir would, except the parent's editable possjax. (The code runs
+    in a fresh namespace: in site's exec of a .pth line, nested scopes would not see the names it imports.)"""
+    code = ("import os, site, sys\n"
+            f"for d in {dirs!r}:\n"
+            "    if os.path.isdir(d):\n"
+            "        if d not in sys.path:\n"
+            "            sys.path.append(d)\n"
+            "        for n in sorted(os.listdir(d)):\n"
+            "            if n.endswith('.pth') and not (n.startswith('__editable__') and 'possjax' in n.lower()):\n"
+            "                site.addpackage(d, n, None)\n")
+    return f"import sys; exec({code!r}, {{}})\n"
+
+
+def _installer(python: Path, wheel: Path, env) -> list:
+    """The command that installs the wheel into the venv of `python`, with no index and no dependencies: this
+    interpreter's pip, which that venv sees, or uv's where there is no pip (a `uv venv` has none)."""
+    pip = subprocess.run([python, "-m", "pip", "--version"], cwd=python.parent, env=env, capture_output=True, timeout=60)
+    if pip.returncode == 0:
+        return [python, "-m", "pip", "install", "--no-deps", "--no-index", "-q", wheel]
+    uv = shutil.which("uv")
+    if uv is not None:
+        return [uv, "pip", "install", "--python", python, "--no-deps", "--no-index", "-q", wheel]
+    pytest.skip("installing the wheel needs pip or uv in this environment")
+
+
 @pytest.mark.packaging
 def test_wheel_holds_possjax_only_and_trains_outside_the_checkout(tmp_path):
     backend = _wheel_backend()
@@ -68,8 +132,8 @@ def test_wheel_holds_possjax_only_and_trains_outside_the_checkout(tmp_path):
         shutil.copytree(ROOT / folder, src / folder, ignore=shutil.ignore_patterns("__pycache__"))
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
     env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q",
-          "-w", tmp_path / "dist", src], tmp_path, {**env, "PYTHONPATH": backend})
+    build = "import sys, setuptools.build_meta as b; b.build_wheel(sys.argv[1])"  # as pip wheel --no-build-isolation
+    _run([sys.executable, "-c", build, tmp_path / "dist"], src, {**env, "PYTHONPATH": backend})
     (wheel,) = (tmp_path / "dist").glob("possjax-*.whl")
 
     files = set(zipfile.ZipFile(wheel).namelist())
@@ -82,18 +146,29 @@ def test_wheel_holds_possjax_only_and_trains_outside_the_checkout(tmp_path):
     assert not expected - files, f"the wheel lacks {sorted(expected - files)} (a new subpackage must be listed in pyproject.toml)"
 
     venv = tmp_path / "venv"
-    _run([sys.executable, "-m", "venv", "--without-pip", "--system-site-packages", venv], tmp_path, env)
+    _run([sys.executable, "-m", "venv", "--without-pip", venv], tmp_path, env)
     python = venv / "bin" / "python"
-    site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], tmp_path, env).strip())
-    _run([python, "-m", "pip", "install", "--no-deps", "--no-index", "-q", wheel], tmp_path, env)  # the system's pip
-    installed = {p.name for p in site.iterdir()} - {"__pycache__"}
+    site_dir = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], tmp_path, env).strip())
+    parents = _parent_site_dirs()
+    (site_dir / PARENT_PTH).write_text(_parent_pth(parents))
+    # The new venv's sys.path: its own site dir first, then this interpreter's, with no error from a .pth file; and
+    # it imports this interpreter's jax, not another one (a base interpreter's) or none.
+    out = subprocess.run([python, "-c", "import json, sys, jax; print(json.dumps([sys.path, jax.__file__]))"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "Error processing" not in out.stderr, out.stderr[-3000:]
+    path, seen = json.loads(out.stdout.splitlines()[-1])
+    assert all(d in path and path.index(d) > path.index(str(site_dir)) for d in parents), (path, parents)
+    ours = importlib.util.find_spec("jax").origin
+    assert os.path.realpath(seen) == os.path.realpath(ours), (seen, ours)
+    _run(_installer(python, wheel, env), tmp_path, env)
+    installed = {p.name for p in site_dir.iterdir()} - {"__pycache__", PARENT_PTH}
     assert installed == {"possjax", wheel.name.split("-py")[0] + ".dist-info"}, installed
 
     work = tmp_path / "work"  # outside any checkout
     work.mkdir()
     where = _run([python, "-c", "import possjax.envs, possjax.experiments, possjax.config as c; "
                   "print(possjax.envs.__file__, possjax.experiments.__file__, c.CONFIG_DIR)"], work, env)
-    assert all(p.startswith(str(site)) for p in where.split()), where
+    assert all(p.startswith(str(site_dir)) for p in where.split()), where
 
     run_dir = work / "run"
     tiny = ["env=cartpole", "algo=dqn", "num_seeds=1", "total_steps=400", "log_every=200", "eval_every=0",
