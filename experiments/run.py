@@ -43,17 +43,89 @@ class OutputDirCheck(Callback):
             _exit(1, f"error: cannot write the run directory {path}: {existing} is not writable (or read-only).")
 
 
+GROUPS = {"env": "environment", "algo": "algorithm", "logger": "logger", "protocol": "protocol"}
+INFO_FLAGS = {"-h", "--help", "--hydra-help", "--version", "-sc", "--shell-completion", "--info", "-i"}
+
+
 def main() -> None:
-    """The CLI: a launcher whose plugin is not installed is refused in one line; `sweep.algo.KEY=[...]` becomes
+    """The CLI: a bad command line (an unknown group choice or key, a launcher whose plugin is not installed,
+    anything Hydra cannot compose) is refused in one line with exit code 2; `sweep.algo.KEY=[...]` becomes
     `++sweep.algo.KEY=[...]` (config.yaml's `sweep` node is empty, and Hydra adds a key there only with `++`);
     then Hydra runs `run`."""
     from possjax.sweep import hydra_override
 
-    problem = launchers.missing_plugin(sys.argv[1:])
+    problem = launchers.missing_plugin(sys.argv[1:]) or command_line_problem(sys.argv[1:])
     if problem:
         _exit(2, f"error: {problem}")
     sys.argv = [sys.argv[0], *map(hydra_override, sys.argv[1:])]
     run()
+
+
+def command_line_problem(argv: list[str]) -> str | None:
+    """What Hydra would refuse in `argv`'s overrides, as one line (None: they compose). Each value of a
+    `--multirun` sweep of a group is checked, and the config of the sweeps' first values is composed."""
+    from hydra._internal.utils import get_args_parser
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from omegaconf import OmegaConf
+
+    from possjax import ConfigError
+    from possjax.config import CONFIG_DIR, check_known_keys, compose_config
+    from possjax.validation import check_values
+
+    if INFO_FLAGS & set(argv):
+        return None
+    try:
+        overrides = OverridesParser.create().parse_overrides(get_args_parser().parse_args(argv).overrides)
+    except SystemExit:
+        return None  # argparse has printed its usage line and exits itself below, in Hydra
+    except Exception as err:  # noqa: BLE001 - Hydra's override grammar: a parse error
+        return _one_line(err)
+    first = []
+    for override in overrides:
+        values = list(override.sweep_string_iterator()) if override.is_sweep_override() else [
+            override.get_value_element_as_str()]
+        group = override.key_or_group
+        if group in GROUPS and not override.is_delete():
+            options = sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+            unknown = [v for v in values if v not in options]
+            if unknown:
+                return f"{group}={unknown[0]} is not {'an' if GROUPS[group][0] in 'aeiou' else 'a'} {GROUPS[group]}; " \
+                       f"choose one of {', '.join(options)}."
+        first.append(f"{override.get_key_element()}={values[0]}" if not override.is_delete() or values[0] != "null"
+                     else override.get_key_element())
+    try:
+        cfg = compose_config(first)
+        check_known_keys(cfg)
+        check_values(cfg)
+    except ConfigError as err:
+        return str(err)
+    except Exception as err:  # noqa: BLE001 - whatever Hydra or OmegaConf refuses
+        unknown = _unknown_key(err)
+        if unknown is not None:  # say so as for `+KEY=` (and not Hydra's advice to add it with `+`)
+            try:
+                cfg = compose_config([o for o in first if o.split("=", 1)[0] != unknown])
+                OmegaConf.set_struct(cfg, False)
+                OmegaConf.update(cfg, unknown, 0, force_add=True)
+                check_known_keys(cfg)
+            except ConfigError as refusal:
+                return str(refusal)
+            except Exception:  # noqa: BLE001 - fall back to Hydra's own words
+                pass
+        return _one_line(err)
+    return None
+
+
+def _unknown_key(err: Exception) -> str | None:
+    """The key of Hydra's "Could not override 'KEY'" (a key no config file has), else None."""
+    cause = err.__cause__ or err.__context__
+    return getattr(cause, "full_key", None) if cause is not None and "not in struct" in str(cause) else None
+
+
+def _one_line(err: Exception) -> str:
+    """Hydra's message, which spans several lines, as one (without its list of search paths)."""
+    text = str(err).split("Config search path")[0]
+    return " ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
@@ -70,7 +142,8 @@ def run(cfg: DictConfig) -> None:
     logging.getLogger().setLevel(logging.WARNING)  # and MJX its device on the root logger
     warnings.formatwarning = lambda message, *_: f"warning: {message}\n"
 
-    from possjax import ConfigError, TrainingDiverged, compose_config, train, train_sweep
+    from possjax import ConfigError, Preempted, TrainingDiverged, compose_config, train, train_sweep
+    from possjax.preemption import PREEMPTED_EXIT_CODE
 
     if cfg.get("compile_cache"):  # MJX programs take minutes to compile: compile each config once
         jax.config.update("jax_compilation_cache_dir", os.path.expanduser(str(cfg.compile_cache)))
@@ -83,6 +156,11 @@ def run(cfg: DictConfig) -> None:
     except (ConfigError, TrainingDiverged) as err:
         _remove_if_empty(run_dir)  # Hydra made it; a refused run leaves nothing behind
         _exit(2, f"error: {err}")
+    except Preempted as err:
+        where = err.checkpoints[0] if len(err.checkpoints) == 1 else f"the checkpoints of step {err.step}"
+        _exit(PREEMPTED_EXIT_CODE, f"stopped by {err.signal_name} at env step {err.step}, after writing {where}. "
+              f"Started again into {run_dir} with the same config (as a requeued job is), the run continues from "
+              f"there; or continue it with: python -m experiments.run resume={run_dir}")
     except KeyboardInterrupt:
         _exit(130, f"interrupted. {_what_survived(cfg, run_dir)}")
     except OSError as err:

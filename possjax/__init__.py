@@ -2,12 +2,12 @@
 
     import jax, possjax
     cfg = possjax.compose_config(["env=cartpole", "algo=dqn", "total_steps=50000"])
-    result = possjax.train(jax.random.PRNGKey(cfg.seed), cfg, run_dir="outputs/my_run")
+    result = possjax.train(jax.random.key(cfg.seed), cfg, run_dir="outputs/my_run")
 """
 
 from possjax.devices import DEFAULT_CPU_DEVICES, prepare_cpu
 
-prepare_cpu(DEFAULT_CPU_DEVICES)  # before the user's first JAX computation: one CPU device per seed (possjax.devices)
+prepare_cpu(DEFAULT_CPU_DEVICES, strict=False)  # before the user's first JAX computation: one CPU device per seed (possjax.devices)
 
 import importlib.util as _importlib_util  # noqa: E402
 import sys as _sys  # noqa: E402
@@ -37,6 +37,7 @@ _map_checkout_folders()
 
 from possjax.agents.base import ConfigError  # noqa: E402
 from possjax.config import compose_config  # noqa: E402
+from possjax.preemption import Preempted  # noqa: E402
 from possjax.train import TrainingDiverged, TrainResult, train, train_sweep  # noqa: E402
 
-__all__ = ["ConfigError", "TrainResult", "TrainingDiverged", "compose_config", "train", "train_sweep"]
+__all__ = ["ConfigError", "Preempted", "TrainResult", "TrainingDiverged", "compose_config", "train", "train_sweep"]

@@ -182,6 +182,16 @@ def latest(run_dir: str | Path) -> tuple[int, Path]:
     raise ConfigError(f"resume={run_dir}: every checkpoint of the run is damaged ({details}).")
 
 
+def discard_after(run_dir: str | Path, step: int) -> None:
+    """Remove the checkpoints (complete, damaged or cut short) past `step`, the step a run continued in place
+    restarts from: it writes them again, and a stale one must never be taken for its own."""
+    for path in checkpoint_dir(run_dir).glob("step_*"):
+        meta = read_meta(path)
+        number = int(meta["step"]) if meta else int(path.name[5:]) if path.name[5:].isdigit() else None
+        if number is not None and number > step:
+            shutil.rmtree(path, ignore_errors=True)
+
+
 def intact(run_dir: str | Path) -> dict[int, Path]:
     """{step: path} of every completed checkpoint whose files are as saved."""
     return {step: path for step, path in completed(run_dir) if damage(path) is None}

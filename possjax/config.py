@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import json
 from pathlib import Path
 from typing import Sequence
 
@@ -64,20 +67,24 @@ def check_config(cfg: DictConfig):
     return env, env_params, algo
 
 
-def load_saved_config(run_dir: str) -> DictConfig:
-    """A run directory's config.yaml, or a sweep directory's sweep.yaml."""
+def load_saved_config(run_dir: str, what: str = "resume") -> DictConfig:
+    """A run directory's config.yaml, or a sweep directory's sweep.yaml (`what` names the directory in errors:
+    as the `resume=` target, or as the run directory a run was started into)."""
+    name = f"resume={run_dir}" if what == "resume" else f"{what} {run_dir}"
     path = Path(run_dir) / "config.yaml"
+    if Path(run_dir).exists() and not Path(run_dir).is_dir():
+        raise ConfigError(f"{name} is a file, not a run directory (one holding config.yaml and checkpoints/).")
     if not Path(run_dir).is_dir():
-        raise ConfigError(f"resume={run_dir}: no such directory.")
+        raise ConfigError(f"{name}: no such directory.")
     if not path.is_file() and (Path(run_dir) / SWEEP_CONFIG).is_file():
         path = Path(run_dir) / SWEEP_CONFIG
     if not path.is_file():
-        raise ConfigError(f"resume={run_dir} is not a possjax run directory: it has no config.yaml.")
+        raise ConfigError(f"{name} is not a possjax run directory: it has no config.yaml.")
     try:
         saved = OmegaConf.load(path)
         saved.env.name, saved.algo.name, saved.total_steps  # noqa: B018 - the keys every run has
     except Exception as err:  # noqa: BLE001 - any parse failure means the file is not ours
-        raise ConfigError(f"resume={run_dir}: its config.yaml is not a possjax run config ({err}).") from None
+        raise ConfigError(f"{name}: its {path.name} is not a possjax run config ({err}).") from None
     return saved
 
 
@@ -116,10 +123,75 @@ def _logger_defaults(name: str) -> DictConfig:
     return OmegaConf.load(path)
 
 
+def experiment(cfg: DictConfig) -> dict:
+    """What a run computes: its config without the keys a resumed run may change (`RESUMABLE_KEYS`)."""
+    return {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k not in RESUMABLE_KEYS}
+
+
+def experiment_digest(cfg: DictConfig) -> str:
+    """SHA-256 of `experiment(cfg)`, recorded in every checkpoint's meta.json."""
+    return hashlib.sha256(json.dumps(experiment(cfg), sort_keys=True).encode()).hexdigest()
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def differing_keys(old: dict, new: dict) -> dict[str, tuple]:
+    """{dotted key: (old value, new value)} of every leaf where two config trees differ."""
+    old, new = _flat(old), _flat(new)
+    missing = object()
+    return {k: (old.get(k), new.get(k)) for k in sorted(set(old) | set(new))
+            if old.get(k, missing) != new.get(k, missing)}
+
+
+def check_record(cfg: DictConfig, meta: dict, path: Path) -> None:
+    """Refuse a checkpoint whose recorded config is not `cfg` (its config.yaml was edited after the save).
+
+    Checkpoints written before the record existed carry none and are taken as they are.
+    """
+    recorded = meta.get("config")
+    if recorded is None or meta.get("config_sha256") == experiment_digest(cfg):
+        return
+    diff = differing_keys(recorded, experiment(cfg))
+    shown = ", ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in list(diff.items())[:4])
+    raise ConfigError(f"checkpoint {path} was trained with another config than its run's config.yaml says "
+                      f"({shown or 'the record does not match'}): the file was changed after the run. Restore it, "
+                      "or start a new run with the new values.")
+
+
+def check_known_keys(cfg: DictConfig) -> None:
+    """Refuse keys that no config file defines (`+algo.typo=3` would otherwise be silently unused)."""
+    groups = tuple(str(OmegaConf.select(cfg, f"{group}.name", default=default))
+                   for group, default in (("env", "cartpole"), ("algo", "dqn"), ("logger", "csv"), ("protocol", "paper")))
+    known = _known_keys(groups)
+    given = _flat({k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k not in ("sweep", "hydra")})
+    unknown = sorted(k for k in given if k not in known)
+    if unknown:
+        group, _, _ = unknown[0].rpartition(".")
+        siblings = sorted(k.removeprefix(f"{group}.") for k in known if k.rpartition(".")[0] == group)
+        where = f" of {group}={OmegaConf.select(cfg, f'{group}.name')}" if OmegaConf.select(cfg, f"{group}.name") else ""
+        raise ConfigError(f"{unknown[0]} is not a config key{where}, so it would be ignored (a typo?); the keys "
+                          f"there: {', '.join(siblings)}.")
+
+
+@functools.lru_cache(maxsize=64)
+def _known_keys(groups: tuple[str, str, str, str]) -> frozenset[str]:
+    """Every key the config files define for these (env, algo, logger, protocol) choices."""
+    env, algo, logger, protocol = groups
+    reference = compose_config([f"env={env}", f"algo={algo}", f"logger={logger}", f"protocol={protocol}"])
+    return frozenset(_flat(OmegaConf.to_container(reference, resolve=True)))
+
+
 def check_resumable(saved: DictConfig, cfg: DictConfig, run_dir: str) -> None:
     """A resumed run must be the same experiment: only schedule keys may differ."""
-    strip = lambda c: {k: v for k, v in OmegaConf.to_container(c, resolve=True).items() if k not in RESUMABLE_KEYS}
-    old, new = strip(saved), strip(cfg)
+    old, new = experiment(saved), experiment(cfg)
     if old != new:
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
         raise ConfigError(

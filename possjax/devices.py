@@ -59,14 +59,28 @@ CPU_XLA_FLAGS = {
 }
 
 
-def prepare_cpu(num_seeds: int) -> None:
+def prepare_cpu(num_seeds: int, strict: bool = True) -> None:
     """Ask for exactly one CPU device per seed and set `CPU_XLA_FLAGS` if JAX has not started yet; unroll threefry
-    and small Cholesky factorisations (`possjax.cpu_linalg`)."""
+    and small Cholesky factorisations (`possjax.cpu_linalg`).
+
+    Once JAX has started, its device count is fixed: with `strict`, asking for more CPU devices than it has
+    raises RuntimeError (a new process is the only way to get them); `import possjax` and `train` ask
+    without `strict` and leave the refusal to `check_devices`.
+    """
     if not jax_started():
         jax.config.update("jax_num_cpu_devices", int(num_seeds))
         _add_xla_flags(CPU_XLA_FLAGS)
+    elif strict and jax.default_backend() == "cpu" and len(jax.devices()) < num_seeds:
+        raise RuntimeError(_too_late(num_seeds, len(jax.devices())))
     unroll_threefry_on_cpu()
     cpu_linalg.install()
+
+
+def _too_late(wanted: int, have: int) -> str:
+    return (f"JAX started with {have} CPU device{'s' if have > 1 else ''}, and a running JAX cannot add devices: "
+            f"start a new process and call possjax.devices.prepare_cpu({wanted}) (or import possjax, which asks for "
+            f"{DEFAULT_CPU_DEVICES}) before any JAX computation, making the key included; or let train make the key "
+            "(key=None: the config's seed).")
 
 
 def _add_xla_flags(flags: dict[str, str]) -> None:
@@ -84,12 +98,8 @@ def check_devices(num_seeds: int, what: str | None = None) -> None:
 
     have = len(jax.devices())
     if jax.default_backend() == "cpu" and have < num_seeds:
-        raise ConfigError(
-            f"{what or f'num_seeds={num_seeds}'} needs one CPU device per seed, but JAX started with {have} (it "
-            "creates them at its first computation, here before train could ask). Pass key=None to train (it then "
-            f"makes PRNGKey(cfg.seed) itself), or call possjax.devices.prepare_cpu({num_seeds}) before any JAX "
-            "computation."
-        )
+        raise ConfigError(f"{what or f'num_seeds={num_seeds}'} needs one CPU device per seed, but "
+                          + _too_late(num_seeds, have))
 
 
 def unroll_threefry_on_cpu() -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -67,19 +68,37 @@ class _Table:
                     writer.writeheader()
                 writer.writerows(rows)
 
+    def start_with(self, rows: list[dict]) -> None:
+        """Make the table, and its file, hold just `rows` (an earlier run's, carried over). The file is replaced
+        atomically: a run continued in place drops its rows past the checkpoint, never the ones before."""
+        self.rows, final = [], self.path
+        if final is None:
+            self.add(rows)
+            return
+        self.path = final.with_name(final.name + ".tmp")
+        self.path.unlink(missing_ok=True)
+        try:
+            self.add(rows)
+        finally:
+            tmp, self.path = self.path, final
+        if rows:
+            os.replace(tmp, final)
+        else:
+            final.unlink(missing_ok=True)
+
     def arrays(self) -> dict[str, np.ndarray]:
         return {c: np.array([r[c] for r in self.rows]) for c in (self.columns or ())}
 
 
 class RunLog:
-    def __init__(self, run_dir: str | Path | None, cfg: DictConfig):
+    def __init__(self, run_dir: str | Path | None, cfg: DictConfig, continuing: bool = False):
         self.cfg = cfg
         self.dir = Path(run_dir) if run_dir is not None else None
         self.claim, self.logger = None, None
         if self.dir is not None:
-            self.claim = RunDir(self.dir)  # refuses a directory in use or already holding a run
+            self.claim = RunDir(self.dir, continuing)  # refuses a directory in use or already holding a run
             try:
-                OmegaConf.save(cfg, self.dir / "config.yaml", resolve=True)
+                save_config(cfg, self.dir / "config.yaml")
                 self.logger = loggers.make(cfg, self.dir)  # None for logger=csv
             except BaseException:
                 self.claim.release()
@@ -117,10 +136,13 @@ class RunLog:
                                        for s, r in enumerate(np.asarray(returns))])
 
     def carry_over(self, history: dict[str, list[dict]]) -> None:
-        """Start this run's tables with an earlier run's rows (see `read_history`)."""
+        """Start this run's tables with an earlier run's rows (see `read_history`), and hand them to the logger."""
         for table, name in ((self.episode_table, "metrics.csv"), (self.eval_table, "eval.csv"),
                             (self.update_table, "updates.csv")):
-            self._record(table, history.get(name, []))
+            rows = history.get(name, [])
+            table.start_with(rows)
+            if self.logger is not None and rows:
+                self.logger.rows(table.kind, rows)
 
     # --- progress ----------------------------------------------------------------
     def start(self, step: int, total: int, show: bool) -> None:
@@ -222,16 +244,17 @@ class SweepLog:
     event files in it, or one W&B run per variant.
     """
 
-    def __init__(self, run_dir: str | Path | None, variants: list, sweep_cfg: DictConfig | None = None):
+    def __init__(self, run_dir: str | Path | None, variants: list, sweep_cfg: DictConfig | None = None,
+                 continuing: bool = False):
         self.num_seeds, self.logs, self.claim, self.bar = variants[0].cfg.num_seeds, [], None, None
         self.dir = Path(run_dir) if run_dir is not None and sweep_cfg is not None else None
         try:
             if self.dir is not None:
-                self.claim = RunDir(self.dir)  # refuses a directory in use or already holding a run or sweep
-                OmegaConf.save(sweep_cfg, self.dir / SWEEP_CONFIG, resolve=True)
+                self.claim = RunDir(self.dir, continuing)  # refuses a directory in use or already holding a run or sweep
+                save_config(sweep_cfg, self.dir / SWEEP_CONFIG)
             for variant in variants:
                 where = run_dir if run_dir is None or self.dir is None else self.dir / variant.name
-                self.logs.append(RunLog(where, variant.cfg))
+                self.logs.append(RunLog(where, variant.cfg, continuing))
         except BaseException:
             self.close()
             raise
@@ -312,6 +335,13 @@ class SweepLog:
             log.close()
         if self.claim is not None:
             self.claim.release()
+
+
+def save_config(cfg: DictConfig, path: Path) -> None:
+    """Write a config file atomically: a crash leaves the old one or the new one, never half of one."""
+    tmp = path.with_name(path.name + ".tmp")
+    OmegaConf.save(cfg, tmp, resolve=True)
+    os.replace(tmp, path)
 
 
 def read_history(old_dir: str | Path, upto_step: int) -> dict[str, list[dict]]:

@@ -19,18 +19,24 @@ LOCK = ".lock"
 RUN_FILES = ("metrics.csv", "checkpoints", "summary.json", "sweep.yaml")  # their presence: it holds a run (or a sweep)
 
 
+def holds_run(path: str | Path) -> list[str]:
+    """The files that show `path` already holds a run (or a sweep); empty if it holds none."""
+    return [name for name in RUN_FILES if (Path(path) / name).exists()]
+
+
 def refuse_if_taken(path: str | Path) -> None:
-    """Raise ConfigError if `path` already holds a run (checked early, and again once it is locked)."""
-    taken = [name for name in RUN_FILES if (Path(path) / name).exists()]
+    """Raise ConfigError if `path` already holds a run (checked again once it is locked)."""
+    taken = holds_run(path)
     if taken:
         raise ConfigError(f"Run directory {path} already holds a run ({', '.join(taken)}); "
                           "choose a new directory (resume= reads the old one and writes a new one).")
 
 
 class RunDir:
-    """An exclusively held run directory; `release()` (or process exit) gives it back."""
+    """An exclusively held run directory; `release()` (or process exit) gives it back. With `continuing`, the
+    directory may hold the run being continued in it (`possjax.train.unfinished_run` checked it is that run)."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, continuing: bool = False):
         self.path = Path(path)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
@@ -45,7 +51,8 @@ class RunDir:
             raise ConfigError(f"Run directory {self.path} is in use by another run (process {holder}); "
                               "choose another directory.") from None
         try:
-            refuse_if_taken(self.path)
+            if not continuing:
+                refuse_if_taken(self.path)
         except ConfigError:
             self.release()
             raise

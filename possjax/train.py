@@ -40,10 +40,13 @@ from possjax import buffer as replay
 from possjax import checkpoint
 from possjax import sweep
 from possjax.agents.base import ConfigError, Transition
-from possjax.config import check_config, check_resumable, load_saved_config
+from possjax import memory
+from possjax.config import (check_config, check_known_keys, check_record, check_resumable, differing_keys, experiment,
+                            experiment_digest, load_saved_config)
 from possjax.devices import check_devices, prepare_cpu, seed_mesh
 from possjax.logs import SweepLog, read_history
-from possjax.rundir import refuse_if_taken
+from possjax.preemption import stop_signals
+from possjax.rundir import holds_run
 from possjax.sweep import Variant
 from possjax.validation import check_values
 
@@ -306,24 +309,57 @@ def seed_keys(key: jax.Array, num_seeds: int) -> jax.Array:
     return jax.random.split(key, num_seeds)
 
 
-def train(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None, progress: bool = True) -> TrainResult:
+def seed_key(seed: int) -> jax.Array:
+    """The run's key for `cfg.seed`, all 64 bits of it: `PRNGKey(seed)` for seeds below 2**32 (whose runs keep
+    their numbers), and a key of its own for every larger seed (PRNGKey would drop the high 32 bits)."""
+    return jnp.array([seed >> 32, seed & 0xFFFFFFFF], jnp.uint32)
+
+
+def _as_key(key) -> jax.Array | None:
+    """`key` as the raw threefry key the loop carries (a typed `jax.random.key` becomes its data), or a TypeError."""
+    if key is None:
+        return None
+    if isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        if key.shape != () or str(jax.random.key_impl(key)) != "threefry2x32":
+            raise TypeError(f"key must be one threefry key, e.g. jax.random.key(0); got {key.shape} keys of "
+                            f"{jax.random.key_impl(key)}.")
+        return jax.random.key_data(key)
+    if isinstance(key, (jax.Array, np.ndarray)) and key.shape == (2,) and key.dtype == np.uint32:
+        return jnp.asarray(key)
+    shown = f"an array of {key.dtype}{list(key.shape)}" if hasattr(key, "shape") else type(key).__name__
+    raise TypeError(f"key must be a JAX PRNG key, jax.random.key(seed) or jax.random.PRNGKey(seed), or None (then "
+                    f"the config's seed gives it); got {shown}.")
+
+
+def _as_config(cfg) -> DictConfig:
+    """A resolved copy of `cfg`, which must be a DictConfig such as compose_config builds."""
+    if not isinstance(cfg, DictConfig):
+        raise TypeError(f"cfg must be a config from possjax.compose_config([...overrides]) (an omegaconf DictConfig "
+                        f"with every key); got {type(cfg).__name__}.")
+    return OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+
+
+def train(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | None = None,
+          progress: bool = True) -> TrainResult:
     """Train `cfg.num_seeds` seeds of `cfg.algo` on `cfg.env` for `cfg.total_steps` env steps each
     (or, with `cfg.total_episodes`, until every seed has finished that many episodes).
 
-    `key` seeds the run (None: `PRNGKey(cfg.seed)`; ignored when `cfg.resume`
-    continues an earlier one, whose keys are in its checkpoint). With
-    `run_dir`, the run writes config.yaml, metrics.csv, eval.csv, updates.csv,
-    summary.json and checkpoints/ there; without it nothing touches the disk.
-    Everything is checked before `run_dir` is claimed (created and locked).
+    `key` seeds the run: `jax.random.key(seed)` or `jax.random.PRNGKey(seed)` (the same numbers), or None:
+    the key of `cfg.seed` (`seed_key`). It is ignored when `cfg.resume` continues an earlier run, whose keys are
+    in its checkpoint. With `run_dir`, the run writes config.yaml, metrics.csv, eval.csv, updates.csv,
+    summary.json and checkpoints/ there; without it nothing touches the disk. Everything is checked before
+    `run_dir` is claimed (created and locked). A `run_dir` holding an unfinished run of the same config (a
+    requeued job's) is continued in place from its latest checkpoint. SIGTERM, SIGUSR1 and SIGUSR2 stop a run
+    with a `run_dir` after a checkpoint (`possjax.preemption`): `Preempted` is raised.
     """
-    cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    key, cfg = _as_key(key), _as_config(cfg)
     if cfg.get("sweep"):
         raise ConfigError("cfg.sweep is set: a sweep trains several variants, so run it with possjax.train_sweep "
                           "(one TrainResult per variant).")
     return _train(key, [Variant("", {}, cfg)], run_dir, progress)[0]
 
 
-def train_sweep(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = None,
+def train_sweep(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | None = None,
                 progress: bool = True) -> list[TrainResult]:
     """Train every variant of `cfg.sweep` in ONE compiled program: one TrainResult per variant, in grid order.
 
@@ -334,7 +370,7 @@ def train_sweep(key: jax.Array, cfg: DictConfig, run_dir: str | Path | None = No
     With `run_dir`, each variant writes an ordinary run directory `run_dir/<i>-<key>=<value>/` (resumable
     alone), and `run_dir` holds sweep.yaml (what `resume=run_dir` continues: the whole sweep) and sweep.json.
     """
-    cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    key, cfg = _as_key(key), _as_config(cfg)
     return _train(key, sweep.variants(cfg), run_dir, progress, sweep_cfg=cfg)
 
 
@@ -342,97 +378,99 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
     """The training loop of `variants` (configs that differ only in numeric hyperparameters) on
     len(variants) × num_seeds lanes; `sweep_cfg` is the sweep's own config (None: a single run)."""
     cfgs = [v.cfg for v in variants]
-    cfg, num_variants, origin = cfgs[0], len(cfgs), (sweep_cfg or cfgs[0]).get("resume")
+    cfg, num_variants = cfgs[0], len(cfgs)
     lanes = num_variants * cfg.num_seeds
     for c in cfgs:
+        check_known_keys(c)  # no key that nothing reads
         check_values(c)  # every key in range, before JAX starts (the lanes size the CPU devices)
-    prepare_cpu(lanes)
+    prepare_cpu(lanes, strict=False)
     what = f"a sweep of {num_variants} variants × num_seeds={cfg.num_seeds}" if sweep_cfg is not None else None
     check_devices(lanes, what)  # on CPU one device per lane, or a clear refusal
     for c in cfgs:
         check_config(c)  # raises ConfigError before anything is compiled or written
-    if run_dir is not None:
-        refuse_if_taken(run_dir)
-    budget = Budget.of(cfg)
-    step, last_good, histories, restored = 0, None, [{} for _ in cfgs], None
-    if cfg.resume:  # everything about the old run is checked before the new directory is claimed
-        if sweep_cfg is not None:
-            check_resumable(load_saved_config(origin), sweep_cfg, origin)
-        for c in cfgs:
-            check_resumable(load_saved_config(c.resume), c, c.resume)
-        step, last_good = _resume_point([c.resume for c in cfgs])
-        histories = [read_history(c.resume, upto_step=step) for c in cfgs]
-        if not budget.episodes and step >= cfg.total_steps:
-            raise ConfigError(f"resume={origin} already reached step {step}; raise total_steps to train on.")
-        if budget.episodes and budget.reached(_episode_counts(histories, cfg.num_seeds)):
-            raise ConfigError(f"resume={origin} already finished {budget.episodes} episodes per seed; "
-                              "raise total_episodes to train on.")
+    own = None if run_dir is None else unfinished_run(run_dir, variants, sweep_cfg)
+    start = _start_point(variants, own, sweep_cfg)
     programs = _programs(cfg, lanes)  # traced lazily: nothing is compiled until the first chunk
-    key = jax.random.PRNGKey(cfg.seed) if key is None else key
-    keys = seed_keys(key, cfg.num_seeds)
+    keys = seed_keys(seed_key(cfg.seed) if key is None else key, cfg.num_seeds)
     if num_variants > 1:
         keys = jnp.concatenate([keys] * num_variants)  # each variant's seeds: the keys of a run alone
-    lane_sharding = jax.sharding.NamedSharding(seed_mesh(lanes), P("seed"))
+    mesh = seed_mesh(lanes)
+    lane_sharding = jax.sharding.NamedSharding(mesh, P("seed"))
     hp = jax.device_put(_lane_inputs(cfgs), lane_sharding)
-    if cfg.resume:
-        lane_shapes = jax.eval_shape(programs.init, keys, hp)
+    lane_shapes = jax.eval_shape(programs.init, keys, hp)
+    memory.check_state(lane_shapes)  # before anything of that size is made or compiled
+    if start.checkpoints:
         template = jax.tree.map(lambda x: jax.ShapeDtypeStruct((cfg.num_seeds, *x.shape[1:]), x.dtype), lane_shapes)
-        parts = [checkpoint.restore(path, template) for path in last_good]
-        restored = parts[0] if num_variants == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
-    log = SweepLog(run_dir, variants, sweep_cfg)  # claims run_dir: refuses one in use or already holding a run
+        parts = [checkpoint.restore(path, template) for path in start.checkpoints]
+        runner = parts[0] if num_variants == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
+    else:
+        runner = programs.init(keys, hp)
+    runner = jax.device_put(runner, lane_sharding)
+    schedule = Schedule.of(cfg, programs.plan_every)
+    max_blocks = schedule.chunk_blocks
+    timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
+
+    def compiled(name, lower):
+        """A program compiled once per process (its compile seconds counted in this run's)."""
+        if name not in programs.compiled:
+            begin = time.perf_counter()
+            programs.compiled[name] = lower().compile()
+            timing["compile_seconds"] += time.perf_counter() - begin
+        return programs.compiled[name]
+
+    chunk = compiled(("chunk", max_blocks), lambda: programs.chunk(max_blocks).lower(runner, hp, True, max_blocks))
+    memory.check_program(chunk, lane_shapes, mesh.size)  # its buffers and temporaries, before the run directory is claimed
+    log = SweepLog(run_dir, variants, sweep_cfg, continuing=own is not None)  # claims run_dir (refuses one in use)
     try:
         run_dirs = [variant_log.dir for variant_log in log.logs]
-        schedule = Schedule.of(cfg, programs.plan_every)
-        runner = programs.init(keys, hp) if restored is None else restored
-        log.carry_over(histories)
-        runner = jax.device_put(runner, lane_sharding)
-
-        timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
-
-        max_blocks = schedule.chunk_blocks
-
-        def compiled(name, lower):
-            """A program compiled once per process (its compile seconds counted in this run's)."""
-            if name not in programs.compiled:
-                start = time.perf_counter()
-                programs.compiled[name] = lower().compile()
-                timing["compile_seconds"] += time.perf_counter() - start
-            return programs.compiled[name]
+        if own is not None:
+            for d in run_dirs:
+                checkpoint.discard_after(d, start.step)  # past the point it continues from: they will be made again
+        log.carry_over(start.histories)
+        step, last_good = start.step, start.checkpoints or None
 
         def run_chunk(runner, learn, num_blocks):
-            chunk = compiled(("chunk", max_blocks), lambda: programs.chunk(max_blocks).lower(runner, hp, True, max_blocks))
-            start = time.perf_counter()
+            begin = time.perf_counter()
             runner, episodes, metrics, finite = jax.block_until_ready(chunk(runner, hp, learn, num_blocks))
-            timing["train_seconds"] += time.perf_counter() - start
+            timing["train_seconds"] += time.perf_counter() - begin
             timing["train_env_steps"] += num_blocks * schedule.steps_per_block * lanes
             # the rows after num_blocks are the program's padding
             steps = num_blocks * schedule.steps_per_block
             episodes = jax.tree.map(lambda x: x[:, :steps], episodes)
             return runner, episodes, jax.tree.map(lambda x: x[:, :num_blocks], metrics), finite[:, :num_blocks]
 
-        counts = _episode_counts(histories, cfg.num_seeds)  # episodes finished per lane
+        budget = Budget.of(cfg)
+        counts = _episode_counts(start.histories, cfg.num_seeds)  # episodes finished per lane
         log.start(step, None if budget.episodes else cfg.total_steps, progress)
-        while not budget.finished(step, counts):
-            learn = step >= schedule.warmup_steps
-            steps = schedule.chunk_steps if learn else min(schedule.chunk_steps, schedule.warmup_steps - step)
-            if not budget.episodes:
-                steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block) * schedule.steps_per_block)
-            num_blocks = steps // schedule.steps_per_block
-            new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
-            _stop_if_diverged(step, schedule, metrics, finite, last_good, variants)
-            runner, start_step, step = new_runner, step, step + steps
-            episodes = jax.device_get(episodes)
-            counts = counts + np.asarray(episodes[0]).sum(axis=1)
-            log.episodes(start_step, episodes)
-            if learn:
-                log.updates(step, jax.device_get(metrics))
-            if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
-                evaluate = compiled(("evaluate",), lambda: programs.evaluate.lower(runner.agent, runner.eval_key, step, hp))
-                log.evals(step, jax.device_get(evaluate(runner.agent, runner.eval_key, step, hp)))
-            if run_dir is not None and (budget.finished(step, counts) or (
-                    cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
-                last_good = _save(run_dirs, cfgs, step, runner)
-            log.progress(step, timing)
+        with stop_signals(enabled=run_dir is not None) as stops:
+            while not budget.finished(step, counts):
+                learn = step >= schedule.warmup_steps
+                steps = schedule.chunk_steps if learn else min(schedule.chunk_steps, schedule.warmup_steps - step)
+                if not budget.episodes:
+                    steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block)
+                                * schedule.steps_per_block)
+                num_blocks = steps // schedule.steps_per_block
+                new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
+                _stop_if_diverged(step, schedule, metrics, finite, last_good, variants)
+                runner, start_step, step = new_runner, step, step + steps
+                episodes = jax.device_get(episodes)
+                counts = counts + np.asarray(episodes[0]).sum(axis=1)
+                log.episodes(start_step, episodes)
+                if learn:
+                    log.updates(step, jax.device_get(metrics))
+                if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
+                    evaluate = compiled(("evaluate",),
+                                        lambda: programs.evaluate.lower(runner.agent, runner.eval_key, step, hp))
+                    log.evals(step, jax.device_get(evaluate(runner.agent, runner.eval_key, step, hp)))
+                # A stop signal read here is saved for; one that comes later stops after this chunk's save if it
+                # came during it, else after the next chunk.
+                stopping, saved = stops.pending, False
+                if run_dir is not None and (budget.finished(step, counts) or stopping or (
+                        cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
+                    last_good, saved = _save(run_dirs, cfgs, step, runner), True
+                log.progress(step, timing)
+                if (stopping or (saved and stops.pending)) and not budget.finished(step, counts):
+                    stops.handle(step, last_good)  # raises Preempted, or hands the signal to its earlier handler
 
         log.episode_limit = budget.episodes  # the summary counts each seed's first N episodes only
         summaries = log.summary(step, timing)
@@ -508,6 +546,69 @@ class Budget:
         return {k: v[rank < self.episodes] for k, v in episodes.items()}
 
 
+class StartPoint(NamedTuple):
+    """Where a run starts: env step, the checkpoints it restores (one per variant; none: a fresh start) and the
+    metrics rows it carries over (one dict of file name -> rows per variant)."""
+
+    step: int
+    checkpoints: list[Path]
+    histories: list[dict]
+
+
+def unfinished_run(run_dir, variants: list[Variant], sweep_cfg: DictConfig | None) -> list[Path] | None:
+    """The variants' directories of an unfinished run of this config in `run_dir`, which then continues in place
+    (what a requeued job needs); None when `run_dir` holds no run. A finished run, or one of another config, is
+    refused: it is never written into."""
+    if not holds_run(run_dir):
+        return None
+    saved, requested = load_saved_config(run_dir, what="run directory"), sweep_cfg or variants[0].cfg
+    changed = differing_keys(experiment(saved), experiment(requested))
+    if changed:
+        shown = ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in list(changed.items())[:3])
+        raise ConfigError(f"Run directory {run_dir} already holds a run of another config ({shown}); choose a new "
+                          "directory (resume= reads the old one and writes a new one).")
+    dirs = [Path(run_dir)] if sweep_cfg is None else [Path(run_dir) / v.name for v in variants]
+    finished = [d / "summary.json" for d in dirs if (d / "summary.json").exists()]
+    if finished:
+        raise ConfigError(f"Run directory {run_dir} already holds this run, finished ({finished[0]}); to train it "
+                          f"longer: resume={run_dir} total_steps=<more> (into a new directory).")
+    for d, variant in zip(dirs, variants):
+        if d != Path(run_dir) and (d / "config.yaml").is_file():
+            changed = differing_keys(experiment(load_saved_config(d, what="run directory")), experiment(variant.cfg))
+            if changed:
+                raise ConfigError(f"Run directory {d} holds a run of another config ({', '.join(changed)} differ).")
+    return dirs
+
+
+def _start_point(variants: list[Variant], own: list[Path] | None, sweep_cfg: DictConfig | None) -> StartPoint:
+    """The run's own latest checkpoints when it continues in place, else those of `resume=`, else step 0; every
+    checkpoint's recorded config checked against the config.yaml it comes with."""
+    cfgs = [v.cfg for v in variants]
+    cfg, origin = cfgs[0], (sweep_cfg or cfgs[0]).get("resume")
+    if own is not None and all(checkpoint.completed(d) for d in own):
+        sources = own
+    elif origin:  # everything about the old run is checked before the new directory is claimed
+        if sweep_cfg is not None:
+            check_resumable(load_saved_config(origin), sweep_cfg, origin)
+        for c in cfgs:
+            check_resumable(load_saved_config(c.resume), c, c.resume)
+        sources = [Path(c.resume) for c in cfgs]
+    else:
+        return StartPoint(0, [], [{} for _ in cfgs])
+    step, paths = _resume_point([str(d) for d in sources])
+    for c, path in zip(cfgs, paths):
+        check_record(c, checkpoint.read_meta(path) or {}, path)
+    histories = [read_history(d, upto_step=step) for d in sources]
+    if sources is not own:
+        budget = Budget.of(cfg)
+        if not budget.episodes and step >= cfg.total_steps:
+            raise ConfigError(f"resume={origin} already reached step {step}; raise total_steps to train on.")
+        if budget.episodes and budget.reached(_episode_counts(histories, cfg.num_seeds)):
+            raise ConfigError(f"resume={origin} already finished {budget.episodes} episodes per seed; "
+                              "raise total_episodes to train on.")
+    return StartPoint(step, paths, histories)
+
+
 def _resume_point(run_dirs: list[str]) -> tuple[int, list[Path]]:
     """The step and paths of the checkpoints a resumed run (or sweep) continues from: the newest intact one
     (for a sweep, the newest step at which every variant has one)."""
@@ -528,14 +629,16 @@ def load_run(run_dir: str | Path) -> tuple[DictConfig, int, Runner, Programs]:
     """A finished or interrupted run's config, latest checkpoint step and state (host arrays, seed axis first)."""
     cfg = load_saved_config(run_dir)
     step, path = checkpoint.latest(run_dir)
-    prepare_cpu(cfg.num_seeds)
+    prepare_cpu(cfg.num_seeds, strict=False)
     programs = _programs(cfg, cfg.num_seeds)
-    template = jax.eval_shape(programs.init, seed_keys(jax.random.PRNGKey(0), cfg.num_seeds), _lane_inputs([cfg]))
+    template = jax.eval_shape(programs.init, seed_keys(seed_key(0), cfg.num_seeds), _lane_inputs([cfg]))
     return cfg, step, checkpoint.restore(path, template), programs
 
 
 def _meta(cfg: DictConfig) -> dict:
-    return {"env": cfg.env.name, "algo": cfg.algo.name, "num_seeds": cfg.num_seeds}
+    """What a checkpoint records of its run: the config it was trained with (cross-checked on resume)."""
+    return {"env": cfg.env.name, "algo": cfg.algo.name, "num_seeds": cfg.num_seeds,
+            "config_sha256": experiment_digest(cfg), "config": experiment(cfg)}
 
 
 def _stop_if_diverged(start_step, schedule, metrics, finite, last_good, variants):

@@ -23,15 +23,19 @@ _MISSING = object()
 class Integer:
     low: int | None = None  # inclusive
     nullable: bool = False
+    below: int | None = None  # exclusive upper bound, shown as a power of two
 
     def describe(self) -> str:
+        if self.below is not None:
+            return f"an integer in [{self.low}, 2**{self.below.bit_length() - 1})"
         return {None: "an integer", 0: "a non-negative integer", 1: "a positive integer"}.get(
             self.low, f"an integer >= {self.low}") + (" or null" if self.nullable else "")
 
     def problem(self, value) -> str | None:
         if value is None and self.nullable:
             return None
-        if not isinstance(value, int) or isinstance(value, bool) or (self.low is not None and value < self.low):
+        if (not isinstance(value, int) or isinstance(value, bool) or (self.low is not None and value < self.low)
+                or (self.below is not None and value >= self.below)):
             return self.describe()
         return None
 
@@ -93,7 +97,7 @@ FRACTION = Real(0.0, 1.0)  # probabilities and discounts: [0, 1]
 
 RULES = {
     # run settings (config.yaml)
-    "seed": Integer(),
+    "seed": Integer(0, below=2**64),  # all 64 bits make the key (possjax.train.seed_key): no two seeds share one
     "num_seeds": POSITIVE,
     "total_steps": POSITIVE,  # with total_episodes: unused
     "total_episodes": Integer(1, nullable=True),  # null: the run is budgeted in total_steps

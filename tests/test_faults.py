@@ -6,6 +6,7 @@ its programs compile once per test session; the CLI cases run real processes.
 """
 
 import csv
+import json
 import os
 import shutil
 import signal
@@ -213,6 +214,131 @@ def test_bad_values_get_one_line_and_leave_no_directory(tmp_path, override, mess
     assert list(tmp_path.iterdir()) == []  # no outputs/<env>-<algo>/<time>/, no .hydra, no run.log
 
 
+ENVS = ("cartpole, half_cheetah, hopper, lunar_lander, sparse_cartpole, sparse_half_cheetah, sparse_hopper, "
+        "sparse_lunar_lander, sparse_walker2d, stochastic_cartpole, two_state, walker2d")
+DQN_KEYS = ("activation, batch_size, buffer_size, epsilon, gamma, hidden, layers, learning_starts, lr, max_grad_norm, "
+            "name, tau, train_every")
+
+
+@pytest.mark.parametrize("args, message", [
+    # Hydra's own refusals used to be 9-10 lines with exit code 1
+    (["env=nonsense"], f"env=nonsense is not an environment; choose one of {ENVS}."),
+    (["logger=nonsense"], "logger=nonsense is not a logger; choose one of csv, tensorboard, wandb."),
+    (["protocol=nonsense"], "protocol=nonsense is not a protocol; choose one of paper, thesis_code."),
+    (["--multirun", "env=cartpole,nonsense"], f"env=nonsense is not an environment; choose one of {ENVS}."),
+    # Hydra refused this one, suggesting `+algo.nonexistent=3`, which then trained and ignored the key
+    (["algo.nonexistent=3"], f"algo.nonexistent is not a config key of algo=dqn, so it would be ignored (a typo?); "
+                             f"the keys there: {DQN_KEYS}."),
+    (["+algo.nonexistent=3"], f"algo.nonexistent is not a config key of algo=dqn, so it would be ignored (a typo?); "
+                              f"the keys there: {DQN_KEYS}."),
+    (["+env.nonexistent=3"], "env.nonexistent is not a config key of env=cartpole, so it would be ignored (a typo?); "
+                             "the keys there: name, time_limit."),
+    # seeds were cut to 32 bits: 2**32 trained seed 0, and -1 seed 2**32 - 1
+    (["seed=-1"], "seed must be an integer in [0, 2**64), got -1."),
+    (["seed=99999999999999999999"], "seed must be an integer in [0, 2**64), got 99999999999999999999."),
+    (["resume=/etc/hostname"], "resume=/etc/hostname is a file, not a run directory (one holding config.yaml and "
+                               "checkpoints/)."),
+])
+def test_command_line_refusals_are_one_line(args, message):
+    """What `main` checks before Hydra runs (and prints as `error: <message>`, exit code 2)."""
+    from possjax.experiments.run import command_line_problem
+
+    assert command_line_problem(args) == message
+
+
+@pytest.mark.parametrize("args", [["env=nonsense"], ["+algo.nonexistent=3"], ["seed=99999999999999999999"]])
+def test_hydra_and_possjax_refusals_from_the_cli(tmp_path, args):
+    out = cli(*args, cwd=tmp_path)
+    assert out.returncode == 2 and len(messages(out.stderr)) == 1, out.stderr
+    assert messages(out.stderr)[0].startswith("error: ")
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- inputs that used to be lost or silently wrong
+
+
+def test_a_typed_key_trains_and_saves_the_same_run(runs, tmp_path):
+    """`jax.random.key(7)` trained the whole run and then crashed at the final save."""
+    base, full = runs
+    typed = train(jax.random.key(7), compose_config(SMALL + ["total_steps=6000", "checkpoint_every=2000"]),
+                  tmp_path / "typed", progress=False)
+    assert_same_state(full.state, typed.state)  # the same numbers as PRNGKey(7)
+    assert (tmp_path / "typed" / "summary.json").is_file()
+    assert read(base / "full" / "metrics.csv") == read(tmp_path / "typed" / "metrics.csv")
+
+
+@pytest.mark.parametrize("key, message", [
+    ("0", "key must be a JAX PRNG key, jax.random.key(seed) or jax.random.PRNGKey(seed), or None (then the "
+          "config's seed gives it); got str."),
+    (0, "key must be a JAX PRNG key, jax.random.key(seed) or jax.random.PRNGKey(seed), or None (then the config's "
+        "seed gives it); got int."),
+])
+def test_a_key_of_the_wrong_type_names_jax_random_key(key, message):
+    with pytest.raises(TypeError) as err:
+        train(key, compose_config(SMALL + ["total_steps=2000"]), progress=False)
+    assert str(err.value) == message
+
+
+def test_a_plain_dict_config_names_compose_config():
+    with pytest.raises(TypeError, match=r"cfg must be a config from possjax.compose_config\(\[...overrides\]\) .*got "
+                                        r"dict"):
+        train(None, {"env": {"name": "cartpole"}, "algo": {"name": "dqn"}}, progress=False)
+
+
+@pytest.mark.parametrize("override", ["algo.hidden=100000000", "algo.buffer_size=1000000000"])
+def test_a_run_too_large_for_memory_is_refused_before_anything_is_made(tmp_path, override):
+    """These used to claim the run directory and grow to 17 GB in 33 s, until the kernel killed the process."""
+    start = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"the run needs about [\d.]+ GiB .* but this machine has [\d.]+ GiB "
+                                          r"available; lower algo.buffer_size"):
+        train(None, compose_config(SMALL + ["total_steps=2000", override]), tmp_path / "run", progress=False)
+    assert time.perf_counter() - start < 10 and not (tmp_path / "run").exists()
+
+
+def test_seeds_use_all_64_bits_and_keep_the_keys_below_2_32():
+    from possjax.train import seed_key
+
+    for seed in (0, 5, 2**32 - 1):  # runs made before keep their numbers
+        np.testing.assert_array_equal(seed_key(seed), jax.random.PRNGKey(seed))
+    keys = {tuple(np.asarray(seed_key(s)).tolist()) for s in (0, 1, 2**32 - 1, 2**32, 2**32 + 1, 2**63, 2**64 - 1)}
+    assert len(keys) == 7  # 2**32 used to be seed 0
+
+
+def test_an_edited_config_yaml_is_refused_on_resume(runs, tmp_path):
+    """gamma edited in config.yaml used to train on with 0.5, the record claiming 0.5 for the whole run."""
+    half = copy_of_half(runs, tmp_path)
+    text = (half / "config.yaml").read_text()
+    assert "gamma: 0.99" in text
+    (half / "config.yaml").write_text(text.replace("gamma: 0.99", "gamma: 0.5"))
+    with pytest.raises(ConfigError, match=r"checkpoint .*step_0000004000 was trained with another config than its "
+                                          r"run's config.yaml says \(algo.gamma: 0.99 -> 0.5\)"):
+        resume(half, tmp_path / "new")
+    assert not (tmp_path / "new").exists()
+
+
+def test_checkpoints_without_a_config_record_still_resume(runs, tmp_path):
+    """Checkpoints written before meta.json recorded the config resume as before, bit for bit."""
+    base, full = runs
+    half = copy_of_half(runs, tmp_path)
+    for _, path in checkpoint.completed(half):
+        meta = json.loads((path / checkpoint.META).read_text())
+        del meta["config"], meta["config_sha256"]
+        (path / checkpoint.META).write_text(json.dumps(meta))
+    resumed = resume(half, tmp_path / "resumed")
+    assert_same_state(full.state, resumed.state)
+
+
+def test_a_finished_run_or_another_config_in_the_directory_is_refused(runs, tmp_path):
+    base, _ = runs
+    shutil.copytree(base / "full", tmp_path / "full")
+    with pytest.raises(ConfigError, match=r"already holds this run, finished .*summary.json"):
+        train(jax.random.PRNGKey(7), compose_config(SMALL + ["total_steps=6000", "checkpoint_every=2000"]),
+              tmp_path / "full", progress=False)
+    with pytest.raises(ConfigError, match=r"already holds a run of another config \(algo.lr 0.001 there, 0.01 here\)"):
+        train(jax.random.PRNGKey(7), compose_config(SMALL + ["total_steps=6000", "algo.lr=0.01"]),
+              tmp_path / "full", progress=False)
+
+
 def test_damaged_resume_from_the_cli_writes_nothing(runs, tmp_path):
     half = copy_of_half(runs, tmp_path)
     for _, path in checkpoint.completed(half):
@@ -275,7 +401,8 @@ def test_jax_started_with_too_few_devices_is_refused_clearly(tmp_path):
     out = subprocess.run([sys.executable, "-c", script, str(tmp_path / "x.npz")], capture_output=True, text=True,
                          cwd=ROOT)
     assert out.returncode == 3, out.stderr
-    assert "num_seeds=2 needs one CPU device per seed, but JAX started with 1" in out.stdout
+    assert ("num_seeds=2 needs one CPU device per seed, but JAX started with 1 CPU device, and a running JAX cannot "
+            "add devices: start a new process and call possjax.devices.prepare_cpu(2)") in out.stdout
 
 
 # --------------------------------------------------------- disks and signals

@@ -10,7 +10,7 @@ defaults:
   - logger: csv  # csv, tensorboard or wandb (experiments/conf/logger/)
   - override hydra/job_logging: stdout  # no run.log: a refused run must leave its directory empty
 
-seed: 0               # base seed: seed i of the run uses fold_in(PRNGKey(seed), i)
+seed: 0               # base seed, in [0, 2**64): seed i of the run uses the i-th split of its key (PRNGKey(seed) below 2**32)
 num_seeds: 3          # independent seeds trained together in one compiled program
 total_steps: 150000   # env steps per seed
 total_episodes: null  # per seed, the thesis's budget unit: run until every seed has finished this many (total_steps is then unused); each seed keeps its first N

@@ -6,7 +6,7 @@
 partition: null      # EDIT: the Slurm partition (null: the cluster's default)
 account: null        # EDIT: the account to charge, if the cluster wants one
 qos: null            # EDIT: quality of service, if the cluster wants one
-timeout_min: 1440    # EDIT: the job's time limit in minutes (at most the partition's); a run past it is stopped, continue it with resume=
+timeout_min: 1440    # EDIT: the job's time limit in minutes (at most the partition's); at it the job is checkpointed and requeued
 gpus_per_node: null  # EDIT: 1 on a GPU partition (a run's seeds share one accelerator); null: CPU only
 mem_gb: 16           # EDIT: memory per job (MJX envs with large buffers want more)
 setup: null          # EDIT: shell lines run before the job, e.g. ["module load cuda/12", "source ~/venvs/possjax/bin/activate"]
@@ -15,4 +15,8 @@ tasks_per_node: 1
 cpus_per_task: ${num_seeds}  # one CPU core per seed (on a CPU node each seed has its own XLA device)
 array_parallelism: 256       # at most this many runs at once
 name: possjax        # the Slurm job name
-max_num_timeout: 0   # a run stopped at its time limit is not requeued (its directory holds it: continue it with resume=)
+# Preemption and time limits: Slurm sends SIGUSR2 signal_delay_s before the limit (and at a preemption); the run
+# finishes its chunk, writes a checkpoint and hands the signal to submitit, which requeues the job. The requeued job
+# starts into the same run directory with the same config, and so continues from that checkpoint (possjax.train).
+signal_delay_s: 120  # time for the chunk under way and its checkpoint (a chunk is log_every env steps: seconds)
+max_num_timeout: 20  # requeues at the time limit before the job is given up (preemptions do not count)

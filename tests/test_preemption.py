@@ -1,0 +1,139 @@
+"""Preemption as a cluster does it: a real SIGTERM (mid-chunk, and during a save) and a submitit job whose
+preemption is simulated with the signal submitit's own `_interrupt` sends. Each stopped run, started again into
+its directory with the same config, ends byte-identical to the same run made without a stop.
+
+Before, SIGTERM ended a run at once (exit 143, no message, no checkpoint): everything since the last checkpoint
+was lost, and a requeued job did not continue by itself.
+"""
+
+import filecmp
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from possjax import checkpoint, compose_config, train
+from possjax.preemption import PREEMPTED_EXIT_CODE
+
+ROOT = Path(__file__).resolve().parent.parent
+# seed=7: the same key as test_faults.py's runs (PRNGKey(7)), so the same compiled programs; 100,000 steps: the
+# signal (sent at step 12,000) must come while the run still trains, a few seconds later
+RUN = ["env=cartpole", "algo=dqn", "seed=7", "log_every=1000", "eval_every=5000", "eval_episodes=2",
+       "algo.learning_starts=1000", "algo.buffer_size=5000", "algo.batch_size=64", "total_steps=100000",
+       "checkpoint_every=10000"]
+FILES = ("config.yaml", "metrics.csv", "eval.csv", "updates.csv")
+
+
+def start(args, cwd=ROOT) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-m", "experiments.run", *args], cwd=cwd, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def messages(stderr: str) -> list[str]:
+    return [line for line in stderr.replace("\r", "\n").splitlines() if line.strip() and "step/s" not in line
+            and "%|" not in line]
+
+
+def last_step(run_dir: Path) -> int:
+    try:
+        return int((run_dir / "metrics.csv").read_text().strip().splitlines()[-1].split(",")[0])
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
+def wait_for(condition, proc, timeout=240):
+    deadline = time.time() + timeout
+    while not condition() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    assert proc.poll() is None, f"the run ended before the signal: {proc.communicate()}"
+
+
+def assert_same_run(run_dir: Path, alone: Path, alone_state):
+    for name in FILES:
+        assert (run_dir / name).exists() == (alone / name).exists(), name
+        assert not (alone / name).exists() or filecmp.cmp(run_dir / name, alone / name, shallow=False), name
+    _, path = checkpoint.latest(run_dir)
+    restored = checkpoint.restore(path, alone_state)
+    for x, y in zip(jax.tree.leaves(jax.device_get(alone_state)), jax.tree.leaves(restored), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The run made without a stop (in this process: the CLI's numbers, tests/test_faults.py shows)."""
+    alone = tmp_path_factory.mktemp("alone") / "run"
+    result = train(None, compose_config(RUN), alone, progress=False)
+    return alone, result.state
+
+
+def test_sigterm_mid_chunk_checkpoints_and_the_same_command_continues(uninterrupted, tmp_path):
+    run_dir = tmp_path / "run"
+    args = [*RUN, f"hydra.run.dir={run_dir}"]
+    proc = start(args)
+    wait_for(lambda: last_step(run_dir) >= 12000, proc)  # training, between checkpoints 10,000 and 20,000
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == PREEMPTED_EXIT_CODE, err
+    [message] = messages(err)
+    step, path = checkpoint.latest(run_dir)
+    assert step >= 12000, (message, checkpoint.completed(run_dir))  # the chunk under way when the signal came
+    assert message == (f"stopped by SIGTERM at env step {step}, after writing {path}. Started again into {run_dir} "
+                       "with the same config (as a requeued job is), the run continues from there; or continue it "
+                       f"with: python -m experiments.run resume={run_dir}")
+    again = start(args)  # what a requeued job does: the same command, the same directory
+    out, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err
+    assert_same_run(run_dir, *uninterrupted)
+
+
+def test_sigterm_during_a_save_completes_it_and_continues_from_it(tmp_path):
+    run_dir = tmp_path / "run"
+    args = [*RUN, "eval_every=0", "algo.buffer_size=100000", "total_steps=12000", "checkpoint_every=1000"]
+    proc = start([*args, f"hydra.run.dir={run_dir}"])
+    saving = None
+
+    def a_save_under_way():
+        nonlocal saving
+        complete = {path for _, path in checkpoint.completed(run_dir)}
+        written = sorted(checkpoint.checkpoint_dir(run_dir).glob("step_*"))
+        saving = next((p for p in written if p not in complete), None) if complete else None
+        return saving is not None
+
+    wait_for(a_save_under_way, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == PREEMPTED_EXIT_CODE, err
+    step, path = checkpoint.latest(run_dir)
+    assert path == saving and messages(err) == [messages(err)[0]]  # the save under way was finished, not lost
+    again = start([*args, f"hydra.run.dir={run_dir}"])
+    _, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err
+    alone = train(None, compose_config(args), tmp_path / "alone", progress=False)
+    assert_same_run(run_dir, tmp_path / "alone", alone.state)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None,
+                    reason="needs hydra-submitit-launcher (pip install -e '.[launchers]')")
+def test_submitit_job_preempted_is_requeued_and_continues(uninterrupted, tmp_path):
+    """submitit's local executor is a rehearsal of Slurm: SIGUSR2 (what `LocalJob._interrupt` sends, and Slurm
+    with submitit's --signal) makes submitit checkpoint the job and requeue it; possjax first finishes its chunk
+    and writes a checkpoint, and the requeued job continues from it in its own directory."""
+    sweep_dir = tmp_path / "multirun"
+    proc = start(["--multirun", "hydra/launcher=submitit_local", *RUN, f"hydra.sweep.dir={sweep_dir}"])
+    run_dir = sweep_dir / "0-cartpole-dqn"
+    wait_for(lambda: last_step(run_dir) >= 12000, proc)
+    job = int((run_dir / ".lock").read_text())  # the job's process holds the run directory
+    os.kill(job, signal.SIGUSR2)
+    out, err = proc.communicate(timeout=400)
+    assert proc.returncode == 0, err
+    logs = "".join(p.read_text() for p in sorted((sweep_dir / ".submitit").rglob("*_log.*")))  # .err and .out
+    assert "SIGUSR2 at env step" in logs and "Requeued job" in logs, logs[-3000:]
+    assert_same_run(run_dir, *uninterrupted)
