@@ -86,6 +86,10 @@ def command_line_problem(argv: list[str]) -> str | None:
         values = list(override.sweep_string_iterator()) if override.is_sweep_override() else [
             override.get_value_element_as_str()]
         group = override.key_or_group
+        if group == "hydra/launcher" and not {*values} <= {"basic", *launchers.PLUGINS}:
+            return f"hydra/launcher={values[0]} is not a launcher; choose one of basic, {', '.join(launchers.PLUGINS)}."
+        if group.startswith(("hydra.", "hydra/")):
+            continue  # Hydra's own settings: not part of the run's config
         if group in GROUPS and not override.is_delete():
             options = sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
             unknown = [v for v in values if v not in options]

@@ -167,12 +167,17 @@ def check_record(cfg: DictConfig, meta: dict, path: Path) -> None:
 
 
 def check_known_keys(cfg: DictConfig) -> None:
-    """Refuse keys that no config file defines (`+algo.typo=3` would otherwise be silently unused)."""
-    groups = tuple(str(OmegaConf.select(cfg, f"{group}.name", default=default))
-                   for group, default in (("env", "cartpole"), ("algo", "dqn"), ("logger", "csv"), ("protocol", "paper")))
-    known = _known_keys(groups)
+    """Refuse keys that no config file defines (`+algo.typo=3` would otherwise be silently unused).
+
+    A group whose choice has no file (an env registered in code, a name that check_config then refuses) has its
+    keys taken as they are.
+    """
+    choices = {group: str(OmegaConf.select(cfg, f"{group}.name", default="")) for group in GROUPS}
+    with_file = tuple((g, name) for g, name in choices.items() if (CONFIG_DIR / g / f"{name}.yaml").is_file())
+    known = _known_keys(with_file)
     given = _flat({k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k not in ("sweep", "hydra")})
-    unknown = sorted(k for k in given if k not in known)
+    unchecked = tuple(f"{g}." for g in GROUPS if (g, choices[g]) not in with_file)
+    unknown = sorted(k for k in given if k not in known and not k.startswith(unchecked))
     if unknown:
         group, _, _ = unknown[0].rpartition(".")
         siblings = sorted(k.removeprefix(f"{group}.") for k in known if k.rpartition(".")[0] == group)
@@ -181,11 +186,13 @@ def check_known_keys(cfg: DictConfig) -> None:
                           f"there: {', '.join(siblings)}.")
 
 
+GROUPS = ("env", "algo", "logger", "protocol")  # the config groups of experiments/conf/ a run config picks from
+
+
 @functools.lru_cache(maxsize=64)
-def _known_keys(groups: tuple[str, str, str, str]) -> frozenset[str]:
-    """Every key the config files define for these (env, algo, logger, protocol) choices."""
-    env, algo, logger, protocol = groups
-    reference = compose_config([f"env={env}", f"algo={algo}", f"logger={logger}", f"protocol={protocol}"])
+def _known_keys(choices: tuple[tuple[str, str], ...]) -> frozenset[str]:
+    """Every key the config files define for these group choices (the other groups at their defaults)."""
+    reference = compose_config([f"{group}={name}" for group, name in choices])
     return frozenset(_flat(OmegaConf.to_container(reference, resolve=True)))
 
 

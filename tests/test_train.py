@@ -179,7 +179,9 @@ def test_bad_resume_targets(full_run, tmp_path, no_compile):
     done = compose_config([f"resume={run_dir}"])
     with pytest.raises(ConfigError, match="already reached step 6000"):
         train(None, done, progress=False)
-    with pytest.raises(ConfigError, match="already holds a run"):
+    with pytest.raises(ConfigError, match="already holds a run of another config"):
+        train(None, small("total_steps=2000", "algo.lr=0.01"), run_dir, progress=False)
+    with pytest.raises(ConfigError, match="already holds this run, finished"):
         train(None, small("total_steps=2000"), run_dir, progress=False)
 
 

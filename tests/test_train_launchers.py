@@ -78,7 +78,9 @@ def test_launcher_defaults_make_one_job_one_run_with_a_core_per_seed():
     assert hydra_launcher("joblib").prefer == "processes"
     slurm = hydra_launcher("submitit_slurm", "num_seeds=5", "hydra.launcher.partition=gpu")
     assert (slurm.nodes, slurm.tasks_per_node, slurm.cpus_per_task) == (1, 1, 5)
-    assert slurm.partition == "gpu" and slurm.timeout_min == 1440 and slurm.max_num_timeout == 0
+    assert slurm.partition == "gpu" and slurm.timeout_min == 1440
+    # SIGUSR2 two minutes before the time limit, then a checkpoint and a requeue (tests/test_preemption.py)
+    assert slurm.signal_delay_s == 120 and slurm.max_num_timeout == 20
     assert slurm.submitit_folder.endswith("/.submitit/%j")  # the jobs' logs beside the runs, not in them
     local = hydra_launcher("submitit_local")
     assert (local.tasks_per_node, local.cpus_per_task, local._target_.rsplit(".", 1)[-1]) == (1, 3, "LocalLauncher")
