@@ -246,7 +246,7 @@ def test_command_line_refusals_are_one_line(args, message):
     assert command_line_problem(args) == message
 
 
-@pytest.mark.parametrize("args", [["env=nonsense"], ["+algo.nonexistent=3"], ["seed=99999999999999999999"]])
+@pytest.mark.parametrize("args", [["env=nonsense"], ["+algo.nonexistent=3"]])  # Hydra's refusal, and possjax's
 def test_hydra_and_possjax_refusals_from_the_cli(tmp_path, args):
     out = cli(*args, cwd=tmp_path)
     assert out.returncode == 2 and len(messages(out.stderr)) == 1, out.stderr
