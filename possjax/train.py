@@ -390,7 +390,7 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
         check_config(c)  # raises ConfigError before anything is compiled or written
     own = None if run_dir is None else unfinished_run(run_dir, variants, sweep_cfg)
     start = _start_point(variants, own, sweep_cfg)
-    programs = _programs(cfg, lanes)  # traced lazily: nothing is compiled until the first chunk
+    programs = _programs(cfg, lanes)  # traced lazily: compiled below, before the run directory is claimed
     keys = seed_keys(seed_key(cfg.seed) if key is None else key, cfg.num_seeds)
     if num_variants > 1:
         keys = jnp.concatenate([keys] * num_variants)  # each variant's seeds: the keys of a run alone

@@ -94,10 +94,10 @@ def test_sigterm_mid_chunk_checkpoints_and_the_same_command_continues(uninterrup
     assert_same_run(run_dir, *uninterrupted)
 
 
-def test_sigterm_during_a_save_completes_it_and_continues_from_it(tmp_path):
+def test_sigterm_during_a_save_completes_it_and_continues_from_it(uninterrupted, tmp_path):
     run_dir = tmp_path / "run"
-    args = [*RUN, "eval_every=0", "algo.buffer_size=100000", "total_steps=12000", "checkpoint_every=1000"]
-    proc = start([*args, f"hydra.run.dir={run_dir}"])
+    args = [*RUN, "checkpoint_every=1000", f"hydra.run.dir={run_dir}"]  # a save after every chunk
+    proc = start(args)
     saving = None
 
     def a_save_under_way():
@@ -112,12 +112,12 @@ def test_sigterm_during_a_save_completes_it_and_continues_from_it(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == PREEMPTED_EXIT_CODE, err
     step, path = checkpoint.latest(run_dir)
-    assert path == saving and messages(err) == [messages(err)[0]]  # the save under way was finished, not lost
-    again = start([*args, f"hydra.run.dir={run_dir}"])
+    assert path == saving, err  # the save under way was finished, not lost, and the run stopped right after it
+    assert len(messages(err)) == 1 and f"after writing {path}." in messages(err)[0]
+    again = start([*RUN, f"hydra.run.dir={run_dir}"])  # a schedule key may change, as on resume
     _, err = again.communicate(timeout=300)
     assert again.returncode == 0, err
-    alone = train(None, compose_config(args), tmp_path / "alone", progress=False)
-    assert_same_run(run_dir, tmp_path / "alone", alone.state)
+    assert_same_run(run_dir, *uninterrupted)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None,
