@@ -43,7 +43,6 @@ class OutputDirCheck(Callback):
             _exit(1, f"error: cannot write the run directory {path}: {existing} is not writable (or read-only).")
 
 
-GROUPS = {"env": "environment", "algo": "algorithm", "logger": "logger", "protocol": "protocol"}
 INFO_FLAGS = {"-h", "--help", "--hydra-help", "--version", "-sc", "--shell-completion", "--info", "-i"}
 
 
@@ -70,7 +69,7 @@ def command_line_problem(argv: list[str]) -> str | None:
     from omegaconf import OmegaConf
 
     from possjax import ConfigError
-    from possjax.config import CONFIG_DIR, check_known_keys, compose_config
+    from possjax.config import CONFIG_DIR, GROUPS, check_known_keys, compose_config
     from possjax.validation import check_values
 
     if INFO_FLAGS & set(argv):

@@ -186,7 +186,8 @@ def check_known_keys(cfg: DictConfig) -> None:
                           f"there: {', '.join(siblings)}.")
 
 
-GROUPS = ("env", "algo", "logger", "protocol")  # the config groups of experiments/conf/ a run config picks from
+# The config groups of experiments/conf/ a run config picks from, and what one choice is called.
+GROUPS = {"env": "environment", "algo": "algorithm", "logger": "logger", "protocol": "protocol"}
 
 
 @functools.lru_cache(maxsize=64)

@@ -24,6 +24,7 @@ import jax
 
 from possjax.agents.base import ConfigError
 
+
 def nbytes(tree) -> int:
     """Bytes of a tree of arrays or ShapeDtypeStructs."""
     return sum(math.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(tree))

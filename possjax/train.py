@@ -561,22 +561,19 @@ def unfinished_run(run_dir, variants: list[Variant], sweep_cfg: DictConfig | Non
     refused: it is never written into."""
     if not holds_run(run_dir):
         return None
-    saved, requested = load_saved_config(run_dir, what="run directory"), sweep_cfg or variants[0].cfg
-    changed = differing_keys(experiment(saved), experiment(requested))
-    if changed:
-        shown = ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in list(changed.items())[:3])
-        raise ConfigError(f"Run directory {run_dir} already holds a run of another config ({shown}); choose a new "
-                          "directory (resume= reads the old one and writes a new one).")
     dirs = [Path(run_dir)] if sweep_cfg is None else [Path(run_dir) / v.name for v in variants]
+    configs = [(Path(run_dir), sweep_cfg or variants[0].cfg)]  # the run's (or the sweep's), then each variant's
+    configs += [(d, v.cfg) for d, v in zip(dirs, variants) if d != Path(run_dir) and (d / "config.yaml").is_file()]
+    for where, requested in configs:
+        changed = differing_keys(experiment(load_saved_config(where, what="run directory")), experiment(requested))
+        if changed:
+            shown = ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in list(changed.items())[:3])
+            raise ConfigError(f"Run directory {where} already holds a run of another config ({shown}); choose a new "
+                              "directory (resume= reads the old one and writes a new one).")
     finished = [d / "summary.json" for d in dirs if (d / "summary.json").exists()]
     if finished:
         raise ConfigError(f"Run directory {run_dir} already holds this run, finished ({finished[0]}); to train it "
                           f"longer: resume={run_dir} total_steps=<more> (into a new directory).")
-    for d, variant in zip(dirs, variants):
-        if d != Path(run_dir) and (d / "config.yaml").is_file():
-            changed = differing_keys(experiment(load_saved_config(d, what="run directory")), experiment(variant.cfg))
-            if changed:
-                raise ConfigError(f"Run directory {d} holds a run of another config ({', '.join(changed)} differ).")
     return dirs
 
 
