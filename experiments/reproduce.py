@@ -43,8 +43,10 @@ from pathlib import Path
 
 import numpy as np
 
-THESIS_EPISODES = {"cartpole": 1000, "stochastic_cartpole": 1000}  # every other env: 5000 (§6.3)
+# §6.3: "We train each agent for 5000 episodes [...] CartPole-v1 is only tested for 1000" (StochasticCartPole: 5000).
+THESIS_EPISODES = {"cartpole": 1000}
 DEFAULT_EPISODES = 5000
+THESIS_SEEDS = 3  # §6.3's seeds per config; seeds=N runs more
 TWO_STATE_EPISODES = 1000  # Figure B.5 states no budget: 1000 ten-step episodes (10,000 updates)
 LAST = 100  # the table's statistic: mean return of each seed's last 100 episodes
 RUN_OVERRIDES = ("eval_every=0",)  # the thesis plots training returns; greedy evaluation would only cost time
@@ -132,12 +134,39 @@ FIGURES = {f.name: f for f in (
 
 # --- runs ------------------------------------------------------------------------------------------------------
 
-def run_base(out: Path, env: str, variant: Variant, protocol: str = "paper") -> Path:
+def config_folder(out: Path, env: str, variant: Variant, protocol: str = "paper") -> Path:
     return out / ("runs" if protocol == "paper" else f"runs_{protocol}") / env / variant.slug
 
 
-def figure_folder(out: Path, figure: "Figure", protocol: str = "paper") -> Path:
-    return out / (figure.name if protocol == "paper" else f"{figure.name}_{protocol}")
+def run_base(out: Path, env: str, variant: Variant, protocol: str = "paper", seeds: int = THESIS_SEEDS) -> Path:
+    """The folder of one config's attempts with `seeds` seeds (an older layout without seeds_<N>/ holds 3)."""
+    folder = config_folder(out, env, variant, protocol)
+    return folder if seeds == THESIS_SEEDS and attempts(folder) else folder / f"seeds_{seeds}"
+
+
+def seed_counts(out: Path, env: str, variant: Variant, protocol: str = "paper") -> list[int]:
+    """The seed counts this config has been run with, smallest first."""
+    folder = config_folder(out, env, variant, protocol)
+    found = {int(p.name.split("_")[1]) for p in folder.glob("seeds_*") if attempts(p)}
+    return sorted(found | ({THESIS_SEEDS} if attempts(folder) else set()))
+
+
+def complete_run(out: Path, env: str, variant: Variant, episodes: int, seeds: int,
+                 protocol: str = "paper") -> Path | None:
+    """A finished run of this config with at least `seeds` seeds and `episodes` episodes each (fewest seeds first).
+
+    Seed i's key is split(key, N)[i] for every N and each seed runs on its own device, so the first `seeds` seeds of
+    a larger run are the smaller run's seeds, bit for bit (tests/test_reproduce.py)."""
+    for count in seed_counts(out, env, variant, protocol):
+        found = attempts(run_base(out, env, variant, protocol, count))
+        if count >= seeds and found and is_complete(found[-1], episodes):
+            return found[-1]
+    return None
+
+
+def figure_folder(out: Path, figure: "Figure", protocol: str = "paper", seeds: int = THESIS_SEEDS) -> Path:
+    name = figure.name if protocol == "paper" else f"{figure.name}_{protocol}"
+    return out / (name if seeds == THESIS_SEEDS else f"{name}_{seeds}seeds")
 
 
 def attempts(base: Path) -> list[Path]:
@@ -163,19 +192,21 @@ def is_complete(run: Path, episodes: int) -> bool:
 
 
 def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print, protocol: str = "paper",
-               extra: tuple[str, ...] = ()) -> Path:
-    """The latest attempt of this run once it holds `episodes` episodes per seed: reused, resumed or started.
-    `extra`: overrides that do not change the run (e.g. logger=...), for a started and a resumed run alike."""
+               extra: tuple[str, ...] = (), seeds: int = THESIS_SEEDS) -> Path:
+    """A finished attempt of this run holding `episodes` episodes of at least `seeds` seeds: reused, or the run
+    with `seeds` seeds resumed or started. `extra`: overrides that do not change the run (e.g. logger=...), for
+    a started and a resumed run alike."""
     import jax
 
     from possjax import checkpoint, compose_config, train
 
-    base = run_base(out, env, variant, protocol)
+    done = complete_run(out, env, variant, episodes, seeds, protocol)
+    if done is not None:
+        if not (done.parent / "wall.json").is_file():  # killed after its budget's checkpoint: its time up to there
+            _add_wall(done.parent, _killed_seconds(done))
+        return done
+    base = run_base(out, env, variant, protocol, seeds)
     previous = attempts(base)
-    if previous and is_complete(previous[-1], episodes):
-        if not (base / "wall.json").is_file():  # killed after its budget's checkpoint: its time up to there
-            _add_wall(base, _killed_seconds(previous[-1]))
-        return previous[-1]
     if previous and not checkpoint.completed(previous[-1]):  # killed before its first checkpoint: nothing to keep
         shutil.rmtree(previous[-1])
         previous = previous[:-1]
@@ -187,7 +218,7 @@ def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print, 
         how = f"resuming {previous[-1]} at step {checkpoint.latest(previous[-1])[0]}"
     else:
         cfg = compose_config([f"env={env}", *variant.overrides, *RUN_OVERRIDES, f"protocol={protocol}",
-                              f"total_episodes={episodes}", *extra])
+                              f"num_seeds={seeds}", f"total_episodes={episodes}", *extra])
         how = "starting"
     tag = "" if protocol == "paper" else f" ({protocol})"
     log(f"[{env} / {variant.label}{tag}] {how} -> {new} ({episodes} episodes per seed)")
@@ -228,9 +259,17 @@ class RunData:
     label: str
     episodes: int  # the budget N
     returns: list[np.ndarray]  # per seed, its first N episode returns (fewer if the run is short)
-    end_steps: list[int]  # per seed, the env step at which its last counted episode ended
+    episode_ends: list[np.ndarray]  # per seed, the env step at which each of those episodes ended
     updates: dict[str, np.ndarray]  # updates.csv columns (step, seed, metrics)
     wall_seconds: float = float("nan")
+    warmup_steps: int = 0  # env steps before the first update (possjax.train.Schedule)
+    steps_per_update: int = 1  # algo.train_every
+    seeds_run: int = 0  # seeds of the run these are the first of
+
+    @property
+    def end_steps(self) -> list[int]:
+        """Per seed, the env step at which its last counted episode ended."""
+        return [int(e[-1]) if len(e) else 0 for e in self.episode_ends]
 
     @property
     def num_seeds(self) -> int:
@@ -256,34 +295,48 @@ class RunData:
         return np.array([[self.updates[c][seeds == s][-1] for c in cols] for s in range(self.num_seeds)])
 
 
-def load_run_data(run: Path, env: str, label: str, episodes: int) -> RunData:
+def load_run_data(run: Path, env: str, label: str, episodes: int, seeds: int | None = None) -> RunData:
+    """The run's first `episodes` episodes of its first `seeds` seeds (default: all its seeds)."""
     from possjax.experiments.plot import read_csv
+    from possjax.train import Schedule
 
     from omegaconf import OmegaConf
 
     m = read_csv(run / "metrics.csv")
-    num_seeds = int(OmegaConf.load(run / "config.yaml").num_seeds)
-    returns, end_steps = [], []
-    for s in range(num_seeds):
+    cfg = OmegaConf.load(run / "config.yaml")
+    seeds_run = int(cfg.num_seeds)
+    returns, ends = [], []
+    for s in range(seeds_run if seeds is None else min(seeds, seeds_run)):
         mine = m["seed"] == s if m else slice(0, 0)
         returns.append(m["episode_return"][mine][:episodes] if m else np.zeros(0))
-        steps = m["step"][mine][:episodes] if m else np.zeros(0)
-        end_steps.append(int(steps[-1]) if len(steps) else 0)
+        ends.append(m["step"][mine][:episodes].astype(np.int64) if m else np.zeros(0, np.int64))
     updates = read_csv(run / "updates.csv") if (run / "updates.csv").is_file() else {}
-    if updates and (updates["step"] >= max(end_steps)).any():
+    if updates:
+        updates = {k: v[updates["seed"] < len(returns)] for k, v in updates.items()}
+    last = max(int(e[-1]) if len(e) else 0 for e in ends)
+    if updates and (updates["step"] >= last).any():
         # the rows up to the chunk in which the last counted episode ended (a longer run's later rows do not count)
-        cutoff = updates["step"][updates["step"] >= max(end_steps)].min()
+        cutoff = updates["step"][updates["step"] >= last].min()
         updates = {k: v[updates["step"] <= cutoff] for k, v in updates.items()}
-    return RunData(env, label, episodes, returns, end_steps, updates, wall_seconds(run.parent))
+    schedule = Schedule.of_config(cfg)
+    return RunData(env, label, episodes, returns, ends, updates, wall_seconds(run.parent), schedule.warmup_steps,
+                   int(cfg.algo.train_every), seeds_run)
 
 
-def figure_data(out: Path, figure: Figure, scales: dict[str, float], protocol: str = "paper") -> list[RunData]:
+def figure_data(out: Path, figure: Figure, scales: dict[str, float], protocol: str = "paper",
+                seeds: int = THESIS_SEEDS) -> list[RunData]:
+    """Each config's first `seeds` seeds: from a finished run with at least that many, else its latest run of
+    exactly that many (unfinished: what it has so far)."""
     data = []
     for env in scales:
+        episodes = figure.episodes(env, scales[env])
         for variant in figure.variants:
-            found = attempts(run_base(out, env, variant, protocol))
-            if found and (found[-1] / "metrics.csv").is_file():
-                data.append(load_run_data(found[-1], env, variant.label, figure.episodes(env, scales[env])))
+            found = complete_run(out, env, variant, episodes, seeds, protocol)
+            if found is None:
+                started = attempts(run_base(out, env, variant, protocol, seeds))
+                found = started[-1] if started else None
+            if found is not None and (found / "metrics.csv").is_file():
+                data.append(load_run_data(found, env, variant.label, episodes, seeds))
     return data
 
 
@@ -383,13 +436,14 @@ def write_table(rows: list[dict], folder: Path) -> str:
     return text
 
 
-def render(out: Path, figure: Figure, scales: dict[str, float], protocol: str = "paper") -> Path:
+def render(out: Path, figure: Figure, scales: dict[str, float], protocol: str = "paper",
+           seeds: int = THESIS_SEEDS) -> Path:
     """Draw the figure, the table and the claims of `figure` from the runs under `out` of one protocol."""
     from possjax.experiments import claims
 
-    folder = figure_folder(out, figure, protocol)
+    folder = figure_folder(out, figure, protocol, seeds)
     folder.mkdir(parents=True, exist_ok=True)
-    data = figure_data(out, figure, scales, protocol)
+    data = figure_data(out, figure, scales, protocol, seeds)
     if not data:
         raise SystemExit(f"error: {out} holds no {protocol} run of {figure.name}")
     draw(figure, data, folder / f"{figure.name}.png")
@@ -405,13 +459,14 @@ def render(out: Path, figure: Figure, scales: dict[str, float], protocol: str = 
     return folder
 
 
-def compare_protocols(out: Path, figure: Figure, scales: dict[str, float], protocols=PROTOCOLS) -> Path:
+def compare_protocols(out: Path, figure: Figure, scales: dict[str, float], protocols=PROTOCOLS,
+                      seeds: int = THESIS_SEEDS) -> Path:
     """`<out>/<figure>_protocols/claims.md`: the figure's claims judged on each protocol's runs, side by side."""
     from possjax.experiments import claims
 
-    folder = out / f"{figure.name}_protocols"
+    folder = out / (f"{figure.name}_protocols" if seeds == THESIS_SEEDS else f"{figure.name}_protocols_{seeds}seeds")
     folder.mkdir(parents=True, exist_ok=True)
-    results = {p: claims.evaluate_all(claims.for_figure(figure.name), figure_data(out, figure, scales, p))
+    results = {p: claims.evaluate_all(claims.for_figure(figure.name), figure_data(out, figure, scales, p, seeds))
                for p in protocols}
     (folder / "claims.md").write_text(f"# Claims of {figure.name}: {' vs '.join(protocols)}\n\n{figure.title}.\n\n"
                                       + claims.side_by_side(results))
@@ -428,7 +483,7 @@ def figure_scales(figure: Figure, scale: float, envs: list[str] | None, env_scal
 
 def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs: list[str] | None = None,
               env_scales: dict[str, float] | None = None, log=print, protocols=("paper",),
-              extra: tuple[str, ...] = ()) -> Path:
+              extra: tuple[str, ...] = (), seeds: int = THESIS_SEEDS) -> Path:
     figure = FIGURES[name]
     out = Path(out)
     scales = figure_scales(figure, scale, envs, env_scales)
@@ -436,17 +491,18 @@ def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs
     for protocol in protocols:
         for env in scales:
             for variant in figure.variants:
-                ensure_run(out, env, variant, figure.episodes(env, scales[env]), log=log, protocol=protocol, extra=extra)
-        folder = render(out, figure, scales, protocol)
+                ensure_run(out, env, variant, figure.episodes(env, scales[env]), log=log, protocol=protocol, extra=extra,
+                           seeds=seeds)
+        folder = render(out, figure, scales, protocol, seeds)
         log(f"{name}: {folder} written ({time.perf_counter() - start:.0f} s)")
     if len(protocols) > 1:
-        folder = compare_protocols(out, figure, scales, protocols)
+        folder = compare_protocols(out, figure, scales, protocols, seeds)
         log(f"{name}: {folder / 'claims.md'} written")
     return folder
 
 
 def pending_runs(names: list[str], scale: float, out: Path, envs=None, env_scales=None, extra=(),
-                 protocols=("paper",)) -> list[dict]:
+                 protocols=("paper",), seeds: int = THESIS_SEEDS) -> list[dict]:
     """The runs the figures still need (not yet holding their episodes), each once: figures share runs by label."""
     jobs = {}
     for name in names:
@@ -455,17 +511,18 @@ def pending_runs(names: list[str], scale: float, out: Path, envs=None, env_scale
             episodes = figure.episodes(env, env_scale)
             for protocol in protocols:
                 for variant in figure.variants:
-                    previous = attempts(run_base(out, env, variant, protocol))
-                    if previous and is_complete(previous[-1], episodes):
+                    if complete_run(out, env, variant, episodes, seeds, protocol) is not None:
                         continue
                     job = jobs.setdefault((env, variant.slug, protocol), {
                         "out": str(Path(out).resolve()), "env": env, "label": variant.label, "protocol": protocol,
-                        "overrides": list(variant.overrides), "extra": list(extra), "episodes": episodes})
+                        "overrides": list(variant.overrides), "extra": list(extra), "episodes": episodes,
+                        "seeds": seeds})
                     job["episodes"] = max(job["episodes"], episodes)
     return list(jobs.values())
 
 
-def launch(jobs: list[dict], out: Path, hydra_overrides: list[str], compile_cache: str | None, log=print) -> Path:
+def launch(jobs: list[dict], out: Path, hydra_overrides: list[str], compile_cache: str | None, log=print,
+           seeds: int = THESIS_SEEDS) -> Path:
     """Run `jobs` as one Hydra multirun of possjax.experiments.reproduce_job through the chosen launcher; returns
     once every job has ended (the launchers wait for their jobs)."""
     import subprocess
@@ -475,7 +532,8 @@ def launch(jobs: list[dict], out: Path, hydra_overrides: list[str], compile_cach
     (folder / "jobs.json").write_text(json.dumps(jobs, indent=1))
     cache = "null" if compile_cache is None else str(Path(compile_cache).expanduser())
     cmd = [sys.executable, "-m", "possjax.experiments.reproduce_job", "--multirun", f"jobs={folder / 'jobs.json'}",
-           f"job=range(0,{len(jobs)})", f"hydra.sweep.dir={folder}", f"compile_cache={cache}", *hydra_overrides]
+           f"job=range(0,{len(jobs)})", f"hydra.sweep.dir={folder}", f"compile_cache={cache}", f"num_seeds={seeds}",
+           *hydra_overrides]
     log(f"launching {len(jobs)} runs, one job each ({' '.join(o for o in hydra_overrides if o.startswith('hydra/'))}); "
         f"the launcher's files: {folder}")
     code = subprocess.run(cmd).returncode
@@ -493,7 +551,7 @@ def parse(argv: list[str]) -> dict:
     if any(n not in FIGURES for n in names):
         raise SystemExit(f"error: unknown figure {argv[0]!r}; choose one of {', '.join(FIGURES)} or all")
     args = {"names": names, "scale": 1.0, "out": "reproduce", "envs": None, "env_scales": {}, "protocols": ("paper",),
-            "extra": [], "compile_cache": "~/.cache/possjax/xla", "hydra": []}
+            "extra": [], "compile_cache": "~/.cache/possjax/xla", "hydra": [], "seeds": THESIS_SEEDS}
     for item in argv[1:]:
         key, _, value = item.partition("=")
         if key.lstrip("+~").startswith(("hydra/", "hydra.")):
@@ -508,6 +566,11 @@ def parse(argv: list[str]) -> dict:
             args["env_scales"][key.split(".", 1)[1]] = float(value)
         elif key == "out":
             args["out"] = value
+        elif key == "seeds":
+            if not value.isdigit() or int(value) < 2:
+                raise SystemExit(f"error: seeds must be an integer of at least 2 (a paired comparison needs two), "
+                                 f"got {value!r}")
+            args["seeds"] = int(value)
         elif key == "envs":
             args["envs"] = value.split(",")
         elif key == "protocol":
@@ -515,7 +578,7 @@ def parse(argv: list[str]) -> dict:
                 raise SystemExit(f"error: protocol must be one of {', '.join(PROTOCOLS)} or both, got {value!r}")
             args["protocols"] = PROTOCOLS if value == "both" else (value,)
         else:
-            raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=, protocol=, logger=, "
+            raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=, seeds=, protocol=, logger=, "
                              "compile_cache=, hydra/launcher=, hydra.launcher.<key>=)")
     if args["scale"] <= 0 or any(v <= 0 for v in args["env_scales"].values()):
         raise SystemExit("error: scale must be positive (a fraction of the thesis's episode budget)")
@@ -547,23 +610,24 @@ def main(argv=None) -> None:
             raise SystemExit(f"error: {problem}")
         out, extra = Path(args["out"]), tuple(args["extra"])
         jobs = pending_runs(args["names"], args["scale"], out, args["envs"], args["env_scales"], extra,
-                            args["protocols"])
+                            args["protocols"], args["seeds"])
         if jobs:
-            launch(jobs, out, args["hydra"], args["compile_cache"], log=log)
+            launch(jobs, out, args["hydra"], args["compile_cache"], log=log, seeds=args["seeds"])
         for name in args["names"]:
             figure = FIGURES[name]
             scales = figure_scales(figure, args["scale"], args["envs"], args["env_scales"])
             for protocol in args["protocols"]:
-                log(f"{name}: {render(out, figure, scales, protocol)} written")
+                log(f"{name}: {render(out, figure, scales, protocol, args['seeds'])} written")
             if len(args["protocols"]) > 1:
-                log(f"{name}: {compare_protocols(out, figure, scales, args['protocols']) / 'claims.md'} written")
+                log(f"{name}: {compare_protocols(out, figure, scales, args['protocols'], args['seeds']) / 'claims.md'} "
+                    "written")
         return
-    prepare_cpu(3)  # before JAX's first computation (every figure runs 3 seeds)
+    prepare_cpu(args["seeds"])  # before JAX's first computation: one CPU device per seed
     if args["compile_cache"]:
         jax.config.update("jax_compilation_cache_dir", os.path.expanduser(args["compile_cache"]))
     for name in args["names"]:
         reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=log,
-                  protocols=args["protocols"], extra=tuple(args["extra"]))
+                  protocols=args["protocols"], extra=tuple(args["extra"]), seeds=args["seeds"])
 
 
 if __name__ == "__main__":

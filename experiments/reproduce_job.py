@@ -39,7 +39,8 @@ def main(cfg: DictConfig) -> None:
     spec = json.loads(Path(cfg.jobs).read_text())[cfg.job]
     variant = reproduce.Variant(spec["label"], tuple(spec["overrides"]))
     reproduce.ensure_run(Path(spec["out"]), spec["env"], variant, spec["episodes"], log=lambda m: print(m, flush=True),
-                         protocol=spec.get("protocol", "paper"), extra=tuple(spec["extra"]))
+                         protocol=spec.get("protocol", "paper"), extra=tuple(spec["extra"]),
+                         seeds=spec.get("seeds", reproduce.THESIS_SEEDS))
 
 
 if __name__ == "__main__":

@@ -105,6 +105,13 @@ class Schedule:
         chunk = max(block, cfg.log_every // block * block)
         return cls(block, warmup, chunk, cfg.total_steps)
 
+    @classmethod
+    def of_config(cls, cfg: DictConfig) -> "Schedule":
+        """The schedule a run of `cfg` follows (builds the agent's shape, nothing traced): for readers of its files."""
+        env, _ = envs.make(cfg.env.name, **envs.options(cfg.env))
+        shape = agents.get(cfg.algo.name).make(env.spec, OmegaConf.to_container(cfg.algo, resolve=True))
+        return cls.of(cfg, shape.plan_every)
+
     @property
     def chunk_blocks(self) -> int:
         """Blocks per chunk: the size of the run's one compiled chunk program (`Programs.chunk`)."""

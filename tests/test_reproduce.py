@@ -62,7 +62,7 @@ def fake_run(env, label, finals, weights=None, metric=None):
             updates[f"weight_{i}"] = np.tile(w, 2)
     if metric is not None:
         updates["disagreement"] = np.tile(np.asarray(metric, float), 2)
-    return reproduce.RunData(env, label, 200, returns, [200] * len(finals), updates)
+    return reproduce.RunData(env, label, 200, returns, [np.arange(1, 201)] * len(finals), updates)
 
 
 def one(claim, runs):
@@ -124,8 +124,8 @@ def test_claims_of_both_protocols_side_by_side():
     assert "paper: verdict | thesis_code: A − B" in table
     assert row.index("**holds**") < row.index("**contradicted**")  # paper's column first
     assert reproduce.parse(["fig7_2", "protocol=both"])["protocols"] == ("paper", "thesis_code")
-    assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN, "thesis_code") == Path("o/runs_thesis_code/cartpole/DQN")
-    assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN) == Path("o/runs/cartpole/DQN")  # paper: as before
+    assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN, "thesis_code") == Path("o/runs_thesis_code/cartpole/DQN/seeds_3")
+    assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN) == Path("o/runs/cartpole/DQN/seeds_3")  # paper: no prefix
     with pytest.raises(SystemExit, match="protocol must be one of paper, thesis_code or both"):
         reproduce.parse(["fig7_2", "protocol=code"])
 

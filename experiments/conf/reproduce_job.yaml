@@ -5,9 +5,9 @@ defaults:
   - _self_
   - override hydra/job_logging: stdout
 
-jobs: ???      # the jobs.json reproduce wrote: one {out, env, label, overrides, extra, episodes} per run
+jobs: ???      # the jobs.json reproduce wrote: one {out, env, label, overrides, extra, episodes, seeds} per run
 job: ???       # which of them this job runs (reproduce sweeps job=range(N))
-num_seeds: 3   # every figure's runs train 3 seeds (the launchers give each job one CPU core per seed)
+num_seeds: 3   # seeds per run (reproduce passes its seeds=): one CPU device per seed
 compile_cache: ~/.cache/possjax/xla  # XLA's persistent compilation cache, shared by the jobs (null: off)
 
 hydra:
