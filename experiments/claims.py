@@ -1,39 +1,35 @@
-"""The comparative sentences of the thesis's Chapter 7 and Appendix B as data, and the one evaluator.
+"""The comparative sentences of the thesis as data, each judged by experiments/judge.py on a figure's runs.
 
-A claim names the thesis's sentence (a short quote and its section), the figures
-whose runs test it, the envs (one verdict per env), a per-seed statistic, two
-groups of configs (regular expressions over the variant labels of
-experiments/reproduce.py, or a constant), and the expected direction:
+A claim quotes the thesis (its section), names the figures whose runs test it and the envs, and lists its
+comparisons: pairs (A, B) of label patterns (regular expressions over experiments/reproduce.py's variant labels;
+B may be a constant). A pattern that matches several configs is a group, averaged within each seed before the
+comparison (`judge.group_scores`). Each pair is judged in every env of the claim (or once across the envs, on
+normalised scores, for a sentence about the tasks "in general"), and the claim's verdict is the intersection of
+its parts ("each", "all", "any": every part must hold; `judge.all_of`), or a quorum for "almost all".
 
-  ">" / "<"   group A above / below group B
-  "≈"         no substantial difference: |A − B| within `margin` × max(|A|, |B|, 1)
-  "≠"         A differs from B (either way)
-  "?"         no direction stated: the difference is only reported
+Directions: ">" / "<" A above / below B; "≈" within ±margin (TOST); "≠" differs; "≥" not below B by more than
+the margin ("performs well" against a baseline); "?" no direction stated (numbers only, no verdict).
 
-Criterion (the same for every claim): each seed of each config in a group is one
-sample (a group of several configs pools them), and a Welch t-interval at 95 % is
-put on mean(A) − mean(B) (Welch–Satterthwaite degrees of freedom; a one-sample
-t-interval against a constant). ">" *holds* when the interval lies above 0 and is
-*contradicted* when it lies below 0; "≈" holds when it lies inside ±δ and is
-contradicted when it lies outside it; "≠" holds when it excludes 0 and is
-contradicted when it lies inside ±δ. Anything else is *inconclusive*: with 3
-seeds only large, consistent differences can decide a claim.
+Statistics, per seed, in the claim's window (judge.FINAL: the last 10 % of the budget; judge.EARLY: the first 20 %):
+  return         mean episode return
+  spread         |return − the config's mean over seeds| (Levene's deviation: less variance across seeds)
+  rise           return in the window minus return in the window of equal width before it (a rising curve)
+  metric:NAME    the updates.csv metric NAME over the env steps of the window
+  nonmax_weight  the mean possibility weight of every member but the most possible one, over the window
 
-Statistics (per seed):
-  final          mean return of the last 100 counted episodes (the table's number)
-  early          mean return of the first 20 % of the counted episodes (speed of learning)
-  spread         |final − the config's mean final| (Levene's deviation: a smaller mean = less variance across seeds)
-  metric:NAME    updates.csv metric NAME averaged over the last 10 % of its rows
-  nonmax_weight  mean possibility weight of all members but the most possible one, in the last logged chunk
-                 (updates.csv averages each chunk of log_every env steps)
+One report (one figure's claims.md) is one Holm family: every part that is a hypothesis is corrected with all the
+others. Each claim records the reading it takes where the sentence is ambiguous.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 
 import numpy as np
+
+from possjax.experiments import judge
 
 # design.md's table: where the thesis's published PyTorch code differs from its prose (possjax follows the prose).
 CODE_MV_LOSS = "thesis code: the MV-PDQN \"KL\" loss is (μ−y)² + σ², the target variance unused (possjax: the KL of Alg. 1)"
@@ -46,6 +42,9 @@ CODE_CUBE = "thesis code: neighbours drawn from the cube [−ε, ε]^d (possjax:
 CODE_SPARSE_LL = ("thesis code: SparseLunarLander pays +1 while still awake (crash, out of bounds) and −1 at rest, "
                   "no step limit (possjax: +1 at rest, −1 otherwise, 1000-step limit)")
 
+WINDOWS = {"final": judge.FINAL, "early": judge.EARLY}
+CARTPOLE_SOLVED = 475.0  # Gymnasium's reward_threshold of CartPole-v1 (its maximum return is 500)
+
 
 @dataclasses.dataclass(frozen=True)
 class Claim:
@@ -54,112 +53,214 @@ class Claim:
     section: str
     quote: str
     envs: tuple[str, ...]
-    statistic: str
-    a: str  # regex over variant labels
-    b: str | float  # regex, or a constant
-    expect: str  # ">", "<", "≈", "≠", "?"
-    margin: float = 0.1
+    pairs: tuple[tuple[str, str | float], ...]  # (A, B): label regexes, B possibly a constant
+    expect: str
+    statistic: str = "return"
+    window: str = "final"
+    across: bool = False  # one comparison per pair across the envs, on per-env normalised scores
+    each_config: bool = False  # split A into its configs, one comparison each
+    quorum: float = 1.0  # fraction of the parts that must hold (1: all of them)
+    margin: float = 0.1  # "≈" / "≥": δ as this fraction of the larger |group mean| (across envs: judge.ACROSS_MARGIN)
+    margin_of_return: bool = False  # δ as `margin` × |A's return| in the window (for statistics near 0, e.g. rise)
+    reading: str = ""
     code_note: str = ""
 
 
-ENS, DQN, MEV, LOGVAR, PDQN = r"^ens ", r"^DQN$", r"^MV-PDQN mev$", r"^MV-PDQN logvar", r"^MV-PDQN"
-UPDATED, NO_UPDATE = r"^ens \S+ (bayes|ema) ", r"^ens \S+ none "
+ENS, DQN, MEV, PDQN = r"^ens ", r"^DQN$", r"^MV-PDQN mev$", r"^MV-PDQN"
+LOGVAR25, LOGVAR50 = r"^MV-PDQN logvar b=0\.25$", r"^MV-PDQN logvar b=0\.5$"
+BAYES, EMA, NO_UPDATE, UPDATED = r"^ens \S+ bayes ", r"^ens \S+ ema ", r"^ens \S+ none ", r"^ens \S+ (bayes|ema) "
+CONSERVATIVE, INDEPENDENT = r"^ens conservative ", r"^ens independent "
+ZEROSTEP, ONESTEP, DDPG = r"^zerostep (gaussian|quantile)$", r"^onestep ", r"^DDPG$"
 DISCRETE = ("cartpole", "stochastic_cartpole", "lunar_lander", "sparse_lunar_lander")
 CONTINUOUS = ("hopper", "sparse_hopper", "walker2d", "sparse_walker2d")
+SINGLE = (DQN, MEV, LOGVAR25, LOGVAR50)
 
 CLAIMS: tuple[Claim, ...] = (
+    # --- §6.3 ---
+    Claim("cartpole_converges_in_1000", ("fig7_1", "fig7_2"), "§6.3",
+          "CartPole-v1 is only tested for 1000 [episodes] as almost all agents were able to converge to an optimum "
+          "policy in that time", ("cartpole",), ((r".", CARTPOLE_SOLVED),), ">", each_config=True, quorum=0.8,
+          reading="converged: the final return above CartPole-v1's solved threshold of 475; almost all: at least "
+                  "80 % of the figure's configs"),
     # --- §7.1, Figure 7.1 ---
-    Claim("mev_beats_logvar", ("fig7_1",), "§7.1", "the log-weighted exploration performs worse than max-expected",
-          ("cartpole", "lunar_lander", "sparse_lunar_lander"), "final", MEV, LOGVAR, ">", code_note=CODE_MV_LOSS),
     Claim("mev_best_deterministic", ("fig7_1",), "§7.1",
           "In the three deterministic environments […] the max-expected action performs the best—except in CartPole-v1",
-          ("lunar_lander", "sparse_lunar_lander"), "final", MEV, DQN, ">", code_note=CODE_MV_LOSS),
+          ("lunar_lander", "sparse_lunar_lander"), tuple((MEV, other) for other in (DQN, LOGVAR25, LOGVAR50)), ">",
+          reading="the best: above each of the other three agents of the figure, in each of the two envs",
+          code_note=CODE_MV_LOSS),
+    Claim("mev_beats_logvar", ("fig7_1",), "§7.1", "the log-weighted exploration performs worse than max-expected",
+          ("cartpole", "lunar_lander", "sparse_lunar_lander"), ((MEV, LOGVAR25), (MEV, LOGVAR50)), ">",
+          reading="the deterministic envs the paragraph is about; each β on its own", code_note=CODE_MV_LOSS),
     Claim("cartpole_greedy_better", ("fig7_1",), "§7.1",
           "The underperformance in CartPole […] whereas a greedy algorithm performs better",
-          ("cartpole",), "final", DQN, MEV, ">", code_note=CODE_MV_LOSS),
+          ("cartpole",), ((DQN, MEV),), ">", reading="the greedy algorithm: DQN; the underperformer: max-expected",
+          code_note=CODE_MV_LOSS),
+    Claim("stochastic_all_comparable", ("fig7_1",), "§7.1", "In Stochastic CartPole, all 4-algorithms have comparable "
+          "performance", ("stochastic_cartpole",),
+          tuple((a, b) for i, a in enumerate(SINGLE) for b in SINGLE[i + 1:]), "≈",
+          reading="comparable: every pair within 10 % of the larger mean", code_note=CODE_MV_LOSS),
     Claim("dqn_beats_possibilistic_stochastic", ("fig7_1",), "§7.1",
-          "In Stochastic CartPole […] DQN clearly performs better than the possibilistic variants",
-          ("stochastic_cartpole",), "final", DQN, PDQN, ">", code_note=CODE_MV_LOSS),
+          "but DQN clearly performs better than the possibilistic variants", ("stochastic_cartpole",),
+          ((DQN, MEV), (DQN, LOGVAR25), (DQN, LOGVAR50)), ">", reading="above each of the three variants",
+          code_note=CODE_MV_LOSS),
     # --- §7.2, Figure 7.2 / B.1 ---
     Claim("ensemble_lower_seed_variance", ("fig7_2",), "§7.2",
           "the ensemble approach has less variance in cumulative rewards compared to the single-network methods in all "
-          "environments", DISCRETE, "spread", ENS, DQN, "<"),
-    Claim("ensemble_slower_learning", ("fig7_2",), "§7.2", "they exhibit slower learning curves",
-          DISCRETE, "early", ENS, DQN, "<"),
+          "environments", DISCRETE, ((ENS, DQN),), "<", statistic="spread",
+          reading="variance across seeds of the final return (not within a curve); the ensemble approach: the twelve "
+                  "variants as one group; single-network: DQN, the figure's one; in each env"),
+    Claim("ensemble_slower_learning", ("fig7_2",), "§7.2", "At the same time, they exhibit slower learning curves",
+          DISCRETE, ((ENS, DQN),), "<", window="early", across=True,
+          reading="slower: a lower return in the first 20 % of the budget; a statement about the ensembles as a "
+                  "whole, judged across the four envs"),
     Claim("ensemble_beats_single_sparse_ll", ("fig7_2",), "§7.2",
           "in the sparse environment of Sparse Lunar Lander, […] the ensemble drastically outperforms the single-network "
-          "methods", ("sparse_lunar_lander",), "final", ENS, DQN, ">", code_note=CODE_SPARSE_LL),
+          "methods", ("sparse_lunar_lander",), ((ENS, DQN),), ">", code_note=CODE_SPARSE_LL),
+    Claim("ensemble_better_asymptote_overall", ("fig7_2",), "§7.2",
+          "Overall, the ensemble methods demonstrate slightly better asymptotic performance", DISCRETE, ((ENS, DQN),),
+          ">", across=True, reading="asymptotic: the final window; overall: across the four envs"),
     Claim("ensemble_better_asymptote", ("fig7_2",), "§7.2",
-          "especially clear in Lunar Lander and Stochastic CartPole, where ensemble methods outperform single-network "
-          "approaches", ("lunar_lander", "stochastic_cartpole"), "final", ENS, DQN, ">"),
+          "This trend is especially clear in Lunar Lander and Stochastic CartPole, where ensemble methods outperform "
+          "single-network approaches", ("lunar_lander", "stochastic_cartpole"), ((ENS, DQN),), ">"),
+    Claim("ensemble_curves_still_rise", ("fig7_2",), "§7.2",
+          "even after 5000 episodes, the curves continue to trend upward […] and show continued improvement, while the "
+          "single-network curves plateau", ("lunar_lander", "stochastic_cartpole"), ((ENS, 0.0),), ">",
+          statistic="rise", reading="trend upward: the return in the last 10 % of the budget above that in the 10 % "
+                                    "before it"),
+    Claim("single_network_plateaus", ("fig7_2",), "§7.2", "while the single-network curves plateau",
+          ("lunar_lander", "stochastic_cartpole"), ((DQN, 0.0),), "≈", statistic="rise", margin=0.05,
+          margin_of_return=True,
+          reading="plateau: the return in the last 10 % of the budget within 5 % of its own level of that in the "
+                  "10 % before it"),
     Claim("update_beats_none", ("fig7_2",), "§7.2",
           "in CartPole and Lunar Lander, any update method performs better than no update",
-          ("cartpole", "lunar_lander"), "final", UPDATED, NO_UPDATE, ">", code_note=CODE_EMA),
+          ("cartpole", "lunar_lander"), ((BAYES, NO_UPDATE), (EMA, NO_UPDATE)), ">",
+          reading="any: Bayes and EMA each (four configs each: both targets, both action rules), in each env",
+          code_note=CODE_EMA),
     Claim("update_reduces_disagreement", ("fig7_2",), "§7.2",
           "in CartPole it quickly isolates the strongest network, reducing ensemble disagreement",
-          ("cartpole",), "metric:disagreement", UPDATED, NO_UPDATE, "<", code_note=CODE_EMA),
+          ("cartpole",), ((BAYES, NO_UPDATE), (EMA, NO_UPDATE)), "<", statistic="metric:disagreement", window="early",
+          reading="quickly: disagreement over the first 20 % of the budget; each update method", code_note=CODE_EMA),
     Claim("ema_edge_lunar_lander", ("fig7_2",), "§7.2",
           "in LunarLander the EMA's smoother weighting gives a slight performance edge",
-          ("lunar_lander",), "final", r"^ens \S+ ema ", r"^ens \S+ bayes ", ">", code_note=CODE_EMA),
+          ("lunar_lander",), ((EMA, BAYES),), ">", code_note=CODE_EMA),
+    Claim("update_effect_small_elsewhere", ("fig7_2",), "§7.2",
+          "In the other tasks, possibility updates have less pronounced effects",
+          ("stochastic_cartpole", "sparse_lunar_lander"), ((BAYES, NO_UPDATE), (EMA, NO_UPDATE)), "≈",
+          reading="less pronounced: each update method within 10 % of no update, in each of the two other envs",
+          code_note=CODE_EMA),
     Claim("weights_collapse", ("fig7_2", "figB2"), "§7.2, Fig. B.2",
-          "only one single network remains possible whereas the possibilities of the remaining networks quickly tend to 0",
-          DISCRETE, "nonmax_weight", UPDATED, 0.05, "<", code_note=CODE_EMA),
-    Claim("target_little_difference", ("fig7_2",), "§7.2",
-          "The choice of Bellman target (conservative vs. Independent) […] does not seem to have a massive consistent "
-          "difference", DISCRETE, "final", r"^ens conservative ", r"^ens independent ", "≈", code_note=CODE_CONSERVATIVE),
+          "The quick filtering of the possibilities […] only one single network remains possible whereas the "
+          "possibilities of the remaining networks quickly tend to 0", DISCRETE, ((BAYES, 0.05), (EMA, 0.05)), "<",
+          statistic="nonmax_weight", window="early",
+          reading="tend to 0: the mean weight of the members other than the most possible below 0.05; quickly: over "
+                  "the first 20 % of the budget; each update method", code_note=CODE_EMA),
+    Claim("target_no_consistent_difference", ("fig7_2",), "§7.2",
+          "The choice of Bellman target (conservative vs. Independent) methods does not seem to have a massive "
+          "consistent difference in performance", DISCRETE, ((CONSERVATIVE, INDEPENDENT),), "≈", across=True,
+          reading="a statement across the envs: the mean normalised difference within a tenth of each env's range",
+          code_note=CODE_CONSERVATIVE),
     Claim("independent_better_cartpole", ("fig7_2",), "§7.2",
           "In CartPole, […] the independent, unstable yet greedy optimistic method seems to perform slightly better",
-          ("cartpole",), "final", r"^ens independent ", r"^ens conservative ", ">", code_note=CODE_CONSERVATIVE),
+          ("cartpole",), ((INDEPENDENT, CONSERVATIVE),), ">", code_note=CODE_CONSERVATIVE),
+    Claim("conservative_better_harder", ("fig7_2",), "§7.2",
+          "whereas in more challenging environments the robustness offered by the conservative update seems to perform "
+          "slightly better", ("lunar_lander", "sparse_lunar_lander"), ((CONSERVATIVE, INDEPENDENT),), ">",
+          reading="the more challenging envs: the two LunarLanders (the sentence names none; its next one leaves "
+                  "\"the other two\", which with CartPole would make five envs)", code_note=CODE_CONSERVATIVE),
+    Claim("target_same_stochastic", ("fig7_2",), "§7.2", "In the other two environments, there is no substantial "
+          "difference", ("stochastic_cartpole",), ((CONSERVATIVE, INDEPENDENT),), "≈",
+          reading="the env left after CartPole and the two LunarLanders", code_note=CODE_CONSERVATIVE),
     Claim("action_rule_little_difference", ("fig7_2",), "§7.2",
-          "Both action selection methods seem to perform very similarly", DISCRETE, "final", r" mev$", r" vote$", "≈"),
-    # --- Appendix B ---
-    Claim("ema_smoother_weights", ("figB2",), "§7.2, Fig. B.2", "the EMA's smoother weighting",
-          ("cartpole",), "metric:weight_mean", r" ema ", r" bayes ", ">", code_note=CODE_EMA),
-    Claim("disagreement_by_target", ("figB3",), "Fig. B.3",
-          "Ensemble disagreement over time: conservative vs. independent update, without possibility updates",
-          ("cartpole",), "metric:disagreement", r"^ens conservative ", r"^ens independent ", "?",
+          "Both action selection methods seem to perform very similarly", DISCRETE, ((r" mev$", r" vote$"),), "≈",
+          reading="in each env, within 10 %"),
+    # --- §4.1.2, §4.2 and Appendix B ---
+    Claim("conservative_quicker_convergence", ("figB3",), "§4.1.2, Fig. B.3",
+          "B demonstrates empirically that conservative update can lead to quicker convergence within the ensemble",
+          ("cartpole",), ((CONSERVATIVE, INDEPENDENT),), "<", statistic="metric:disagreement", window="early",
+          reading="convergence within the ensemble: its disagreement; quicker: lower over the first 20 % of the budget",
           code_note=CODE_CONSERVATIVE),
+    Claim("ema_slower_possibility_reduction", ("figB2",), "§4.2, Fig. B.2",
+          "The slower reduction in the average possibility for Bayes with EMA", ("cartpole",), ((EMA, BAYES),), ">",
+          statistic="metric:weight_mean", window="early",
+          reading="slower reduction: a higher average possibility over the first 20 % of the budget",
+          code_note=CODE_EMA),
     Claim("atomic_policy_depends_on_sigma", ("figB5",), "App. B, Fig. B.5",
           "we highlight the sensitivity of the converges policy to the Gaussian-kernel similarity parameter σ",
-          ("two_state",), "metric:greedy_action_0", r"sigma=3\.0$", r"sigma=0\.1$", "≠"),
+          ("two_state",), ((r"sigma=3\.0$", r"sigma=0\.1$"),), "≠", statistic="metric:greedy_action_0",
+          reading="the converged policy: the greedy action in state 0 over the last 10 % of the budget; "
+                  "sensitivity: the two extreme widths differ"),
     # --- §7.3, Figure 7.3, B.6 ---
-    Claim("model_based_below_ddpg", ("fig7_3",), "§7.3",
+    Claim("zerostep_below_ddpg", ("fig7_3",), "§7.3, Ch. 8",
           "In general, the possibilistic model based approaches underperform the DDPG baselines",
-          CONTINUOUS, "final", r"^(zerostep|onestep) ", r"^DDPG$", "<", code_note=CODE_MODEL_BASED),
-    Claim("model_based_higher_variance", ("fig7_3",), "§7.3",
-          "the higher variance in the performance of model based approaches", CONTINUOUS, "spread",
-          r"^(zerostep|onestep) ", r"^DDPG$", ">", code_note=CODE_MODEL_BASED),
-    Claim("gaussian_beats_quantile_hopper", ("fig7_3",), "§7.3",
-          "In Hopper, the Gaussian sampling seems to outperform Uniform sampling", ("hopper",), "final",
-          r" gaussian$", r" quantile$", ">", code_note=CODE_MODEL_BASED),
-    Claim("gaussian_quantile_same_walker", ("fig7_3",), "§7.3",
-          "there is no difference for performance in Walker2d", ("walker2d",), "final", r" gaussian$", r" quantile$", "≈",
+          ("hopper", "walker2d", "sparse_walker2d"), ((ZEROSTEP, DDPG),), "<", across=True,
+          reading="in general: across the envs, leaving out SparseHopper, where the same section says zero-step "
+                  "\"performs well\" (zerostep_good_sparse_hopper)", code_note=CODE_MODEL_BASED),
+    Claim("onestep_below_ddpg", ("fig7_3",), "§7.3, Ch. 8",
+          "In general, the possibilistic model based approaches underperform the DDPG baselines", CONTINUOUS,
+          ((ONESTEP, DDPG),), "<", across=True,
+          reading="in general: across the four envs (Ch. 8: \"both underperformed the DDPG baseline\")",
           code_note=CODE_MODEL_BASED),
+    Claim("zerostep_good_sparse_hopper", ("fig7_3",), "§7.3", "The figure 7.3 uses ε = 0.01, and it performs well for "
+          "Sparse Hopper", ("sparse_hopper",), ((ZEROSTEP, DDPG),), "≥",
+          reading="performs well: not below DDPG by more than 10 % (non-inferiority)", code_note=CODE_MODEL_BASED),
+    Claim("model_based_higher_variance", ("fig7_3",), "§7.3",
+          "the higher variance in the performance of model based approaches", CONTINUOUS,
+          ((ZEROSTEP, DDPG), (ONESTEP, DDPG)), ">", statistic="spread", across=True,
+          reading="variance across seeds of the final return; across the four envs; zero-step and one-step each",
+          code_note=CODE_MODEL_BASED),
+    Claim("gaussian_beats_quantile_hopper", ("fig7_3",), "§7.3",
+          "In Hopper, the Gaussian sampling seems to outperform Uniform sampling", ("hopper",),
+          ((r"^zerostep gaussian$", r"^zerostep quantile$"), (r"^onestep gaussian$", r"^onestep quantile$")), ">",
+          reading="for zero-step and one-step each", code_note=CODE_MODEL_BASED),
+    Claim("gaussian_quantile_same_walker", ("fig7_3",), "§7.3",
+          "there is no difference for performance in Walker2d", ("walker2d",),
+          ((r"^zerostep gaussian$", r"^zerostep quantile$"), (r"^onestep gaussian$", r"^onestep quantile$")), "≈",
+          reading="for zero-step and one-step each, within 10 %", code_note=CODE_MODEL_BASED),
+    Claim("gaussian_quantile_no_consistent_difference", ("fig7_3",), "§7.3",
+          "the performance of Gaussian and Uniform do not have consistent difference in performance", CONTINUOUS,
+          ((r" gaussian$", r" quantile$"),), "≈", across=True,
+          reading="across the four envs, both model-based methods pooled", code_note=CODE_MODEL_BASED),
     Claim("small_radius_better", ("figB6",), "§7.3, Fig. B.6",
-          "ε = 0.01 significantly overperforms ε = 0.05", ("hopper", "sparse_hopper"), "final",
-          r"^zerostep gaussian$", r"eps=0\.05$", ">", code_note=CODE_CUBE),
+          "ε = 0.01 significantly overperforms ε = 0.05", ("hopper", "sparse_hopper"),
+          ((r"^zerostep gaussian$", r"eps=0\.05$"),), ">", reading="in each of the two envs", code_note=CODE_CUBE),
+    # --- Chapter 8 and the abstract (runs of Figures 7.1 and 7.2) ---
+    Claim("ensembles_beat_pdqn_and_dqn", ("conclusions",), "Ch. 8", "The ensemble approaches exhibited […] better "
+          "asymptotic performance compared to standard DQN and the previously proposed Possibilistic DQN", DISCRETE,
+          ((ENS, DQN), (ENS, MEV)), ">", across=True,
+          reading="across the four discrete envs; Possibilistic DQN: its max-expected variant"),
+    Claim("ensembles_vary_less", ("conclusions",), "Ch. 8", "The ensemble approaches exhibited lower variance […] "
+          "compared to standard DQN and the previously proposed Possibilistic DQN", DISCRETE,
+          ((ENS, DQN), (ENS, MEV)), "<", statistic="spread", across=True,
+          reading="variance across seeds of the final return; across the four discrete envs"),
+    Claim("weighting_beats_unweighted_and_dqn", ("conclusions",), "Abstract, Ch. 8",
+          "The ensemble possibilistic approach outperforms standard non-weighted ensembles and DQN", DISCRETE,
+          ((UPDATED, NO_UPDATE), (UPDATED, DQN)), ">", across=True,
+          reading="the possibilistic approach: the eight ensembles with a possibility update; non-weighted: the four "
+                  "without; across the four discrete envs", code_note=CODE_EMA),
     # --- Beyond the thesis: Chapter 8's future work, as the hypothesis that each idea helps ---
     Claim("mv_ensemble_beats_pdqn", ("beyond_uncertainty",), "Ch. 8",
-          "maintaining an ensemble of mean–variance networks could be beneficial", ("stochastic_cartpole",), "final",
-          r"^mv-ens$", MEV, ">"),
+          "maintaining an ensemble of mean–variance networks could be beneficial", ("stochastic_cartpole",),
+          ((r"^mv-ens$", MEV),), ">"),
     Claim("mv_ensemble_beats_ensemble", ("beyond_uncertainty",), "Ch. 8",
-          "maintaining an ensemble of mean–variance networks could be beneficial", ("stochastic_cartpole",), "final",
-          r"^mv-ens$", r"^ens conservative ema mev$", ">"),
+          "maintaining an ensemble of mean–variance networks could be beneficial", ("stochastic_cartpole",),
+          ((r"^mv-ens$", r"^ens conservative ema mev$"),), ">"),
     Claim("count_variance_helps_pdqn", ("beyond_uncertainty",), "Ch. 8",
           "scaling the variance according to the visitation count […] tighter and more realistic uncertainty bounds",
-          ("stochastic_cartpole",), "final", r"^MV-PDQN mev count$", MEV, ">"),
+          ("stochastic_cartpole",), ((r"^MV-PDQN mev count$", MEV),), ">"),
     Claim("count_variance_helps_mv_ensemble", ("beyond_uncertainty",), "Ch. 8",
           "scaling the variance according to the visitation count […] tighter and more realistic uncertainty bounds",
-          ("stochastic_cartpole",), "final", r"^mv-ens count$", r"^mv-ens$", ">"),
+          ("stochastic_cartpole",), ((r"^mv-ens count$", r"^mv-ens$"),), ">"),
     Claim("mev_sup_vs_mev", ("beyond_mev",), "§3.2.3 (Lemma 1)",
           "the maximum expected value (possjax: q*·π(q*), where the thesis ranks by the maximiser q*)",
-          ("lunar_lander",), "final", r"^MV-PDQN mev_sup$", MEV, "?"),
+          ("lunar_lander",), ((r"^MV-PDQN mev_sup$", MEV),), "?"),
     Claim("mev_sup_relative_vs_mev", ("beyond_mev",), "§3.2.3 (Lemma 1)",
           "the maximum expected value, measured from a baseline b(s) = min_a μ(s, a) (shift-invariant)",
-          ("lunar_lander",), "final", r"^MV-PDQN mev_sup_relative$", MEV, "?"),
+          ("lunar_lander",), ((r"^MV-PDQN mev_sup_relative$", MEV),), "?"),
     Claim("resampling_costs_no_return", ("beyond_resample",), "Ch. 8",
           "since many networks become impossible, dynamically resizing the ensemble could improve computational "
-          "performance", ("cartpole",), "final", r" resample$", r"^ens conservative ema mev$", "≈"),
+          "performance", ("cartpole",), ((r" resample$", r"^ens conservative ema mev$"),), "≈",
+          reading="at no cost in return: within 10 %"),
 )
 
 
@@ -167,157 +268,260 @@ def for_figure(figure: str) -> list[Claim]:
     return [c for c in CLAIMS if figure in c.figures]
 
 
-@dataclasses.dataclass
-class Result:
-    claim: str
-    section: str
-    quote: str
-    env: str
-    statistic: str
-    a: str
-    b: str
-    expect: str
-    verdict: str  # holds, contradicted, inconclusive, not run
-    mean_a: float = float("nan")
-    mean_b: float = float("nan")
-    diff: float = float("nan")
-    low: float = float("nan")
-    high: float = float("nan")
-    n_a: int = 0
-    n_b: int = 0
-    delta: float = float("nan")
-    code_note: str = ""
+# --- per-seed statistics ------------------------------------------------------------------------------------
 
 
-def per_seed(run, statistic: str) -> np.ndarray:
-    """The samples one run contributes to a group: one per seed."""
-    if statistic == "final":
-        return run.final()
-    if statistic == "early":
-        return np.array([r[: max(1, len(r) // 5)].mean() if len(r) else np.nan for r in run.returns])
+def as_config(run) -> judge.Config:
+    """A reproduce.RunData as the judge sees it: returns, episode ends and its update schedule."""
+    return judge.Config(run.label, run.returns, run.episode_ends, run.warmup_steps, run.steps_per_update)
+
+
+def window_steps(run, window: judge.Window) -> list[tuple[float, float]]:
+    """Per seed: the env steps (begin, end] the window's episodes span."""
+    spans = []
+    for ends in run.episode_ends:
+        part = window.episodes(len(ends))
+        begin = float(ends[part.start - 1]) if part.start > 0 else 0.0
+        spans.append((begin, float(ends[part.stop - 1]) if part.stop > part.start else begin))
+    return spans
+
+
+def update_rows(run, window: judge.Window, column) -> np.ndarray:
+    """Per seed: `column(rows)` (per updates.csv row) averaged over the rows logged in the window's env steps.
+    A row averages its chunk, logged at the chunk's last step: the rows whose chunk ends inside the window."""
+    seeds = run.updates["seed"].astype(int) if run.updates else np.zeros(0, int)
+    values = column(run.updates) if run.updates else np.zeros(0)
+    out = []
+    for s, (begin, end) in enumerate(window_steps(run, window)):
+        mine = (seeds == s) & (run.updates["step"] > begin) & (run.updates["step"] <= end) if run.updates else seeds
+        if run.updates and not mine.any():  # a window shorter than a chunk: the chunk it ends in
+            later = (seeds == s) & (run.updates["step"] >= end)
+            mine = later & (run.updates["step"] == run.updates["step"][later].min()) if later.any() else later
+        out.append(float(np.mean(values[mine])) if np.any(mine) else math.nan)
+    return np.array(out)
+
+
+def nonmax_weight(updates: dict) -> np.ndarray:
+    cols = sorted((c for c in updates if re.fullmatch(r"weight_\d+", c)), key=lambda c: int(c.split("_")[1]))
+    if not cols:
+        raise ValueError("updates.csv has no weight_<i> columns (not an ensemble)")
+    w = np.sort(np.stack([updates[c] for c in cols], axis=1), axis=1)
+    return w[:, :-1].mean(axis=1)
+
+
+def rise(config: judge.Config, window: judge.Window) -> np.ndarray:
+    """Per seed: the mean return in the window minus that in the as many episodes just before it."""
+    out = []
+    for r in config.returns:
+        now = window.episodes(len(r))
+        before = slice(max(0, now.start - (now.stop - now.start)), now.start)
+        out.append(np.mean(r[now]) - np.mean(r[before]) if before.stop > before.start else math.nan)
+    return np.array(out)
+
+
+def per_seed(run, statistic: str, window: judge.Window) -> np.ndarray:
+    """One run's per-seed value of `statistic` in `window`."""
+    config = as_config(run)
+    if statistic == "return":
+        return judge.window_means(config, window)
     if statistic == "spread":
-        final = run.final()
-        return np.abs(final - np.nanmean(final))
+        return judge.levene_deviation(judge.window_means(config, window))
+    if statistic == "rise":
+        return rise(config, window)
     if statistic.startswith("metric:"):
-        return run.metric(statistic.split(":", 1)[1])
+        name = statistic.split(":", 1)[1]
+        return update_rows(run, window, lambda rows: rows[name])
     if statistic == "nonmax_weight":
-        w = np.sort(run.member_weights(), axis=1)
-        return w[:, :-1].mean(axis=1)
+        return update_rows(run, window, nonmax_weight)
     raise ValueError(f"unknown statistic {statistic!r}")
 
 
-def welch_interval(a: np.ndarray, b: np.ndarray | float, level: float = 0.95) -> tuple[float, float, float]:
-    """mean(a) − mean(b) and its Welch t-interval (b a constant: the one-sample t-interval)."""
-    from scipy import stats
-
-    a = np.asarray(a, float)
-    diff_const = not isinstance(b, np.ndarray)
-    va = a.var(ddof=1) / len(a) if len(a) > 1 else 0.0
-    if diff_const:
-        diff, se2, df = a.mean() - float(b), va, max(len(a) - 1, 1)
-    else:
-        vb = b.var(ddof=1) / len(b) if len(b) > 1 else 0.0
-        diff, se2 = a.mean() - b.mean(), va + vb
-        dof_terms = (va ** 2 / (len(a) - 1) if len(a) > 1 else 0.0) + (vb ** 2 / (len(b) - 1) if len(b) > 1 else 0.0)
-        df = se2 ** 2 / dof_terms if dof_terms > 0 else max(len(a) + len(b) - 2, 1)
-    half = float(stats.t.ppf(0.5 + level / 2, df)) * np.sqrt(se2) if se2 > 0 else 0.0
-    return float(diff), float(diff - half), float(diff + half)
+def group(runs, statistic: str, window: judge.Window) -> tuple[np.ndarray, str]:
+    """Per seed: the group's mean over its configs, and why it is not measurable in the window ("" if it is)."""
+    values = np.array([per_seed(r, statistic, window) for r in runs])
+    reasons = [x for r in runs if (x := judge.not_measurable(as_config(r), window))]
+    return values.mean(axis=0), "; ".join(dict.fromkeys(reasons))
 
 
-def verdict(expect: str, low: float, high: float, delta: float) -> str:
-    if expect == ">":
-        return "holds" if low > 0 else "contradicted" if high < 0 else "inconclusive"
-    if expect == "<":
-        return "holds" if high < 0 else "contradicted" if low > 0 else "inconclusive"
-    if expect == "≈":
-        return "holds" if -delta < low and high < delta else "contradicted" if low > delta or high < -delta \
-            else "inconclusive"
-    if expect == "≠":
-        return "holds" if low > 0 or high < 0 else "contradicted" if -delta < low and high < delta else "inconclusive"
-    if expect == "?":
-        return "reported"
-    raise ValueError(f"unknown direction {expect!r}")
+# --- judging one claim --------------------------------------------------------------------------------------
 
 
-def evaluate(claim: Claim, runs: list) -> list[Result]:
-    """One result per env of the claim, from the runs (RunData) of that env."""
+@dataclasses.dataclass(frozen=True)
+class Part:
+    """One comparison of a claim: an env (or "across envs") and its two groups, with the judge's verdict."""
+
+    claim: str
+    env: str
+    a: str
+    b: str
+    verdict: judge.Verdict
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    claim: Claim
+    verdict: str  # judge.SUPPORTED, ... ; "not run" when none of its parts could be formed
+    parts: tuple[Part, ...]
+
+
+def matching(runs, pattern: str) -> list:
+    return [r for r in runs if re.search(pattern, r.label)]
+
+
+def split_pairs(claim: Claim, runs) -> list[tuple[str, str | float]]:
+    """The claim's pairs, A split into its configs (exact label patterns) when `each_config`."""
+    if not claim.each_config:
+        return list(claim.pairs)
+    labels = list(dict.fromkeys(r.label for r in runs))
+    return [(f"^{re.escape(label)}$", b) for a, b in claim.pairs for label in labels if re.search(a, label)]
+
+
+def margin_for(claim: Claim, a_runs, a: np.ndarray, b: np.ndarray | float, window: judge.Window) -> float:
+    if claim.expect not in ("≈", "≠", "≥"):
+        return math.nan
+    if claim.margin_of_return:
+        level = np.mean([judge.window_means(as_config(r), window) for r in a_runs])
+        return claim.margin * max(abs(float(level)), 1.0)
+    return judge.relative_margin(a, b, claim.margin)
+
+
+def pending_parts(claim: Claim, runs) -> list[Part]:
+    """The claim's comparisons on `runs`, not yet judged (`judge.judge` decides them, as one report)."""
+    window = WINDOWS[claim.window]
+    parts = []
+    envs = [e for e in claim.envs if any(r.env == e for r in runs)]
+    for a_pattern, b_pattern in split_pairs(claim, runs):
+        name = f"{claim.id}: {a_pattern} vs {b_pattern}"
+        constant = not isinstance(b_pattern, str)
+        groups = {}
+        for env in envs:
+            mine = [r for r in runs if r.env == env]
+            a_runs, b_runs = matching(mine, a_pattern), [] if constant else matching(mine, b_pattern)
+            if a_runs and (constant or b_runs):
+                groups[env] = (a_runs, b_runs)
+        if not groups or (claim.across and len(groups) < len(envs)):
+            continue  # not run (here): no part
+        if claim.across:
+            scores = {env: [group(g, claim.statistic, window) for g in pair] for env, pair in groups.items()}
+            reason = "; ".join(f"{env}: {r}" for env, pair in scores.items() for _, r in pair if r)
+            every = {env: np.concatenate([per_seed(r, claim.statistic, window) for r in
+                                          (r for r in runs if r.env == env)]) for env in groups}
+            verdict = judge.across_envs(name, {e: s[0][0] for e, s in scores.items()},
+                                        {e: s[1][0] for e, s in scores.items()}, claim.expect,
+                                        judge.reference_ranges({e: [v] for e, v in every.items()}),
+                                        f"{window.describe()}; {claim.reading}".strip("; "), reason)
+            parts.append(Part(claim.id, "across envs", a_pattern, str(b_pattern), verdict))
+            continue
+        for env, (a_runs, b_runs) in groups.items():
+            a, reason_a = group(a_runs, claim.statistic, window)
+            b, reason_b = (float(b_pattern), "") if constant else group(b_runs, claim.statistic, window)
+            verdict = judge.compare(name, a, b, claim.expect, margin_for(claim, a_runs, a, b, window),
+                                    f"{window.describe()}; {claim.reading}".strip("; "),
+                                    "; ".join(r for r in (reason_a, reason_b) if r))
+            parts.append(Part(claim.id, env, a_pattern, str(b_pattern), verdict))
+    return parts
+
+
+def evaluate_all(claims: list[Claim], runs) -> list[Result]:
+    """Every claim judged on `runs` (reproduce.RunData), all their parts one Holm family."""
+    pending = {c.id: pending_parts(c, runs) for c in claims}
+    flat = [p for parts in pending.values() for p in parts]
+    judged = iter(judge.judge([p.verdict for p in flat]))
     results = []
-    for env in claim.envs:
-        mine = [r for r in runs if r.env == env]
-        group_a = [r for r in mine if re.search(claim.a, r.label)]
-        group_b = [r for r in mine if re.search(claim.b, r.label)] if isinstance(claim.b, str) else None
-        base = dict(claim=claim.id, section=claim.section, quote=claim.quote, env=env, statistic=claim.statistic,
-                    a=claim.a, b=str(claim.b), expect=claim.expect, code_note=claim.code_note)
-        if not mine:
-            continue  # the env was not part of this reproduction
-        if not group_a or group_b == []:
-            results.append(Result(**base, verdict="not run"))
-            continue
-        a = np.concatenate([per_seed(r, claim.statistic) for r in group_a])
-        b = np.concatenate([per_seed(r, claim.statistic) for r in group_b]) if group_b is not None else float(claim.b)
-        a = a[np.isfinite(a)]
-        if isinstance(b, np.ndarray):
-            b = b[np.isfinite(b)]
-        if len(a) == 0 or (isinstance(b, np.ndarray) and len(b) == 0):
-            results.append(Result(**base, verdict="not run"))
-            continue
-        diff, low, high = welch_interval(a, b)
-        mean_b = float(np.mean(b))
-        delta = claim.margin * max(abs(float(a.mean())), abs(mean_b), 1.0)
-        results.append(Result(**base, verdict=verdict(claim.expect, low, high, delta), mean_a=float(a.mean()),
-                              mean_b=mean_b, diff=diff, low=low, high=high, n_a=len(a),
-                              n_b=len(b) if isinstance(b, np.ndarray) else 0, delta=delta))
+    for c in claims:
+        parts = tuple(dataclasses.replace(p, verdict=next(judged)) for p in pending[c.id])
+        if not parts:
+            results.append(Result(c, "not run", ()))
+        elif c.expect == "?":
+            results.append(Result(c, judge.REPORTED, parts))
+        else:
+            results.append(Result(c, judge.most_of(c.id, [p.verdict for p in parts], c.quorum).verdict, parts))
     return results
 
 
-def evaluate_all(claims: list[Claim], runs: list) -> list[Result]:
-    return [r for c in claims for r in evaluate(c, runs)]
+# --- reports ------------------------------------------------------------------------------------------------
+
+
+VERDICTS = (judge.SUPPORTED, judge.CONTRADICTED, judge.INCONCLUSIVE, judge.NOT_MEASURABLE, judge.REPORTED, "not run")
+
+
+def counts(results: list[Result]) -> dict[str, int]:
+    return {v: n for v in VERDICTS if (n := sum(r.verdict == v for r in results))}
+
+
+def _number(x: float) -> str:
+    return "–" if not np.isfinite(x) else f"{x:.3g}"
+
+
+def part_row(p: Part) -> str:
+    v = p.verdict
+    ci = f"{_number(v.diff)} [{_number(v.low)}, {_number(v.high)}]" if np.isfinite(v.diff) else "–"
+    margin = f" (δ={_number(v.margin)})" if np.isfinite(v.margin) else ""
+    poi = f"; P(A>B) {v.poi:.2f} [{v.poi_low:.2f}, {v.poi_high:.2f}]" if np.isfinite(v.poi) else ""
+    p_text = f"{_number(v.p)} / {_number(v.p_adj)}" if np.isfinite(v.p) else "–"
+    a, b = p.a.replace("|", "\\|"), p.b.replace("|", "\\|")
+    return (f"| {p.env} | `{a}` | `{b}` | {v.expect} | {_number(v.mean_a)} | {_number(v.mean_b)} | {ci}{margin}{poi} "
+            f"| {v.n} | {p_text} | {v.verdict} | {v.reason} |")
+
+
+def summary_table(results: list[Result]) -> str:
+    lines = ["| claim | thesis (section) | statistic, window | verdict | parts |", "|---|---|---|---|---|"]
+    for r in results:
+        c = r.claim
+        tally = ", ".join(f"{n} {v}" for v, n in counts_of_parts(r).items())
+        where = "across envs" if c.across else ", ".join(c.envs)
+        lines.append(f"| [{c.id}](#{c.id}) | “{c.quote}” ({c.section}) | {c.statistic}, {c.window}; "
+                     f"{where} | **{r.verdict}** | {tally or '–'} |")
+    return "\n".join(lines) + "\n"
+
+
+def counts_of_parts(result: Result) -> dict[str, int]:
+    found = [p.verdict.verdict for p in result.parts]
+    return {v: n for v in VERDICTS if (n := found.count(v))}
 
 
 def markdown(results: list[Result]) -> str:
     if not results:
         return "No comparative sentence of the thesis is evaluated on this figure's runs.\n"
-    counts = {v: sum(r.verdict == v for r in results) for v in ("holds", "contradicted", "inconclusive", "reported", "not run")}
-    lines = [", ".join(f"{n} {v}" for v, n in counts.items() if n) + ".", "",
-             "Criterion: Welch 95 % t-interval of mean(A) − mean(B) over seeds (each seed of each config one sample); "
-             "see experiments/claims.py.", "",
-             "| claim | thesis (section) | env | statistic | A | B | expect | A | B | A − B [95 % CI] | verdict | "
-             "thesis code differs |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [", ".join(f"{n} {v}" for v, n in counts(results).items()) + ".", "",
+             "Judge (experiments/judge.py): seeds paired across configs, a group's configs averaged within each seed; "
+             "a one-sample t test on the per-seed differences; Holm's correction over every comparison of this "
+             f"report (family-wise α = {judge.ALPHA}); **not measurable** where an agent had made fewer than "
+             f"{judge.MIN_UPDATES} updates by the window's end (or, for the final window, the window reaches into the "
+             "warm-up); a claim with several parts holds only where every part does. p: raw / Holm-adjusted.", "",
+             summary_table(results)]
     for r in results:
-        if r.verdict == "not run":
-            numbers = "| – | – | – "
-        else:
-            numbers = f"| {r.mean_a:.3g} (n={r.n_a}) | {r.mean_b:.3g}" + (f" (n={r.n_b})" if r.n_b else "") + \
-                      f" | {r.diff:.3g} [{r.low:.3g}, {r.high:.3g}]" + (f" (δ={r.delta:.3g})" if r.expect in "≈≠" else "") + " "
-        a, b = r.a.replace("|", "\\|"), r.b.replace("|", "\\|")
-        lines.append(f"| {r.claim} | “{r.quote}” ({r.section}) | {r.env} | {r.statistic} | `{a}` | `{b}` | {r.expect} "
-                     f"{numbers}| **{r.verdict}** | {r.code_note} |")
-    return "\n".join(lines) + "\n"
+        c = r.claim
+        lines += [f"### {c.id}", "", f"“{c.quote}” ({c.section}). **{r.verdict}**.", ""]
+        if c.reading:
+            lines += [f"Reading: {c.reading}.", ""]
+        if c.code_note:
+            lines += [f"Where the thesis's code differs: {c.code_note}.", ""]
+        if r.parts:
+            lines += ["| env | A | B | expect | A | B | A − B [95 % CI] | n | p raw / Holm | verdict | why |",
+                      "|---|---|---|---|---|---|---|---|---|---|---|", *map(part_row, r.parts), ""]
+    return "\n".join(lines)
 
 
 def side_by_side(results: dict[str, list[Result]]) -> str:
     """The same claims judged on each protocol's runs (keys: protocol names, e.g. paper and thesis_code)."""
     protocols = list(results)
-    rows: dict[tuple[str, str], dict[str, Result]] = {}
+    rows: dict[str, dict[str, Result]] = {}
     for protocol, found in results.items():
         for r in found:
-            rows.setdefault((r.claim, r.env), {})[protocol] = r
+            rows.setdefault(r.claim.id, {})[protocol] = r
     if not rows:
         return "No comparative sentence of the thesis is evaluated on this figure's runs.\n"
-    head = "| claim | thesis (section) | env | statistic | expect | " + " | ".join(
-        f"{p}: A − B [95 % CI] | {p}: verdict" for p in protocols) + " |"
-    lines = [f"The thesis's claims judged on the runs of each protocol ({', '.join(protocols)}); "
-             "criterion as in claims.md (experiments/claims.py).", "", head,
-             "|" + "---|" * (5 + 2 * len(protocols))]
+    head = "| claim | thesis (section) | " + " | ".join(f"{p}: verdict | {p}: parts" for p in protocols) + " |"
+    lines = [f"The thesis's claims judged on the runs of each protocol ({', '.join(protocols)}); each protocol is its "
+             "own Holm family (claims.md of each figure folder has the numbers).", "", head,
+             "|" + "---|" * (2 + 2 * len(protocols))]
     for by_protocol in rows.values():
-        first = next(iter(by_protocol.values()))
+        claim = next(iter(by_protocol.values())).claim
         cells = []
         for p in protocols:
             r = by_protocol.get(p)
-            if r is None or r.verdict == "not run":
-                cells += ["–", "not run"]
-            else:
-                cells += [f"{r.diff:.3g} [{r.low:.3g}, {r.high:.3g}]", f"**{r.verdict}**"]
-        lines.append(f"| {first.claim} | “{first.quote}” ({first.section}) | {first.env} | {first.statistic} | "
-                     f"{first.expect} | " + " | ".join(cells) + " |")
+            cells += ["not run", "–"] if r is None else [f"**{r.verdict}**", ", ".join(
+                f"{n} {v}" for v, n in counts_of_parts(r).items()) or "–"]
+        lines.append(f"| {claim.id} | “{claim.quote}” ({claim.section}) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

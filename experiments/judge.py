@@ -163,7 +163,7 @@ class Verdict:
     conclude `decides`; p_adj: that p after Holm's correction over the report."""
 
     name: str
-    expect: str  # ">", "<", "≈", "≠", "?"
+    expect: str  # ">", "<", "≈", "≠", "≥" (A not below B by more than the margin), "?"
     reading: str  # how the sentence is read where it is ambiguous: window, statistic, margin, pooling
     verdict: str = PENDING
     reason: str = ""  # why not measurable (or, inconclusive before any test, why untestable)
@@ -215,7 +215,9 @@ def tested_hypothesis(d: np.ndarray, expect: str, margin: float) -> tuple[float,
     "≈": TOST, equivalence within ±margin (the larger of the two one-sided p's against −δ and +δ), supports; the
       two-sided test that mean(d) lies outside ±δ contradicts. At most one of the two is below ½, and only the
       one whose hypothesis is false can err, so the smaller p is the test.
-    "≠": the two-sided test of 0 supports, TOST contradicts."""
+    "≠": the two-sided test of 0 supports, TOST contradicts.
+    "≥" (non-inferiority, "performs well" against a baseline): the one-sided test of mean(d) ≤ −δ supports, the
+      one-sided test of mean(d) ≥ −δ contradicts; the smaller of the two p's is the test."""
     above, below = one_sided_p(d, 0.0, True), one_sided_p(d, 0.0, False)
     two_sided = min(1.0, 2 * min(above, below))
     if expect in ("<", ">"):
@@ -231,6 +233,9 @@ def tested_hypothesis(d: np.ndarray, expect: str, margin: float) -> tuple[float,
         return (tost, SUPPORTED) if tost <= outside else (outside, CONTRADICTED)
     if expect == "≠":
         return (two_sided, SUPPORTED) if two_sided <= tost else (tost, CONTRADICTED)
+    if expect == "≥":
+        above, below = one_sided_p(d, -margin, True), one_sided_p(d, -margin, False)
+        return (above, SUPPORTED) if above <= below else (below, CONTRADICTED)
     raise ValueError(f"unknown direction {expect!r}")
 
 
@@ -308,6 +313,23 @@ class Combined:
     verdict: str
     reading: str
     parts: tuple[Verdict, ...]
+
+
+def most_of(name: str, parts: Sequence[Verdict], fraction: float, reading: str = "") -> Combined:
+    """"Almost all": supported when at least `fraction` of the parts are supported, contradicted when more than
+    1 − `fraction` are contradicted (then `fraction` cannot be reached), not measurable when too many parts are
+    not measurable to reach it, else inconclusive. fraction = 1 is `all_of`."""
+    if fraction >= 1:
+        return all_of(name, parts, reading)
+    verdicts = [p.verdict for p in parts]
+    if PENDING in verdicts:
+        raise ValueError("judge the report's comparisons before combining them")
+    need = math.ceil(fraction * len(verdicts) - 1e-9)
+    count = {v: verdicts.count(v) for v in (SUPPORTED, CONTRADICTED, NOT_MEASURABLE)}
+    verdict = (SUPPORTED if verdicts and count[SUPPORTED] >= need
+               else CONTRADICTED if count[CONTRADICTED] > len(verdicts) - need
+               else NOT_MEASURABLE if count[NOT_MEASURABLE] > len(verdicts) - need else INCONCLUSIVE)
+    return Combined(name, verdict, reading, tuple(parts))
 
 
 def all_of(name: str, parts: Sequence[Verdict], reading: str = "") -> Combined:
@@ -388,15 +410,21 @@ def randomisation_p(a: Sequence[np.ndarray], b: Sequence[np.ndarray], seed: int 
     return hits / len(swap) if pairs <= 16 else (hits + 1) / (len(swap) + 1)
 
 
+ACROSS_MARGIN = 0.1  # "≈" across envs: within a tenth of each env's reference range
+
+
 def across_envs(name: str, a: Mapping[str, np.ndarray], b: Mapping[str, np.ndarray], expect: str,
                 reference: Mapping[str, tuple[float, float]] | None = None, reading: str = "", reason: str = "",
                 reps: int = BOOTSTRAP_REPS, seed: int = 0) -> Verdict:
     """The claim "A `expect` B in general": per-seed group scores per env (paired by seed within each env),
     normalised per env by `reference` (default: the range of A's and B's per-seed scores in that env), compared by
     IQM over all env × seed scores. Interval: stratified bootstrap; p (for Holm): `randomisation_p`; also the paired
-    probability of improvement with its bootstrap interval. Pending `judge`."""
-    if expect not in ("<", ">"):
-        raise ValueError(f"an across-env claim is directional ('<' or '>'), not {expect!r}")
+    probability of improvement with its bootstrap interval. Pending `judge`.
+
+    "≈" ("no consistent difference"): TOST on the mean of the paired normalised differences (every env × seed
+    pair one sample) within ±ACROSS_MARGIN; a randomisation test has no equivalence form."""
+    if expect not in ("<", ">", "≈"):
+        raise ValueError(f"an across-env claim is '<', '>' or '≈', not {expect!r}")
     if set(a) != set(b):
         raise ValueError(f"A and B cover different envs: {sorted(a)} vs {sorted(b)}")
     envs = list(a)
@@ -418,11 +446,16 @@ def across_envs(name: str, a: Mapping[str, np.ndarray], b: Mapping[str, np.ndarr
     diff = iqm_a - iqm_b
     low, high = np.quantile(diff_star, [0.025, 0.975])
     poi_low, poi_high = np.quantile(poi_star, [0.025, 0.975])
-    decides = "" if diff == 0 else SUPPORTED if (diff > 0) == (expect == ">") else CONTRADICTED
+    if expect == "≈":
+        d = np.concatenate(norm_a) - np.concatenate(norm_b)
+        p, decides = tested_hypothesis(d, "≈", ACROSS_MARGIN) if len(d) > 1 else (1.0, "")
+        base = dataclasses.replace(base, margin=ACROSS_MARGIN)
+    else:
+        decides = "" if diff == 0 else SUPPORTED if (diff > 0) == (expect == ">") else CONTRADICTED
+        p = randomisation_p(norm_a, norm_b, seed) if decides else 1.0
     return dataclasses.replace(base, mean_a=iqm_a, mean_b=iqm_b, diff=diff, low=float(low), high=float(high),
-                               p=randomisation_p(norm_a, norm_b, seed) if decides else 1.0, decides=decides,
-                               poi=probability_of_improvement(norm_a, norm_b), poi_low=float(poi_low),
-                               poi_high=float(poi_high))
+                               p=p, decides=decides, poi=probability_of_improvement(norm_a, norm_b),
+                               poi_low=float(poi_low), poi_high=float(poi_high))
 
 
 def compare_groups_across_envs(name: str, a: Mapping[str, Sequence[Config]], b: Mapping[str, Sequence[Config]],

@@ -1,7 +1,7 @@
 """Reproduce a figure of the thesis: `python -m experiments.reproduce FIGURE [scale=1.0] [out=reproduce] [envs=a,b] [protocol=paper]`.
 
-FIGURE is one of fig7_1, fig7_2, fig7_3, figB2, figB3, figB5, figB6, beyond_uncertainty,
-beyond_mev, beyond_resample or `all`.
+FIGURE is one of fig7_1, fig7_2, fig7_3, conclusions (Chapter 8's claims on the runs of 7.1
+and 7.2), figB2, figB3, figB5, figB6, beyond_uncertainty, beyond_mev, beyond_resample or `all`.
 `scale` is the fraction of the thesis's episode budget (§6.3: 5,000 episodes per
 seed, CartPole 1,000, 3 seeds); `scale.<env>=x` sets it for one env (e.g.
 `scale=0.02 scale.cartpole=1`); `envs=` keeps only some of the figure's panels.
@@ -48,7 +48,6 @@ THESIS_EPISODES = {"cartpole": 1000}
 DEFAULT_EPISODES = 5000
 THESIS_SEEDS = 3  # §6.3's seeds per config; seeds=N runs more
 TWO_STATE_EPISODES = 1000  # Figure B.5 states no budget: 1000 ten-step episodes (10,000 updates)
-LAST = 100  # the table's statistic: mean return of each seed's last 100 episodes
 RUN_OVERRIDES = ("eval_every=0",)  # the thesis plots training returns; greedy evaluation would only cost time
 PROTOCOLS = ("paper", "thesis_code")  # experiments/conf/protocol/
 
@@ -108,6 +107,8 @@ FIGURES = {f.name: f for f in (
            (DQN, *ENSEMBLES), metrics=("weight_mean", "disagreement")),
     Figure("fig7_3", "Figure 7.3: possibilistic model-based actor-critics against DDPG (eps = 0.01)", CONTINUOUS,
            (DDPG, *(model_based(k, m) for k in ("zerostep", "onestep") for m in ("gaussian", "quantile")))),
+    Figure("conclusions", "Chapter 8 and the abstract: the ensembles against MV-PDQN and DQN (the runs of Figures 7.1 "
+           "and 7.2)", DISCRETE, (DQN, MEV, *LOGVAR, *ENSEMBLES)),
     Figure("figB2", "Figure B.2: mean possibility, Bayesian vs EMA update (CartPole, 5 members, mev)", ("cartpole",),
            tuple(ensemble("conservative", u, "mev") for u in ("bayes", "ema")), metrics=("weight_mean",)),
     Figure("figB3", "Figure B.3: ensemble disagreement, conservative vs independent target, no possibility update",
@@ -275,24 +276,12 @@ class RunData:
     def num_seeds(self) -> int:
         return len(self.returns)
 
-    def final(self, last: int = LAST) -> np.ndarray:
-        """Per seed: mean return of its last `last` counted episodes."""
-        return np.array([r[-last:].mean() if len(r) else np.nan for r in self.returns])
+    def final(self) -> np.ndarray:
+        """Per seed: mean return over the final window (the last 10 % of the budget, experiments/judge.py)."""
+        from possjax.experiments import judge
 
-    def metric(self, name: str, fraction: float = 0.1) -> np.ndarray:
-        """Per seed: an updates.csv metric averaged over the last `fraction` of its rows."""
-        seeds = self.updates["seed"].astype(int)
-        out = []
-        for s in range(self.num_seeds):
-            column = self.updates[name][seeds == s]
-            out.append(column[-max(1, int(len(column) * fraction)):].mean() if len(column) else np.nan)
-        return np.array(out)
-
-    def member_weights(self) -> np.ndarray:
-        """[seeds, members] possibility weights of the last updates.csv row (the average over its chunk)."""
-        cols = sorted((c for c in self.updates if re.fullmatch(r"weight_\d+", c)), key=lambda c: int(c.split("_")[1]))
-        seeds = self.updates["seed"].astype(int)
-        return np.array([[self.updates[c][seeds == s][-1] for c in cols] for s in range(self.num_seeds)])
+        return judge.window_means(judge.Config(self.label, self.returns, self.episode_ends, self.warmup_steps,
+                                               self.steps_per_update), judge.FINAL)
 
 
 def load_run_data(run: Path, env: str, label: str, episodes: int, seeds: int | None = None) -> RunData:
@@ -410,7 +399,7 @@ def table_rows(data: list[RunData]) -> list[dict]:
     for d in data:
         final = d.final()
         rows.append({"env": d.env, "config": d.label, "budget_episodes": d.episodes,
-                     f"return_last_{LAST}_mean": float(np.nanmean(final)), f"return_last_{LAST}_std": float(np.nanstd(final)),
+                     "return_final_mean": float(np.nanmean(final)), "return_final_std": float(np.nanstd(final)),
                      "per_seed": " ".join(f"{v:.1f}" for v in final),
                      "episodes_reached": int(min(len(r) for r in d.returns)),
                      "env_steps_per_seed": int(max(d.end_steps)), "wall_seconds": d.wall_seconds})
@@ -425,15 +414,22 @@ def write_table(rows: list[dict], folder: Path) -> str:
             writer = csv.DictWriter(f, list(rows[0]))
             writer.writeheader()
             writer.writerows(rows)
-    lines = [f"| env | config | return, last {LAST} episodes (mean ± std over seeds) | per seed | episodes reached / budget "
+    lines = ["| env | config | return, last 10 % of the budget (mean ± std over seeds) | per seed | episodes reached / budget "
              "| env steps per seed | wall time (s) |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['env']} | {r['config']} | {r[f'return_last_{LAST}_mean']:.1f} ± {r[f'return_last_{LAST}_std']:.1f} "
+        lines.append(f"| {r['env']} | {r['config']} | {r['return_final_mean']:.1f} ± {r['return_final_std']:.1f} "
                      f"| {r['per_seed']} | {r['episodes_reached']} / {r['budget_episodes']} | {r['env_steps_per_seed']:,} "
                      f"| {r['wall_seconds']:.0f} |")
     text = "\n".join(lines) + "\n"
     (folder / "table.md").write_text(text)
     return text
+
+
+def seed_set(data: list[RunData]) -> str:
+    """Which seeds a figure shows: "seeds 0–2", and of which runs when they are the first seeds of larger ones."""
+    shown, larger = data[0].num_seeds, sorted({d.seeds_run for d in data if d.seeds_run > d.num_seeds})
+    of = f" (the first {shown} of runs with {' or '.join(map(str, larger))} seeds)" if larger else ""
+    return f"{shown} seeds, 0–{shown - 1}{of}"
 
 
 def render(out: Path, figure: Figure, scales: dict[str, float], protocol: str = "paper",
@@ -452,7 +448,7 @@ def render(out: Path, figure: Figure, scales: dict[str, float], protocol: str = 
     header = (f"# Claims of {figure.name}" + ("" if protocol == "paper" else f" (protocol={protocol})")
               + f"\n\n{figure.title}. Budget per seed: "
               + ", ".join(f"{env} {figure.episodes(env, s)} episodes (scale {s:g})" for env, s in scales.items())
-              + f"; {data[0].num_seeds} seeds.\n\n")
+              + f"; {seed_set(data)}.\n\n")
     (folder / "claims.md").write_text(header + claims.markdown(results))
     (folder / "claims.json").write_text(json.dumps([dataclasses.asdict(r) for r in results], indent=1, default=float))
     (folder / "scales.json").write_text(json.dumps(scales))

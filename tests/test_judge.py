@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from possjax.experiments import claims, judge
+from possjax.experiments import judge
 
 
 def config(label, per_seed, episodes=200, episode_steps=50, warmup=1000, every=5):
@@ -32,8 +32,6 @@ def test_paired_judge_supports_a_small_consistent_difference_that_an_unpaired_we
 
     welch = stats.ttest_ind(SHARED + SMALL, SHARED, equal_var=False)
     assert welch.pvalue > 0.5  # the shared component swamps the difference when seeds are taken as independent
-    _, low, high = claims.welch_interval(SHARED + SMALL, SHARED)
-    assert claims.verdict(">", low, high, 0.0) == "inconclusive"
 
 
 def test_a_group_pooling_four_identical_configs_is_three_seeds_not_twelve():
@@ -270,3 +268,37 @@ def test_across_envs_from_configs_keeps_seeds_paired_and_needs_every_env_measura
     groups_b["hopper"] = [config("B hopper", b["hopper"], warmup=20_000)]
     v = judge.compare_groups_across_envs("in_general", groups_a, groups_b, judge.FINAL, ">")
     assert v.verdict == judge.NOT_MEASURABLE and v.reason.startswith("hopper: B hopper")
+
+
+# --- non-inferiority, "almost all", "≈" across envs ---
+
+
+def test_non_inferiority_supports_better_or_slightly_worse_and_contradicts_much_worse():
+    jitter = np.array([0.2, -0.2, 0.1])
+    cases = {"better": SHARED + 20 + jitter, "slightly worse": SHARED - 1 + jitter, "much worse": SHARED - 30 + jitter}
+    verdicts = {v.name: v.verdict for v in judge.judge([judge.compare(k, a, SHARED, "≥", margin=5.0)
+                                                        for k, a in cases.items()])}
+    assert verdicts == {"better": judge.SUPPORTED, "slightly worse": judge.SUPPORTED, "much worse": judge.CONTRADICTED}
+
+
+@pytest.mark.parametrize("verdicts, expected", [
+    ([judge.SUPPORTED] * 8 + [judge.CONTRADICTED] * 2, judge.SUPPORTED),  # 8 of 10 reach a quorum of 80 %
+    ([judge.SUPPORTED] * 7 + [judge.CONTRADICTED] * 3, judge.CONTRADICTED),  # 3 counterexamples: 80 % unreachable
+    ([judge.SUPPORTED] * 7 + [judge.INCONCLUSIVE] * 3, judge.INCONCLUSIVE),
+    ([judge.SUPPORTED] * 7 + [judge.NOT_MEASURABLE] * 3, judge.NOT_MEASURABLE),
+])
+def test_almost_all_is_a_quorum(verdicts, expected):
+    parts = [judge.Verdict(f"p{i}", ">", "", verdict=v) for i, v in enumerate(verdicts)]
+    assert judge.most_of("almost all", parts, 0.8).verdict == expected
+
+
+def test_across_envs_equivalence_is_a_tost_on_the_normalised_differences():
+    _, base = env_scores({e: 0.0 for e in SCALES})
+    rng = np.random.default_rng(1)
+    near = {e: x + 0.01 * (SCALES[e][1] - SCALES[e][0]) * rng.normal(size=x.shape) for e, x in base.items()}
+    far = {e: x + 0.3 * (SCALES[e][1] - SCALES[e][0]) for e, x in base.items()}
+    ref = {e: SCALES[e] for e in SCALES}
+    verdicts = judge.judge([judge.across_envs("near", near, base, "≈", ref),
+                            judge.across_envs("far", far, base, "≈", ref)])
+    assert [v.verdict for v in verdicts] == [judge.SUPPORTED, judge.CONTRADICTED]
+    assert verdicts[0].margin == judge.ACROSS_MARGIN

@@ -51,103 +51,34 @@ def test_budget_counts_each_seeds_first_n():
     assert Budget(total_steps=5, episodes=None).finished(5, np.zeros(2))
 
 
-# --- the claims evaluator on hand-made results -------------------------------------------------------------------
-
-def fake_run(env, label, finals, weights=None, metric=None):
-    """A RunData whose seeds' returns are constant at `finals` (so every statistic is known)."""
-    returns = [np.full(200, v, float) for v in finals]
-    updates = {"step": np.repeat([100.0, 200.0], len(finals)), "seed": np.tile(np.arange(len(finals)), 2)}
-    if weights is not None:
-        for i, w in enumerate(np.asarray(weights, float).T):
-            updates[f"weight_{i}"] = np.tile(w, 2)
-    if metric is not None:
-        updates["disagreement"] = np.tile(np.asarray(metric, float), 2)
-    return reproduce.RunData(env, label, 200, returns, [np.arange(1, 201)] * len(finals), updates)
-
-
-def one(claim, runs):
-    (result,) = claims.evaluate(claim, runs)
-    return result
-
-
-def claim(expect, a="^A", b="^B", statistic="final", envs=("e",)):
-    return claims.Claim("test", ("f",), "§0", "test", envs, statistic, a, b, expect)
-
-
-def test_direction_verdicts():
-    runs = [fake_run("e", "A1", [100, 102, 98]), fake_run("e", "A2", [101, 99, 100]), fake_run("e", "B", [10, 12, 8])]
-    assert one(claim(">"), runs).verdict == "holds"
-    assert one(claim("<"), runs).verdict == "contradicted"
-    r = one(claim(">"), runs)
-    assert r.n_a == 6 and r.n_b == 3 and r.mean_a == pytest.approx(100) and r.diff == pytest.approx(90)
-    assert r.low < 90 < r.high
-    noisy = [fake_run("e", "A", [100, 0, 50]), fake_run("e", "B", [60, 30, 40])]  # overlapping seeds
-    assert one(claim(">"), noisy).verdict == "inconclusive"
-
-
-def test_equivalence_and_difference_verdicts():
-    same = [fake_run("e", "A", [100, 101, 99]), fake_run("e", "B", [100.5, 99.5, 100])]
-    assert one(claim("≈"), same).verdict == "holds"
-    assert one(claim("≠"), same).verdict == "contradicted"
-    apart = [fake_run("e", "A", [100, 101, 99]), fake_run("e", "B", [20, 21, 19])]
-    assert one(claim("≈"), apart).verdict == "contradicted"
-    assert one(claim("≠"), apart).verdict == "holds"
-    assert one(claim("?"), apart).verdict == "reported"
-
-
-def test_spread_statistic_compares_seed_variance():
-    runs = [fake_run("e", "A", [50, 50.5, 49.5]), fake_run("e", "B1", [0, 100, 50]), fake_run("e", "B2", [10, 90, 50])]
-    assert one(claim("<", statistic="spread"), runs).verdict == "holds"  # A varies less across seeds
-    assert one(claim("<", statistic="spread"), runs[:2]).verdict == "inconclusive"  # 3 seeds against 3: too few
-
-
-def test_constant_threshold_and_weights():
-    collapsed = fake_run("e", "A", [1, 1, 1], weights=[[1, 0.001, 0, 0.002, 0]] * 3)
-    kept = fake_run("e", "A", [1, 1, 1], weights=[[1, 0.9, 0.8, 0.95, 0.9], [1, 0.7, 0.9, 0.9, 0.8], [1, 1, 1, 0.9, 0.9]])
-    c = claims.Claim("t", ("f",), "§0", "q", ("e",), "nonmax_weight", "^A", 0.05, "<")
-    assert one(c, [collapsed]).verdict == "holds"
-    assert one(c, [kept]).verdict == "contradicted"
-
-
-def test_missing_groups_and_envs():
-    runs = [fake_run("e", "A", [1, 2, 3])]
-    assert one(claim(">"), runs).verdict == "not run"  # no config matches B
-    assert claims.evaluate(claim(">", envs=("other",)), runs) == []  # env not reproduced: no row
-
+# --- protocols and seeds ---------------------------------------------------------------------------------------
 
 def test_claims_of_both_protocols_side_by_side():
-    c = claim(">")
-    paper = claims.evaluate_all([c], [fake_run("e", "A", [100, 102, 98]), fake_run("e", "B", [10, 12, 8])])
-    code = claims.evaluate_all([c], [fake_run("e", "A", [10, 12, 8]), fake_run("e", "B", [100, 102, 98])])
+    from test_claims import SHARED, claim, run
+
+    c = claim()
+    paper = claims.evaluate_all([c], [run("e", "A", SHARED + 5), run("e", "B", SHARED)])
+    code = claims.evaluate_all([c], [run("e", "A", SHARED - 5), run("e", "B", SHARED)])
     table = claims.side_by_side({"paper": paper, "thesis_code": code})
-    row = next(line for line in table.splitlines() if line.startswith("| test |"))
-    assert "paper: verdict | thesis_code: A − B" in table
-    assert row.index("**holds**") < row.index("**contradicted**")  # paper's column first
+    row = next(line for line in table.splitlines() if line.startswith("| t |"))
+    assert "paper: verdict | paper: parts | thesis_code: verdict" in table
+    assert row.index("**supported**") < row.index("**contradicted**")  # paper's column first
     assert reproduce.parse(["fig7_2", "protocol=both"])["protocols"] == ("paper", "thesis_code")
     assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN, "thesis_code") == Path("o/runs_thesis_code/cartpole/DQN/seeds_3")
-    assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN) == Path("o/runs/cartpole/DQN/seeds_3")  # paper: no prefix
+    assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN) == Path("o/runs/cartpole/DQN/seeds_3")
     with pytest.raises(SystemExit, match="protocol must be one of paper, thesis_code or both"):
         reproduce.parse(["fig7_2", "protocol=code"])
 
 
-def test_every_declared_claim_is_well_formed():
-    directions = {">", "<", "≈", "≠", "?"}
-    ids = [c.id for c in claims.CLAIMS]
-    assert len(ids) == len(set(ids))
-    for c in claims.CLAIMS:
-        assert c.expect in directions and c.quote and c.section
-        for name in c.figures:
-            figure = reproduce.FIGURES[name]
-            assert set(c.envs) & set(figure.envs), (c.id, name)
-            labels = [v.label for v in figure.variants]
-            assert any(re.search(c.a, lab) for lab in labels), (c.id, name)
-            if isinstance(c.b, str):
-                assert any(re.search(c.b, lab) for lab in labels), (c.id, name)
-    required = {"mev_beats_logvar", "dqn_beats_possibilistic_stochastic", "ensemble_lower_seed_variance",
-                "ensemble_beats_single_sparse_ll", "update_beats_none", "target_little_difference",
-                "action_rule_little_difference", "weights_collapse", "model_based_below_ddpg",
-                "gaussian_beats_quantile_hopper", "small_radius_better"}
-    assert required <= set(ids)
+def test_the_thesis_budgets():
+    """§6.3: 5,000 episodes per seed, CartPole-v1 only 1,000 (StochasticCartPole too gets 5,000)."""
+    assert reproduce.FIGURES["fig7_1"].episodes("cartpole", 1) == 1000
+    for env in ("stochastic_cartpole", "lunar_lander", "sparse_lunar_lander", *reproduce.CONTINUOUS):
+        assert reproduce.FIGURES["fig7_2" if env in reproduce.DISCRETE else "fig7_3"].episodes(env, 1) == 5000
+    assert reproduce.FIGURES["fig7_1"].episodes("stochastic_cartpole", 0.3) == 1500
+    assert reproduce.parse(["fig7_1", "seeds=10"])["seeds"] == 10
+    with pytest.raises(SystemExit, match="seeds must be an integer of at least 2"):
+        reproduce.parse(["fig7_1", "seeds=1"])
 
 
 # --- one small figure end to end: runs, resume, figure, table, claims, redraw only -----------------------------
@@ -181,6 +112,25 @@ def test_small_figure_end_to_end(small_out):
     data = reproduce.load_run_data(latest, "two_state", variant.label, 100)
     assert [len(r) for r in data.returns] == [100, 100, 100]
     assert json.loads((base / "wall.json").read_text())["seconds"] > 0
+
+
+def test_a_run_with_more_seeds_holds_the_smaller_runs_seeds_bit_for_bit(small_out):
+    """seeds=4 starts its own run; its first three seeds are the 3-seed run's (the same keys, one device each), so
+    the 3-seed figure may take them from either, and a finished larger run serves a smaller request."""
+    out, _ = small_out
+    variant = reproduce.FIGURES["figB5"].variants[1]
+    four = reproduce.ensure_run(out, "two_state", variant, 10, log=lambda m: None, seeds=4)
+    assert four.parent == reproduce.run_base(out, "two_state", variant, seeds=4) and four.parent.name == "seeds_4"
+    three = reproduce.attempts(reproduce.run_base(out, "two_state", variant))[-1]
+    small, large = (reproduce.load_run_data(r, "two_state", variant.label, 10, seeds=3) for r in (three, four))
+    assert large.seeds_run == 4 and large.num_seeds == small.num_seeds == 3
+    for a, b in zip(small.returns, large.returns):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(small.updates["loss"], large.updates["loss"])
+    shutil.rmtree(three.parent)  # with only the 4-seed run left, a 3-seed request reuses it: nothing is trained
+    assert reproduce.ensure_run(out, "two_state", variant, 10, log=lambda m: pytest.fail(m)) == four
+    assert reproduce.seed_set(reproduce.figure_data(out, reproduce.FIGURES["figB5"], {"two_state": 0.01})[1:2]) \
+        == "3 seeds, 0–2 (the first 3 of runs with 4 seeds)"
 
 
 def test_notebook_draws_a_reproduce_folder(small_out, monkeypatch):
