@@ -30,6 +30,7 @@ import re
 import numpy as np
 
 from possjax.experiments import judge
+from possjax.experiments.thesis import CARTPOLE_SOLVED, CONTINUOUS, DISCRETE
 
 # design.md's table: where the thesis's published PyTorch code differs from its prose (possjax follows the prose).
 CODE_MV_LOSS = "thesis code: the MV-PDQN \"KL\" loss is (μ−y)² + σ², the target variance unused (possjax: the KL of Alg. 1)"
@@ -43,7 +44,6 @@ CODE_SPARSE_LL = ("thesis code: SparseLunarLander pays +1 while still awake (cra
                   "no step limit (possjax: +1 at rest, −1 otherwise, 1000-step limit)")
 
 WINDOWS = {"final": judge.FINAL, "early": judge.EARLY}
-CARTPOLE_SOLVED = 475.0  # Gymnasium's reward_threshold of CartPole-v1 (its maximum return is 500)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,8 +71,6 @@ LOGVAR25, LOGVAR50 = r"^MV-PDQN logvar b=0\.25$", r"^MV-PDQN logvar b=0\.5$"
 BAYES, EMA, NO_UPDATE, UPDATED = r"^ens \S+ bayes ", r"^ens \S+ ema ", r"^ens \S+ none ", r"^ens \S+ (bayes|ema) "
 CONSERVATIVE, INDEPENDENT = r"^ens conservative ", r"^ens independent "
 ZEROSTEP, ONESTEP, DDPG = r"^zerostep (gaussian|quantile)$", r"^onestep ", r"^DDPG$"
-DISCRETE = ("cartpole", "stochastic_cartpole", "lunar_lander", "sparse_lunar_lander")
-CONTINUOUS = ("hopper", "sparse_hopper", "walker2d", "sparse_walker2d")
 SINGLE = (DQN, MEV, LOGVAR25, LOGVAR50)
 
 CLAIMS: tuple[Claim, ...] = (

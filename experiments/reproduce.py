@@ -43,11 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
-# §6.3: "We train each agent for 5000 episodes [...] CartPole-v1 is only tested for 1000" (StochasticCartPole: 5000).
-THESIS_EPISODES = {"cartpole": 1000}
-DEFAULT_EPISODES = 5000
-THESIS_SEEDS = 3  # §6.3's seeds per config; seeds=N runs more
-TWO_STATE_EPISODES = 1000  # Figure B.5 states no budget: 1000 ten-step episodes (10,000 updates)
+from possjax.experiments import thesis
+from possjax.experiments.thesis import CONTINUOUS, DISCRETE, SEEDS as THESIS_SEEDS
+
 RUN_OVERRIDES = ("eval_every=0",)  # the thesis plots training returns; greedy evaluation would only cost time
 PROTOCOLS = ("paper", "thesis_code")  # experiments/conf/protocol/
 
@@ -71,8 +69,7 @@ class Figure:
     metrics: tuple[str, ...] = ()  # updates.csv metrics drawn in a second row (per env)
 
     def episodes(self, env: str, scale: float) -> int:
-        full = TWO_STATE_EPISODES if env == "two_state" else THESIS_EPISODES.get(env, DEFAULT_EPISODES)
-        return max(1, math.ceil(full * scale))
+        return max(1, math.ceil(thesis.episodes(env) * scale))
 
 
 DQN = Variant("DQN", ("algo=dqn",))
@@ -99,8 +96,6 @@ def model_based(kind: str, model: str, radius: float = 0.01) -> Variant:
     return Variant(f"{kind} {model}{eps}", (f"algo={kind}", f"algo.state_model={model}", *extra))
 
 
-DISCRETE = ("cartpole", "stochastic_cartpole", "lunar_lander", "sparse_lunar_lander")
-CONTINUOUS = ("hopper", "sparse_hopper", "walker2d", "sparse_walker2d")
 FIGURES = {f.name: f for f in (
     Figure("fig7_1", "Figure 7.1: Mean-Variance Possibilistic DQN against DQN", DISCRETE, (DQN, MEV, *LOGVAR)),
     Figure("fig7_2", "Figure 7.2 / B.1: the twelve Possibilistic Q-Ensemble variants and DQN", DISCRETE,

@@ -168,3 +168,16 @@ def test_a_launched_reproduce_runs_the_missing_run_as_a_job_with_the_same_number
     for name in ("metrics.csv", "updates.csv", "config.yaml"):
         assert (again / name).read_text() == (alone / name).read_text(), name
     assert (copy / "figB5" / "figB5.png").stat().st_mtime > (out / "figB5" / "figB5.png").stat().st_mtime  # redrawn
+
+
+def test_the_report_summary_lists_each_claim_with_its_verdict(small_out, tmp_path):
+    from possjax.experiments import report
+
+    out, folder = small_out
+    report.main([f"out={out}", f"to={tmp_path}"])
+    (result,) = json.loads((folder / "claims.json").read_text())
+    row = next(line for line in (tmp_path / "summary.md").read_text().splitlines() if "atomic_policy" in line)
+    assert f"**{result['verdict']}** (3)" in row and "two_state 10 (1% of the thesis's)" in row
+    assert (tmp_path / "figB5" / "figB5.png").is_file() and (tmp_path / "figB5" / "claims.md").is_file()
+    with pytest.raises(SystemExit, match="unknown argument"):
+        report.main(["where=x"])

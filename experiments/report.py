@@ -1,0 +1,82 @@
+"""The reproduction's summary: `python -m experiments.report [out=reproduce] [to=reports]`.
+
+Copies every figure folder that `experiments.reproduce` wrote under `out` (figure, table, claims; the 3-seed
+folders and the `_<N>seeds` ones) to `to`, and writes `to/summary.md`: one row per thesis claim and figure, with its
+verdict from the folder with the most seeds, the budget it was judged at (a fraction of the thesis's is marked),
+and the verdict on the thesis's 3 seeds beside it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import sys
+from pathlib import Path
+
+from possjax.experiments import thesis
+
+COPIED = ("table.md", "table.csv", "claims.md", "claims.json", "scales.json")
+
+
+def figure_folders(out: Path) -> dict[str, dict[int, Path]]:
+    """Per figure, its folders by seed count (folders of the paper protocol only)."""
+    from possjax.experiments.reproduce import FIGURES
+
+    found: dict[str, dict[int, Path]] = {}
+    for folder in sorted(out.iterdir()):
+        match = re.fullmatch(r"(.+?)(?:_(\d+)seeds)?", folder.name)
+        if match and match[1] in FIGURES and (folder / "claims.json").is_file():
+            found.setdefault(match[1], {})[int(match[2] or thesis.SEEDS)] = folder
+    return found
+
+
+def budget_text(folder: Path) -> str:
+    scales = json.loads((folder / "scales.json").read_text())
+    parts = [f"{env} {max(1, round(thesis.episodes(env) * s)):,}" + ("" if s == 1 else f" ({s:.0%} of the thesis's)")
+             for env, s in scales.items()]
+    return ", ".join(parts)
+
+
+def verdicts(folder: Path) -> dict[str, str]:
+    return {r["claim"]["id"]: r["verdict"] for r in json.loads((folder / "claims.json").read_text())}
+
+
+def summary(out: Path) -> str:
+    rows = ["| claim | thesis (section) | figure | budget, episodes per seed | verdict (seeds) | on the thesis's 3 seeds |",
+            "|---|---|---|---|---|---|"]
+    for name, by_seeds in figure_folders(out).items():
+        most = max(by_seeds)
+        main, three = verdicts(by_seeds[most]), verdicts(by_seeds[thesis.SEEDS]) if thesis.SEEDS in by_seeds else {}
+        claims = {r["claim"]["id"]: r["claim"] for r in json.loads((by_seeds[most] / "claims.json").read_text())}
+        for cid, verdict in main.items():
+            c = claims[cid]
+            other = three.get(cid, "–") if most != thesis.SEEDS else "(the same)"
+            rows.append(f"| [{cid}]({by_seeds[most].name}/claims.md#{cid}) | “{c['quote']}” ({c['section']}) | "
+                        f"{name} | {budget_text(by_seeds[most])} | **{verdict}** ({most}) | {other} |")
+    return "\n".join(rows) + "\n"
+
+
+def main(argv: list[str]) -> None:
+    args = dict(a.split("=", 1) for a in argv)
+    unknown = set(args) - {"out", "to"}
+    if unknown:
+        raise SystemExit(f"error: unknown argument(s) {', '.join(sorted(unknown))} (out=, to=)")
+    out, to = Path(args.get("out", "reproduce")), Path(args.get("to", "reports"))
+    if not out.is_dir():
+        raise SystemExit(f"error: {out} is not a reproduce folder")
+    for by_seeds in figure_folders(out).values():
+        for folder in by_seeds.values():
+            target = to / folder.name
+            target.mkdir(parents=True, exist_ok=True)
+            for item in COPIED:
+                if (folder / item).is_file():
+                    shutil.copy2(folder / item, target / item)
+            for png in folder.glob("*.png"):
+                shutil.copy2(png, target / png.name)
+    (to / "summary.md").write_text("# Each thesis claim and its verdict\n\n" + summary(out))
+    print(f"{to / 'summary.md'} written")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
