@@ -16,6 +16,16 @@ seed, the same program from the CLI and from Python: `train` asks for exactly
 computation), `import possjax` asks for `DEFAULT_CPU_DEVICES` in case the user
 starts JAX before calling `train`, and a run with more seeds than the process
 has CPU devices is refused with a message that says how to get them.
+
+Everything `import possjax` does to the process, all of it from here:
+- before JAX starts: `jax_num_cpu_devices` = DEFAULT_CPU_DEVICES, and `CPU_XLA_FLAGS` added to `XLA_FLAGS`
+  (a flag already there wins);
+- on CPU, JAX's lowering of threefry (`unroll_threefry_on_cpu`) and of small Cholesky factorisations and
+  triangular solves (`possjax.cpu_linalg.install`) is replaced for every program of the process, with the same
+  results; these use JAX's private `jax._src` modules (`PRIVATE_APIS`), which is why jax is pinned to one
+  minor version, and tests/test_devices.py fails, naming the API, if a JAX release moves one;
+- `possjax.envs` and `possjax.experiments` name the top-level `envs/` and `experiments/` folders
+  (possjax/__init__.py), so that one installed package holds them.
 """
 
 from __future__ import annotations
@@ -32,6 +42,34 @@ from possjax import cpu_linalg
 # key starts JAX before `train` can ask, gets its one device per seed. Not more: idle extra CPU devices slowed
 # 3-seed DQN by 10% (4 devices) to 27% (8 devices) on a 2-core machine.
 DEFAULT_CPU_DEVICES = 3
+
+
+# The private APIs possjax uses, as (module, names): if one is gone, its hook silently does nothing at run time
+# (slower programs, same numbers), so `missing_private_apis` is checked by the test suite instead.
+PRIVATE_APIS = (
+    ("jax._src.xla_bridge", ("backends_are_initialized",)),  # jax_started
+    ("jax._src.interpreters.mlir", ("register_lowering", "lower_fun")),  # the CPU lowerings below
+    ("jax._src.random.threefry2x32", ("threefry2x32_p", "_threefry2x32_lowering_rule")),  # unroll_threefry_on_cpu
+    ("jax._src.lax.linalg", ("cholesky_p", "triangular_solve_p", "_cholesky_cpu_lowering",
+                             "_triangular_solve_cpu_lower")),  # possjax.cpu_linalg
+    ("mujoco.mjx._src.forward", ("forward", "_integrate_pos", "_advance")),  # envs/mujoco.py rk4_step
+    ("mujoco.mjx._src.scan", ("flat",)),
+)
+
+
+def missing_private_apis() -> list[str]:
+    """The entries of PRIVATE_APIS this installation lacks, one message each."""
+    import importlib
+
+    problems = []
+    for module, names in PRIVATE_APIS:
+        try:
+            found = importlib.import_module(module)
+        except ImportError as error:
+            problems.append(f"{module} cannot be imported ({error})")
+            continue
+        problems += [f"{module}.{name} is missing" for name in names if not hasattr(found, name)]
+    return problems
 
 
 def jax_started() -> bool:
