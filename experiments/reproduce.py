@@ -1,10 +1,11 @@
-"""Reproduce a figure of the thesis: `python -m experiments.reproduce FIGURE [scale=1.0] [out=reproduce] [envs=a,b] [protocol=paper]`.
+"""Reproduce a figure of the thesis: `python -m experiments.reproduce FIGURE [scale=1] [seeds=3] [out=reproduce]`.
 
 FIGURE is one of fig7_1, fig7_2, fig7_3, conclusions (Chapter 8's claims on the runs of 7.1
 and 7.2), figB2, figB3, figB5, figB6, beyond_uncertainty, beyond_mev, beyond_resample or `all`.
 `scale` is the fraction of the thesis's episode budget (§6.3: 5,000 episodes per
-seed, CartPole 1,000, 3 seeds); `scale.<env>=x` sets it for one env (e.g.
-`scale=0.02 scale.cartpole=1`); `envs=` keeps only some of the figure's panels.
+seed, CartPole-v1 1,000); `scale.<env>=x` sets it for one env (e.g.
+`scale=0.02 scale.cartpole=1`); `envs=` keeps only some of the figure's panels;
+`seeds=N` runs N seeds per config (the thesis: 3) and writes `<out>/<figure>_<N>seeds/`.
 `logger=tensorboard|wandb` also logs the runs there; `compile_cache=DIR|null`
 moves (or turns off) XLA's compilation cache (default ~/.cache/possjax/xla).
 
@@ -15,7 +16,7 @@ waits for them, then draws the figures; the launcher's own files go to
 `<out>/launches/<time>/`.
 
 Every run of the sweep is an ordinary run directory of the normal training path
-(`possjax.train` with `total_episodes`), under `<out>/runs/<env>/<variant>/attempt_<n>/`:
+(`possjax.train` with `total_episodes`), under `<out>/runs/<env>/<config>/attempt_<n>/`:
 a finished run (every seed has its N episodes) is reused, also by other figures
 and smaller scales (each seed's first N episodes count); a killed one resumes
 from its latest checkpoint into the next attempt. Then it writes
@@ -31,6 +32,7 @@ Rerunning a finished figure only redraws it.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import math
@@ -43,15 +45,15 @@ from pathlib import Path
 
 import numpy as np
 
+from possjax.config import PROTOCOLS
 from possjax.experiments import thesis
 from possjax.experiments.thesis import CONTINUOUS, DISCRETE, SEEDS as THESIS_SEEDS
 
 RUN_OVERRIDES = ("eval_every=0",)  # the thesis plots training returns; greedy evaluation would only cost time
-PROTOCOLS = ("paper", "thesis_code")  # experiments/conf/protocol/
 
 
 @dataclasses.dataclass(frozen=True)
-class Variant:
+class Curve:
     label: str  # also names its run directory: the same label is the same config in every figure
     overrides: tuple[str, ...]
 
@@ -65,35 +67,35 @@ class Figure:
     name: str
     title: str
     envs: tuple[str, ...]
-    variants: tuple[Variant, ...]
+    curves: tuple[Curve, ...]
     metrics: tuple[str, ...] = ()  # updates.csv metrics drawn in a second row (per env)
 
     def episodes(self, env: str, scale: float) -> int:
         return max(1, math.ceil(thesis.episodes(env) * scale))
 
 
-DQN = Variant("DQN", ("algo=dqn",))
-MEV = Variant("MV-PDQN mev", ("algo=pdqn", "algo.action_selection=mev"))
-LOGVAR = tuple(Variant(f"MV-PDQN logvar b={b}", ("algo=pdqn", "algo.action_selection=logvar", f"algo.beta={b}"))
+DQN = Curve("DQN", ("algo=dqn",))
+MEV = Curve("MV-PDQN mev", ("algo=pdqn", "algo.action_selection=mev"))
+LOGVAR = tuple(Curve(f"MV-PDQN logvar b={b}", ("algo=pdqn", "algo.action_selection=logvar", f"algo.beta={b}"))
                for b in (0.25, 0.5))
 
 
-def ensemble(target: str, update: str, rule: str) -> Variant:
-    return Variant(f"ens {target} {update} {rule}", ("algo=ensemble", f"algo.target={target}",
+def ensemble(target: str, update: str, rule: str) -> Curve:
+    return Curve(f"ens {target} {update} {rule}", ("algo=ensemble", f"algo.target={target}",
                                                     f"algo.possibility_update={update}", f"algo.action_selection={rule}"))
 
 
 ENSEMBLES = tuple(ensemble(t, u, r) for t in ("independent", "conservative") for u in ("bayes", "ema", "none")
                   for r in ("mev", "vote"))
-DDPG = Variant("DDPG", ("algo=ddpg",))
-MV_ENSEMBLE = Variant("mv-ens", ("algo=mv_ensemble",))
-MEV_COUNT = Variant("MV-PDQN mev count", ("algo=pdqn", "algo.action_selection=mev", "algo.variance_scaling=count"))
+DDPG = Curve("DDPG", ("algo=ddpg",))
+MV_ENSEMBLE = Curve("mv-ens", ("algo=mv_ensemble",))
+MEV_COUNT = Curve("MV-PDQN mev count", ("algo=pdqn", "algo.action_selection=mev", "algo.variance_scaling=count"))
 
 
-def model_based(kind: str, model: str, radius: float = 0.01) -> Variant:
+def model_based(kind: str, model: str, radius: float = 0.01) -> Curve:
     extra = (f"algo.radius={radius}",) if kind == "zerostep" else ()
     eps = f" eps={radius}" if kind == "zerostep" and radius != 0.01 else ""
-    return Variant(f"{kind} {model}{eps}", (f"algo={kind}", f"algo.state_model={model}", *extra))
+    return Curve(f"{kind} {model}{eps}", (f"algo={kind}", f"algo.state_model={model}", *extra))
 
 
 FIGURES = {f.name: f for f in (
@@ -110,51 +112,51 @@ FIGURES = {f.name: f for f in (
            ("cartpole",), tuple(ensemble(t, "none", "mev") for t in ("conservative", "independent")),
            metrics=("disagreement",)),
     Figure("figB5", "Figure B.5: atomic possibilistic Q-learning on the two-state MDP, by kernel width sigma",
-           ("two_state",), tuple(Variant(f"atomic sigma={s}", ("algo=atomic", f"algo.sigma={s}", "log_every=500"))
+           ("two_state",), tuple(Curve(f"atomic sigma={s}", ("algo=atomic", f"algo.sigma={s}", "log_every=500"))
                                  for s in (0.1, 0.5, 1.0, 3.0)), metrics=("greedy_action_0",)),
     Figure("figB6", "Figure B.6: zero-step sample radius eps = 0.01 vs 0.05", ("hopper", "sparse_hopper"),
            (model_based("zerostep", "gaussian", 0.01), model_based("zerostep", "gaussian", 0.05))),
     # Beyond the thesis: its Chapter 8 ideas against their thesis parents (the same labels reuse the same runs).
     Figure("beyond_uncertainty", "Beyond the thesis: an ensemble of mean-variance networks and count-scaled variance",
            ("stochastic_cartpole",), (MEV, ensemble("conservative", "ema", "mev"), MV_ENSEMBLE, MEV_COUNT,
-                                      Variant("mv-ens count", ("algo=mv_ensemble", "algo.variance_scaling=count")))),
+                                      Curve("mv-ens count", ("algo=mv_ensemble", "algo.variance_scaling=count")))),
     Figure("beyond_mev", "Beyond the thesis: ranking actions by the true maximum expected value", ("lunar_lander",),
-           (MEV, *(Variant(f"MV-PDQN {rule}", ("algo=pdqn", f"algo.action_selection={rule}"))
+           (MEV, *(Curve(f"MV-PDQN {rule}", ("algo=pdqn", f"algo.action_selection={rule}"))
                    for rule in ("mev_sup", "mev_sup_relative")))),
     Figure("beyond_resample", "Beyond the thesis: resampling impossible ensemble members", ("cartpole",),
            (ensemble("conservative", "ema", "mev"),
-            Variant("ens conservative ema mev resample", (*ensemble("conservative", "ema", "mev").overrides,
+            Curve("ens conservative ema mev resample", (*ensemble("conservative", "ema", "mev").overrides,
                                                           "algo.resample_below=0.01")))),
 )}
 
 
 # --- runs ------------------------------------------------------------------------------------------------------
 
-def config_folder(out: Path, env: str, variant: Variant, protocol: str = "paper") -> Path:
-    return out / ("runs" if protocol == "paper" else f"runs_{protocol}") / env / variant.slug
+def config_folder(out: Path, env: str, curve: Curve, protocol: str = "paper") -> Path:
+    return out / ("runs" if protocol == "paper" else f"runs_{protocol}") / env / curve.slug
 
 
-def run_base(out: Path, env: str, variant: Variant, protocol: str = "paper", seeds: int = THESIS_SEEDS) -> Path:
+def run_base(out: Path, env: str, curve: Curve, protocol: str = "paper", seeds: int = THESIS_SEEDS) -> Path:
     """The folder of one config's attempts with `seeds` seeds (an older layout without seeds_<N>/ holds 3)."""
-    folder = config_folder(out, env, variant, protocol)
+    folder = config_folder(out, env, curve, protocol)
     return folder if seeds == THESIS_SEEDS and attempts(folder) else folder / f"seeds_{seeds}"
 
 
-def seed_counts(out: Path, env: str, variant: Variant, protocol: str = "paper") -> list[int]:
+def seed_counts(out: Path, env: str, curve: Curve, protocol: str = "paper") -> list[int]:
     """The seed counts this config has been run with, smallest first."""
-    folder = config_folder(out, env, variant, protocol)
+    folder = config_folder(out, env, curve, protocol)
     found = {int(p.name.split("_")[1]) for p in folder.glob("seeds_*") if attempts(p)}
     return sorted(found | ({THESIS_SEEDS} if attempts(folder) else set()))
 
 
-def complete_run(out: Path, env: str, variant: Variant, episodes: int, seeds: int,
+def complete_run(out: Path, env: str, curve: Curve, episodes: int, seeds: int,
                  protocol: str = "paper") -> Path | None:
     """A finished run of this config with at least `seeds` seeds and `episodes` episodes each (fewest seeds first).
 
     Seed i's key is split(key, N)[i] for every N and each seed runs on its own device, so the first `seeds` seeds of
     a larger run are the smaller run's seeds, bit for bit (tests/test_reproduce.py)."""
-    for count in seed_counts(out, env, variant, protocol):
-        found = attempts(run_base(out, env, variant, protocol, count))
+    for count in seed_counts(out, env, curve, protocol):
+        found = attempts(run_base(out, env, curve, protocol, count))
         if count >= seeds and found and is_complete(found[-1], episodes):
             return found[-1]
     return None
@@ -187,7 +189,7 @@ def is_complete(run: Path, episodes: int) -> bool:
     return bool(np.all(episodes_recorded(run, num_seeds, found[-1][0]) >= episodes))
 
 
-def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print, protocol: str = "paper",
+def ensure_run(out: Path, env: str, curve: Curve, episodes: int, log=print, protocol: str = "paper",
                extra: tuple[str, ...] = (), seeds: int = THESIS_SEEDS) -> Path:
     """A finished attempt of this run holding `episodes` episodes of at least `seeds` seeds: reused, or the run
     with `seeds` seeds resumed or started. `extra`: overrides that do not change the run (e.g. logger=...), for
@@ -196,12 +198,12 @@ def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print, 
 
     from possjax import checkpoint, compose_config, train
 
-    done = complete_run(out, env, variant, episodes, seeds, protocol)
+    done = complete_run(out, env, curve, episodes, seeds, protocol)
     if done is not None:
         if not (done.parent / "wall.json").is_file():  # killed after its budget's checkpoint: its time up to there
             _add_wall(done.parent, _killed_seconds(done))
         return done
-    base = run_base(out, env, variant, protocol, seeds)
+    base = run_base(out, env, curve, protocol, seeds)
     previous = attempts(base)
     if previous and not checkpoint.completed(previous[-1]):  # killed before its first checkpoint: nothing to keep
         shutil.rmtree(previous[-1])
@@ -213,16 +215,16 @@ def ensure_run(out: Path, env: str, variant: Variant, episodes: int, log=print, 
         cfg = compose_config([f"resume={previous[-1]}", f"total_episodes={episodes}", *extra])
         how = f"resuming {previous[-1]} at step {checkpoint.latest(previous[-1])[0]}"
     else:
-        cfg = compose_config([f"env={env}", *variant.overrides, *RUN_OVERRIDES, f"protocol={protocol}",
+        cfg = compose_config([f"env={env}", *curve.overrides, *RUN_OVERRIDES, f"protocol={protocol}",
                               f"num_seeds={seeds}", f"total_episodes={episodes}", *extra])
         how = "starting"
     tag = "" if protocol == "paper" else f" ({protocol})"
-    log(f"[{env} / {variant.label}{tag}] {how} -> {new} ({episodes} episodes per seed)")
+    log(f"[{env} / {curve.label}{tag}] {how} -> {new} ({episodes} episodes per seed)")
     start = time.perf_counter()
     result = train(jax.random.PRNGKey(cfg.seed), cfg, run_dir=new, progress=False)
     wall = time.perf_counter() - start
     _add_wall(base, wall)
-    log(f"[{env} / {variant.label}{tag}] done in {wall:.0f} s: {result.summary['env_steps_per_seed']} env steps per seed, "
+    log(f"[{env} / {curve.label}{tag}] done in {wall:.0f} s: {result.summary['env_steps_per_seed']} env steps per seed, "
         f"{result.summary['env_steps_per_second']:,.0f} env-steps/s")
     return new
 
@@ -314,13 +316,13 @@ def figure_data(out: Path, figure: Figure, scales: dict[str, float], protocol: s
     data = []
     for env in scales:
         episodes = figure.episodes(env, scales[env])
-        for variant in figure.variants:
-            found = complete_run(out, env, variant, episodes, seeds, protocol)
+        for curve in figure.curves:
+            found = complete_run(out, env, curve, episodes, seeds, protocol)
             if found is None:
-                started = attempts(run_base(out, env, variant, protocol, seeds))
+                started = attempts(run_base(out, env, curve, protocol, seeds))
                 found = started[-1] if started else None
             if found is not None and (found / "metrics.csv").is_file():
-                data.append(load_run_data(found, env, variant.label, episodes, seeds))
+                data.append(load_run_data(found, env, curve.label, episodes, seeds))
     return data
 
 
@@ -343,7 +345,7 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
         rows, cols = 2, 2
     fig, grid = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.6 * rows), squeeze=False)
     for ax in grid.flat:  # 13 configs in Figure 7.2: 20 colours, so no two lines of a panel share one
-        ax.set_prop_cycle(color=plt.cm.tab20.colors if len(figure.variants) > 10 else plt.cm.tab10.colors)
+        ax.set_prop_cycle(color=plt.cm.tab20.colors if len(figure.curves) > 10 else plt.cm.tab10.colors)
     axes = grid if figure.metrics or len(envs) != 4 else grid.reshape(1, 4)
     for col, env in enumerate(envs):
         ax = axes[0, col]
@@ -378,7 +380,7 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
     for ax in grid.flat:
         ax.grid(alpha=0.3)
         if ax.lines:
-            ax.legend(fontsize=6 if len(figure.variants) > 6 else 7)
+            ax.legend(fontsize=6 if len(figure.curves) > 6 else 7)
     fig.suptitle(textwrap.fill(f"{figure.title} — mean ± std over seeds", 60 + 40 * (cols - 1)), fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -481,8 +483,8 @@ def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs
     start = time.perf_counter()
     for protocol in protocols:
         for env in scales:
-            for variant in figure.variants:
-                ensure_run(out, env, variant, figure.episodes(env, scales[env]), log=log, protocol=protocol, extra=extra,
+            for curve in figure.curves:
+                ensure_run(out, env, curve, figure.episodes(env, scales[env]), log=log, protocol=protocol, extra=extra,
                            seeds=seeds)
         folder = render(out, figure, scales, protocol, seeds)
         log(f"{name}: {folder} written ({time.perf_counter() - start:.0f} s)")
@@ -501,12 +503,12 @@ def pending_runs(names: list[str], scale: float, out: Path, envs=None, env_scale
         for env, env_scale in figure_scales(figure, scale, envs, env_scales).items():
             episodes = figure.episodes(env, env_scale)
             for protocol in protocols:
-                for variant in figure.variants:
-                    if complete_run(out, env, variant, episodes, seeds, protocol) is not None:
+                for curve in figure.curves:
+                    if complete_run(out, env, curve, episodes, seeds, protocol) is not None:
                         continue
-                    job = jobs.setdefault((env, variant.slug, protocol), {
-                        "out": str(Path(out).resolve()), "env": env, "label": variant.label, "protocol": protocol,
-                        "overrides": list(variant.overrides), "extra": list(extra), "episodes": episodes,
+                    job = jobs.setdefault((env, curve.slug, protocol), {
+                        "out": str(Path(out).resolve()), "env": env, "label": curve.label, "protocol": protocol,
+                        "overrides": list(curve.overrides), "extra": list(extra), "episodes": episodes,
                         "seeds": seeds})
                     job["episodes"] = max(job["episodes"], episodes)
     return list(jobs.values())
@@ -534,65 +536,81 @@ def launch(jobs: list[dict], out: Path, hydra_overrides: list[str], compile_cach
     return folder
 
 
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"scale must be positive (a fraction of the thesis's episode budget), got {text}")
+    return value
+
+
+def _seeds(text: str) -> int:
+    if not text.isdigit() or int(text) < 2:
+        raise argparse.ArgumentTypeError(f"seeds must be an integer of at least 2 (a paired comparison needs two), "
+                                         f"got {text!r}")
+    return int(text)
+
+
+def _protocols(text: str) -> tuple[str, ...]:
+    if text not in (*PROTOCOLS, "both"):
+        raise argparse.ArgumentTypeError(f"protocol must be one of {', '.join(PROTOCOLS)} or both, got {text!r}")
+    return PROTOCOLS if text == "both" else (text,)
+
+
+def parser() -> argparse.ArgumentParser:
+    """reproduce's options, given as KEY=VALUE (`--KEY=VALUE` works too); scale.<env>=, logger*= and hydra*= are
+    taken out before (`parse`)."""
+    found = argparse.ArgumentParser(prog="python -m experiments.reproduce", description=__doc__.split("\n\n")[0],
+                                    usage="%(prog)s FIGURE|all [scale=X] [scale.<env>=X] [envs=a,b] [seeds=N] "
+                                          "[out=DIR] [protocol=paper|thesis_code|both] [logger=...] "
+                                          "[compile_cache=DIR|null] [hydra/launcher=NAME hydra.launcher.KEY=VALUE ...]")
+    found.add_argument("figure", choices=[*FIGURES, "all"], metavar="FIGURE", help=f"{', '.join(FIGURES)} or all")
+    found.add_argument("--scale", type=_positive, default=1.0, help="fraction of the thesis's episode budget")
+    found.add_argument("--envs", type=lambda text: text.split(","), default=None, help="only these of its envs")
+    found.add_argument("--seeds", type=_seeds, default=THESIS_SEEDS, help="seeds per config (the thesis: 3)")
+    found.add_argument("--out", default="reproduce", help="the reproduction's folder")
+    found.add_argument("--protocol", dest="protocols", type=_protocols, default=("paper",))
+    found.add_argument("--compile_cache", default=compose_defaults().compile_cache,
+                       type=lambda text: None if text in ("", "null", "None") else text)
+    return found
+
+
+def compose_defaults():
+    """The CLI's config (experiments/conf/config.yaml) with no overrides: where defaults shared with it live."""
+    from possjax import compose_config
+
+    return compose_config([])
+
+
 def parse(argv: list[str]) -> dict:
-    if not argv or argv[0] in ("-h", "--help"):
-        print(__doc__)
-        raise SystemExit(0 if argv else 2)
-    names = list(FIGURES) if argv[0] == "all" else [argv[0]]
-    if any(n not in FIGURES for n in names):
-        raise SystemExit(f"error: unknown figure {argv[0]!r}; choose one of {', '.join(FIGURES)} or all")
-    args = {"names": names, "scale": 1.0, "out": "reproduce", "envs": None, "env_scales": {}, "protocols": ("paper",),
-            "extra": [], "compile_cache": "~/.cache/possjax/xla", "hydra": [], "seeds": THESIS_SEEDS}
-    for item in argv[1:]:
-        key, _, value = item.partition("=")
-        if key.lstrip("+~").startswith(("hydra/", "hydra.")):
-            args["hydra"].append(item)  # the launcher and its keys, for the jobs' multirun
-        elif key == "logger" or key.startswith("logger."):
-            args["extra"].append(item)
-        elif key == "compile_cache":
-            args["compile_cache"] = None if value in ("", "null", "None") else value
-        elif key == "scale":
-            args["scale"] = float(value)
-        elif key.startswith("scale."):
-            args["env_scales"][key.split(".", 1)[1]] = float(value)
-        elif key == "out":
-            args["out"] = value
-        elif key == "seeds":
-            if not value.isdigit() or int(value) < 2:
-                raise SystemExit(f"error: seeds must be an integer of at least 2 (a paired comparison needs two), "
-                                 f"got {value!r}")
-            args["seeds"] = int(value)
-        elif key == "envs":
-            args["envs"] = value.split(",")
-        elif key == "protocol":
-            if value not in (*PROTOCOLS, "both"):
-                raise SystemExit(f"error: protocol must be one of {', '.join(PROTOCOLS)} or both, got {value!r}")
-            args["protocols"] = PROTOCOLS if value == "both" else (value,)
-        else:
-            raise SystemExit(f"error: unknown argument {item!r} (scale=, scale.<env>=, out=, envs=, seeds=, protocol=, logger=, "
-                             "compile_cache=, hydra/launcher=, hydra.launcher.<key>=)")
-    if args["scale"] <= 0 or any(v <= 0 for v in args["env_scales"].values()):
-        raise SystemExit("error: scale must be positive (a fraction of the thesis's episode budget)")
-    if args["hydra"] and not any(o.split("=", 1)[0].lstrip("+") == "hydra/launcher" for o in args["hydra"]):
+    if not argv:
+        parser().print_usage(sys.stderr)
+        raise SystemExit(2)
+    hydra = [a for a in argv if a.split("=", 1)[0].lstrip("+~").startswith(("hydra/", "hydra."))]
+    extra = [a for a in argv if a.split("=", 1)[0] == "logger" or a.startswith("logger.")]
+    scales = [a for a in argv if a.startswith("scale.")]
+    rest = [a if a.startswith("-") or "=" not in a else f"--{a}" for a in argv if a not in (*hydra, *extra, *scales)]
+    known, unknown = parser().parse_known_args(rest)
+    if unknown:
+        parser().error(f"unknown argument(s) {' '.join(a.removeprefix('--') for a in unknown)} (see --help)")
+    try:
+        env_scales = {a.split("=", 1)[0][len("scale."):]: _positive(a.split("=", 1)[1]) for a in scales}
+    except (argparse.ArgumentTypeError, ValueError, IndexError) as error:
+        raise SystemExit(f"error: {error}") from None
+    if hydra and not any(o.split("=", 1)[0].lstrip("+") == "hydra/launcher" for o in hydra):
         raise SystemExit("error: hydra.* arguments configure a launcher: name it with hydra/launcher=joblib, "
                          "submitit_local or submitit_slurm")
-    return args
+    names = list(FIGURES) if known.figure == "all" else [known.figure]
+    return {"names": names, "scale": known.scale, "out": known.out, "envs": known.envs, "env_scales": env_scales,
+            "protocols": known.protocols, "extra": extra, "compile_cache": known.compile_cache, "hydra": hydra,
+            "seeds": known.seeds}
 
 
 def main(argv=None) -> None:
     args = parse(sys.argv[1:] if argv is None else argv)
-    import logging
-    import os
-
-    import jax
-    from absl import logging as absl_logging
-
     from possjax.devices import prepare_cpu
+    from possjax.experiments import cli, launchers
 
-    logging.getLogger("jax").setLevel(logging.WARNING)
-    absl_logging.set_verbosity(absl_logging.WARNING)
-    logging.getLogger().setLevel(logging.WARNING)
-    from possjax.experiments import launchers
+    cli.quiet_libraries()
 
     log = lambda m: print(m, flush=True)  # noqa: E731
     if args["hydra"]:  # the runs as launcher jobs, then the figures from their directories
@@ -614,8 +632,7 @@ def main(argv=None) -> None:
                     "written")
         return
     prepare_cpu(args["seeds"])  # before JAX's first computation: one CPU device per seed
-    if args["compile_cache"]:
-        jax.config.update("jax_compilation_cache_dir", os.path.expanduser(args["compile_cache"]))
+    cli.use_compile_cache(args["compile_cache"])
     for name in args["names"]:
         reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=log,
                   protocols=args["protocols"], extra=tuple(args["extra"]), seeds=args["seeds"])

@@ -134,22 +134,17 @@ def _one_line(err: Exception) -> str:
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def run(cfg: DictConfig) -> None:
     """One run or one vmapped sweep (a Hydra job): train the composed config into Hydra's output directory."""
-    import logging
     import warnings
 
-    import jax
-    from absl import logging as absl_logging
+    from possjax.experiments import cli
 
-    logging.getLogger("jax").setLevel(logging.WARNING)  # JAX logs its backend probing at INFO,
-    absl_logging.set_verbosity(absl_logging.FATAL)  # orbax every step of a save and each thread's failure,
-    logging.getLogger().setLevel(logging.WARNING)  # and MJX its device on the root logger
+    cli.quiet_libraries()
     warnings.formatwarning = lambda message, *_: f"warning: {message}\n"
 
     from possjax import ConfigError, Preempted, TrainingDiverged, compose_config, train, train_sweep
     from possjax.preemption import PREEMPTED_EXIT_CODE
 
-    if cfg.get("compile_cache"):  # MJX programs take minutes to compile: compile each config once
-        jax.config.update("jax_compilation_cache_dir", os.path.expanduser(str(cfg.compile_cache)))
+    cli.use_compile_cache(cfg.get("compile_cache"))
     run_dir = HydraConfig.get().runtime.output_dir
     try:
         if cfg.resume:  # the saved run's config, num_seeds included, before JAX sizes its devices

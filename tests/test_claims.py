@@ -44,7 +44,7 @@ def test_every_declared_claim_matches_its_figures_runs():
         for name in c.figures:
             figure = reproduce.FIGURES[name]
             assert set(c.envs) & set(figure.envs), (c.id, name)
-            labels = [v.label for v in figure.variants]
+            labels = [v.label for v in figure.curves]
             for a, b in c.pairs:
                 assert any(re.search(a, lab) for lab in labels), (c.id, a)
                 assert not isinstance(b, str) or any(re.search(b, lab) for lab in labels), (c.id, b)
@@ -63,7 +63,7 @@ def test_every_declared_claim_matches_its_figures_runs():
      False, "the best: above each other agent, each β on its own; CartPole excluded as the sentence says"),
     ("dqn_beats_possibilistic_stochastic", ("stochastic_cartpole",),
      ((claims.DQN, claims.MEV), (claims.DQN, claims.LOGVAR25), (claims.DQN, claims.LOGVAR50)), "return", "final",
-     False, "each variant, not the three pooled"),
+     False, "each curve, not the three pooled"),
     ("zerostep_below_ddpg", ("hopper", "walker2d", "sparse_walker2d"), ((claims.ZEROSTEP, claims.DDPG),), "return",
      "final", True, "in general: across envs; zero-step on its own, SparseHopper left out (it 'performs well')"),
     ("onestep_below_ddpg", reproduce.CONTINUOUS, ((claims.ONESTEP, claims.DDPG),), "return", "final", True,

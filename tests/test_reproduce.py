@@ -53,7 +53,7 @@ def test_budget_counts_each_seeds_first_n():
 
 # --- protocols and seeds ---------------------------------------------------------------------------------------
 
-def test_claims_of_both_protocols_side_by_side():
+def test_claims_of_both_protocols_side_by_side(capsys):
     from test_claims import SHARED, claim, run
 
     c = claim()
@@ -66,19 +66,26 @@ def test_claims_of_both_protocols_side_by_side():
     assert reproduce.parse(["fig7_2", "protocol=both"])["protocols"] == ("paper", "thesis_code")
     assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN, "thesis_code") == Path("o/runs_thesis_code/cartpole/DQN/seeds_3")
     assert reproduce.run_base(Path("o"), "cartpole", reproduce.DQN) == Path("o/runs/cartpole/DQN/seeds_3")
-    with pytest.raises(SystemExit, match="protocol must be one of paper, thesis_code or both"):
+    with pytest.raises(SystemExit):
         reproduce.parse(["fig7_2", "protocol=code"])
+    assert "protocol must be one of paper, thesis_code or both, got 'code'" in capsys.readouterr().err
 
 
-def test_the_thesis_budgets():
+def test_the_thesis_budgets(capsys):
     """§6.3: 5,000 episodes per seed, CartPole-v1 only 1,000 (StochasticCartPole too gets 5,000)."""
     assert reproduce.FIGURES["fig7_1"].episodes("cartpole", 1) == 1000
     for env in ("stochastic_cartpole", "lunar_lander", "sparse_lunar_lander", *reproduce.CONTINUOUS):
         assert reproduce.FIGURES["fig7_2" if env in reproduce.DISCRETE else "fig7_3"].episodes(env, 1) == 5000
     assert reproduce.FIGURES["fig7_1"].episodes("stochastic_cartpole", 0.3) == 1500
     assert reproduce.parse(["fig7_1", "seeds=10"])["seeds"] == 10
-    with pytest.raises(SystemExit, match="seeds must be an integer of at least 2"):
-        reproduce.parse(["fig7_1", "seeds=1"])
+    for bad, message in (("seeds=1", "seeds must be an integer of at least 2"), ("scale=0", "scale must be positive"),
+                         ("figure=x", "unknown argument(s) figure=x")):
+        with pytest.raises(SystemExit):
+            reproduce.parse(["fig7_1", bad])
+        assert message in capsys.readouterr().err, bad
+    with pytest.raises(SystemExit, match="scale must be positive"):
+        reproduce.parse(["fig7_1", "scale.cartpole=-1"])
+    assert reproduce.parse(["fig7_1", "scale.cartpole=1", "scale=0.5"])["env_scales"] == {"cartpole": 1.0}
 
 
 # --- one small figure end to end: runs, resume, figure, table, claims, redraw only -----------------------------
@@ -96,8 +103,8 @@ def test_small_figure_end_to_end(small_out):
         assert (folder / name).is_file(), name
     assert "atomic sigma=0.1" in (folder / "table.md").read_text()
     assert "atomic_policy_depends_on_sigma" in (folder / "claims.md").read_text()
-    variant = reproduce.FIGURES["figB5"].variants[0]
-    base = reproduce.run_base(out, "two_state", variant)
+    curve = reproduce.FIGURES["figB5"].curves[0]
+    base = reproduce.run_base(out, "two_state", curve)
     first = reproduce.attempts(base)
     assert [p.name for p in first] == ["attempt_1"]
     stamp = (first[0] / "metrics.csv").stat().st_mtime_ns
@@ -106,10 +113,10 @@ def test_small_figure_end_to_end(small_out):
     assert reproduce.attempts(base) == first and (first[0] / "metrics.csv").stat().st_mtime_ns == stamp
 
     # A longer budget (as after a kill: the latest checkpoint holds fewer episodes) resumes into the next attempt.
-    reproduce.ensure_run(out, "two_state", variant, 100, log=lambda m: None)
+    reproduce.ensure_run(out, "two_state", curve, 100, log=lambda m: None)
     latest = reproduce.attempts(base)[-1]
     assert latest.name == "attempt_2"
-    data = reproduce.load_run_data(latest, "two_state", variant.label, 100)
+    data = reproduce.load_run_data(latest, "two_state", curve.label, 100)
     assert [len(r) for r in data.returns] == [100, 100, 100]
     assert json.loads((base / "wall.json").read_text())["seconds"] > 0
 
@@ -118,17 +125,17 @@ def test_a_run_with_more_seeds_holds_the_smaller_runs_seeds_bit_for_bit(small_ou
     """seeds=4 starts its own run; its first three seeds are the 3-seed run's (the same keys, one device each), so
     the 3-seed figure may take them from either, and a finished larger run serves a smaller request."""
     out, _ = small_out
-    variant = reproduce.FIGURES["figB5"].variants[1]
-    four = reproduce.ensure_run(out, "two_state", variant, 10, log=lambda m: None, seeds=4)
-    assert four.parent == reproduce.run_base(out, "two_state", variant, seeds=4) and four.parent.name == "seeds_4"
-    three = reproduce.attempts(reproduce.run_base(out, "two_state", variant))[-1]
-    small, large = (reproduce.load_run_data(r, "two_state", variant.label, 10, seeds=3) for r in (three, four))
+    curve = reproduce.FIGURES["figB5"].curves[1]
+    four = reproduce.ensure_run(out, "two_state", curve, 10, log=lambda m: None, seeds=4)
+    assert four.parent == reproduce.run_base(out, "two_state", curve, seeds=4) and four.parent.name == "seeds_4"
+    three = reproduce.attempts(reproduce.run_base(out, "two_state", curve))[-1]
+    small, large = (reproduce.load_run_data(r, "two_state", curve.label, 10, seeds=3) for r in (three, four))
     assert large.seeds_run == 4 and large.num_seeds == small.num_seeds == 3
     for a, b in zip(small.returns, large.returns):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(small.updates["loss"], large.updates["loss"])
     shutil.rmtree(three.parent)  # with only the 4-seed run left, a 3-seed request reuses it: nothing is trained
-    assert reproduce.ensure_run(out, "two_state", variant, 10, log=lambda m: pytest.fail(m)) == four
+    assert reproduce.ensure_run(out, "two_state", curve, 10, log=lambda m: pytest.fail(m)) == four
     assert reproduce.seed_set(reproduce.figure_data(out, reproduce.FIGURES["figB5"], {"two_state": 0.01})[1:2]) \
         == "3 seeds, 0–2 (the first 3 of runs with 4 seeds)"
 
@@ -154,17 +161,17 @@ def test_a_launched_reproduce_runs_the_missing_run_as_a_job_with_the_same_number
     out, _ = small_out
     copy = tmp_path / "out"
     shutil.copytree(out, copy)
-    variant = reproduce.FIGURES["figB5"].variants[-1]
-    shutil.rmtree(reproduce.run_base(copy, "two_state", variant))
+    curve = reproduce.FIGURES["figB5"].curves[-1]
+    shutil.rmtree(reproduce.run_base(copy, "two_state", curve))
     done = subprocess.run([sys.executable, "-m", "experiments.reproduce", "figB5", "scale=0.01", f"out={copy}",
                            "hydra/launcher=joblib"], capture_output=True, text=True, cwd=Path(__file__).parent.parent,
                           timeout=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     (launch,) = (copy / "launches").iterdir()
     jobs = json.loads((launch / "jobs.json").read_text())
-    assert [(j["env"], j["label"], j["episodes"]) for j in jobs] == [("two_state", variant.label, 10)]
-    (again,) = reproduce.attempts(reproduce.run_base(copy, "two_state", variant))
-    (alone,) = reproduce.attempts(reproduce.run_base(out, "two_state", variant))
+    assert [(j["env"], j["label"], j["episodes"]) for j in jobs] == [("two_state", curve.label, 10)]
+    (again,) = reproduce.attempts(reproduce.run_base(copy, "two_state", curve))
+    (alone,) = reproduce.attempts(reproduce.run_base(out, "two_state", curve))
     for name in ("metrics.csv", "updates.csv", "config.yaml"):
         assert (again / name).read_text() == (alone / name).read_text(), name
     assert (copy / "figB5" / "figB5.png").stat().st_mtime > (out / "figB5" / "figB5.png").stat().st_mtime  # redrawn
