@@ -303,20 +303,12 @@ def _chol_solve(L, b):
     return x
 
 
-def _solve_velocities(bodies, geo, cons, limit_state, s):
-    """Velocity solve in joint space (hull 3 DOF + one hinge angle per leg).
-
-    Box2D resolves the hinge point constraints by iterating them together with
-    everything else; with a 68:1 hull/leg mass ratio that converges slowly (a
-    converged Box2D needs its 180 iterations).  Here the hinge points are
-    eliminated exactly: the maximal velocities are projected (momentum-preserving,
-    M-orthogonally) onto the joint-respecting subspace, and only the rows that can
-    switch - motors (clamped torque), limits (one-sided) and the foot contacts
-    (friction cone, non-penetration) - are solved by projected Gauss-Seidel with
-    warm starting, in Box2D's order (joints, then friction, then normal)."""
+# ------------------------------------------------------- the velocity solver
+# q (the joint-space velocity) and geo (each leg's (e, f)) are defined in _joint_geometry.
+def _joint_space_cholesky(geo):
+    """Cholesky factor of the 5x5 joint-space mass matrix M (hull + both legs)."""
     ml, il, mh, ih = LEG_MASS, LEG_INERTIA, HULL_MASS, HULL_INERTIA
     (e0, f0), (e1, f1) = geo
-    ef = [(e0, f0), (e1, f1)]
     M = [[None] * 5 for _ in range(5)]
     M[0][0] = M[1][1] = mh + 2 * ml
     M[1][0] = 0.0
@@ -324,7 +316,7 @@ def _solve_velocities(bodies, geo, cons, limit_state, s):
     M[2][1] = ml * (e0[1] + e1[1])
     M[2][2] = ih + 2 * il + ml * (e0[0] ** 2 + e0[1] ** 2 + e1[0] ** 2 + e1[1] ** 2)
     for leg in range(2):
-        e, f = ef[leg]
+        e, f = geo[leg]
         i = 3 + leg
         M[i][0] = ml * f[0]
         M[i][1] = ml * f[1]
@@ -334,38 +326,55 @@ def _solve_velocities(bodies, geo, cons, limit_state, s):
     for i in range(5):
         for j in range(i + 1, 5):
             M[i][j] = M[j][i]
-    L = _barrier(_cholesky5(M))
+    return _barrier(_cholesky5(M))
 
-    # project the current (maximal) velocities: q = M^-1 J^T diag(m) v
+
+def _project_velocities(bodies, geo, L):
+    """Project the current (maximal) velocities: q = M^-1 J^T diag(m) v."""
+    ml, il, mh, ih = LEG_MASS, LEG_INERTIA, HULL_MASS, HULL_INERTIA
     vh = bodies[0][3:]
     g = [mh * vh[0], mh * vh[1], ih * vh[2], None, None]
     for leg in range(2):
-        e, f = ef[leg]
+        e, f = geo[leg]
         vx, vy, w = bodies[leg + 1][3:]
         g[0] = g[0] + ml * vx
         g[1] = g[1] + ml * vy
         g[2] = g[2] + ml * (e[0] * vx + e[1] * vy) + il * w
         g[3 + leg] = ml * (f[0] * vx + f[1] * vy) + il * w
-    q = _barrier(_chol_solve(L, g))
+    return _barrier(_chol_solve(L, g))
 
-    def dot5(a, b):
-        out = 0.0
-        for x, y in zip(a, b):
-            if isinstance(x, float) and x == 0.0:
-                continue
-            out = out + x * y
-        return out
 
-    # rows: hinge rows (motor and limit share one row) and foot contact rows
+def _dot5(a, b):
+    """a . b over joint-space vectors; entries of `a` that are the literal 0.0 emit no op."""
+    out = 0.0
+    for x, y in zip(a, b):
+        if isinstance(x, float) and x == 0.0:
+            continue
+        out = out + x * y
+    return out
+
+
+def _add_impulse(q, Wv, lam):
+    """q + lam * Wv: the velocity change of impulse lam on a row with Wv = M^-1 J^T."""
+    return [qi + wi * lam for qi, wi in zip(q, Wv)]
+
+
+def _hinge_rows(L):
+    """Per leg (Wv, effective mass) of its hinge row (motor and limit share one row)."""
     hinge = []
     for leg in range(2):
         J = [0.0] * 5
         J[3 + leg] = 1.0
         Wv = _chol_solve(L, J)
         hinge.append((Wv, 1.0 / Wv[3 + leg]))
-    rows = []  # rows[leg][k] = (Jt, Wt, mt, Jn, Wn, mn)
+    return hinge
+
+
+def _contact_rows(geo, cons, L):
+    """Foot contact rows: rows[leg][k] = (Jt, Wt, mt, Jn, Wn, mn), tangent then normal."""
+    rows = []
     for leg in range(2):
-        e, f = ef[leg]
+        e, f = geo[leg]
         c = cons[leg]
         leg_rows = []
         for k in range(N_FEET):
@@ -377,14 +386,14 @@ def _solve_velocities(bodies, geo, cons, limit_state, s):
                 J = [dx, dy, dx * pe[0] + dy * pe[1], 0.0, 0.0]
                 J[3 + leg] = dx * pf[0] + dy * pf[1]
                 Wv = _chol_solve(L, J)
-                out += [J, Wv, 1.0 / dot5(J, Wv)]
+                out += [J, Wv, 1.0 / _dot5(J, Wv)]
             leg_rows.append(out)
         rows.append(leg_rows)
-    rows, hinge = _barrier((rows, hinge))
+    return rows
 
-    def add(q, Wv, lam):
-        return [qi + wi * lam for qi, wi in zip(q, Wv)]
 
+def _warm_start(q, hinge, rows, cons, limit_state, s):
+    """Apply last step's impulses to q; returns q and the impulses (lim, mot, ni, ti)."""
     # warm start with last step's impulses (a limit impulse survives only while its
     # limit stays engaged on the same side, as in Box2D)
     lim, mot, ni, ti = [], [], [], []
@@ -392,68 +401,106 @@ def _solve_velocities(bodies, geo, cons, limit_state, s):
         keep = (limit_state[leg] == s.limit_state[leg]) & (limit_state[leg] != 0)
         lim.append(jnp.where(keep, s.joint_impulse[leg, 2], 0.0))
         mot.append(s.motor_impulse[leg])
-        q = add(q, hinge[leg][0], lim[leg] + mot[leg])
+        q = _add_impulse(q, hinge[leg][0], lim[leg] + mot[leg])
         act = cons[leg]["active"]
         ni.append([s.contact_impulse[leg, k, 0] * act[k] for k in range(N_FEET)])
         ti.append([s.contact_impulse[leg, k, 1] * act[k] for k in range(N_FEET)])
         for k in range(N_FEET):
             Jt, Wt, mt, Jn, Wn, mn = rows[leg][k]
-            q = add(q, Wt, ti[leg][k])
-            q = add(q, Wn, ni[leg][k])
+            q = _add_impulse(q, Wt, ti[leg][k])
+            q = _add_impulse(q, Wn, ni[leg][k])
+    return q, lim, mot, ni, ti
 
+
+def _solve_hinges(q, lim, mot, hinge, limit_state):
+    """One Gauss-Seidel pass over both hinges: motor (clamped torque), then limit (one-sided)."""
     max_motor = DT * LEG_SPRING_TORQUE
+    for leg in range(2):
+        Wv, meff = hinge[leg]
+        ls = limit_state[leg]
+        new = jnp.clip(mot[leg] - meff * (q[3 + leg] - LEG_MOTOR_SPEED[leg]), -max_motor, max_motor)
+        q = _add_impulse(q, Wv, new - mot[leg])
+        mot[leg] = new
+        new = lim[leg] - meff * q[3 + leg]
+        new = jnp.where(ls == 1, jnp.maximum(new, 0.0), jnp.where(ls == 2, jnp.minimum(new, 0.0), 0.0))
+        q = _add_impulse(q, Wv, new - lim[leg])
+        lim[leg] = new
+        if FINE_BARRIERS:
+            q = list(_barrier(tuple(q)))
+    q, lim, mot = _barrier((q, lim, mot))
+    return list(q), list(lim), list(mot)
+
+
+def _solve_leg_contacts(q, ni, ti, leg_rows, act):
+    """One Gauss-Seidel pass over a leg's feet: friction rows (cone MU_LEG * normal), then normal rows."""
+    for k in range(N_FEET):
+        Jt, Wt, mt, Jn, Wn, mn = leg_rows[k]
+        maxf = MU_LEG * ni[k]
+        new = jnp.clip(ti[k] - mt * _dot5(Jt, q), -maxf, maxf) * act[k]
+        q = _add_impulse(q, Wt, new - ti[k])
+        ti[k] = new
+        if FINE_BARRIERS:
+            q = list(_barrier(tuple(q)))
+    for k in range(N_FEET):
+        Jt, Wt, mt, Jn, Wn, mn = leg_rows[k]
+        new = jnp.maximum(ni[k] - mn * _dot5(Jn, q), 0.0) * act[k]
+        q = _add_impulse(q, Wn, new - ni[k])
+        ni[k] = new
+        if FINE_BARRIERS:
+            q = list(_barrier(tuple(q)))
+    q, ni, ti = _barrier((q, ni, ti))
+    return list(q), ni, ti
+
+
+def _velocity_iteration(carry, hinge, rows, cons, limit_state):
+    """One velocity iteration in Box2D's order: joints, then each leg's friction and normal rows."""
+    q, lim, mot, ni, ti = carry
+    q, lim, mot = list(q), list(lim), list(mot)
+    ni, ti = [list(x) for x in ni], [list(x) for x in ti]
+    q, lim, mot = _solve_hinges(q, lim, mot, hinge, limit_state)
+    for leg in range(2):
+        q, ni[leg], ti[leg] = _solve_leg_contacts(q, ni[leg], ti[leg], rows[leg], cons[leg]["active"])
+    return tuple(q), tuple(lim), tuple(mot), tuple(map(tuple, ni)), tuple(map(tuple, ti))
+
+
+def _body_velocities(q, geo):
+    """Back to body velocities: (vx, vy, w) of hull, legs[0], legs[1] from q."""
+    vels = [(q[0], q[1], q[2])]
+    for leg in range(2):
+        e, f = geo[leg]
+        j = q[3 + leg]
+        vels.append((q[0] + q[2] * e[0] + j * f[0], q[1] + q[2] * e[1] + j * f[1], q[2] + j))
+    return tuple(vels)
+
+
+def _solve_velocities(bodies, geo, cons, limit_state, s):
+    """Velocity solve in joint space (hull 3 DOF + one hinge angle per leg).
+
+    Box2D resolves the hinge point constraints by iterating them together with
+    everything else; with a 68:1 hull/leg mass ratio that converges slowly (a
+    converged Box2D needs its 180 iterations).  Here the hinge points are
+    eliminated exactly: the maximal velocities are projected (momentum-preserving,
+    M-orthogonally) onto the joint-respecting subspace, and only the rows that can
+    switch - motors (clamped torque), limits (one-sided) and the foot contacts
+    (friction cone, non-penetration) - are solved by projected Gauss-Seidel with
+    warm starting, in Box2D's order (joints, then friction, then normal)."""
+    L = _joint_space_cholesky(geo)
+    q = _project_velocities(bodies, geo, L)
+    # rows: hinge rows (motor and limit share one row) and foot contact rows
+    hinge = _hinge_rows(L)
+    rows = _contact_rows(geo, cons, L)
+    rows, hinge = _barrier((rows, hinge))
+    q, lim, mot, ni, ti = _warm_start(q, hinge, rows, cons, limit_state, s)
 
     def vel_iter(_, carry):
-        q, lim, mot, ni, ti = carry
-        q, lim, mot = list(q), list(lim), list(mot)
-        ni, ti = [list(x) for x in ni], [list(x) for x in ti]
-        for leg in range(2):
-            Wv, meff = hinge[leg]
-            ls = limit_state[leg]
-            new = jnp.clip(mot[leg] - meff * (q[3 + leg] - LEG_MOTOR_SPEED[leg]), -max_motor, max_motor)
-            q = add(q, Wv, new - mot[leg])
-            mot[leg] = new
-            new = lim[leg] - meff * q[3 + leg]
-            new = jnp.where(ls == 1, jnp.maximum(new, 0.0), jnp.where(ls == 2, jnp.minimum(new, 0.0), 0.0))
-            q = add(q, Wv, new - lim[leg])
-            lim[leg] = new
-            if FINE_BARRIERS:
-                q = list(_barrier(tuple(q)))
-        q, lim, mot = _barrier((q, lim, mot))
-        q, lim, mot = list(q), list(lim), list(mot)
-        for leg in range(2):
-            act = cons[leg]["active"]
-            for k in range(N_FEET):
-                Jt, Wt, mt, Jn, Wn, mn = rows[leg][k]
-                maxf = MU_LEG * ni[leg][k]
-                new = jnp.clip(ti[leg][k] - mt * dot5(Jt, q), -maxf, maxf) * act[k]
-                q = add(q, Wt, new - ti[leg][k])
-                ti[leg][k] = new
-                if FINE_BARRIERS:
-                    q = list(_barrier(tuple(q)))
-            for k in range(N_FEET):
-                Jt, Wt, mt, Jn, Wn, mn = rows[leg][k]
-                new = jnp.maximum(ni[leg][k] - mn * dot5(Jn, q), 0.0) * act[k]
-                q = add(q, Wn, new - ni[leg][k])
-                ni[leg][k] = new
-                if FINE_BARRIERS:
-                    q = list(_barrier(tuple(q)))
-            q, ni[leg], ti[leg] = _barrier((q, ni[leg], ti[leg]))
-            q = list(q)
-        return tuple(q), tuple(lim), tuple(mot), tuple(map(tuple, ni)), tuple(map(tuple, ti))
+        return _velocity_iteration(carry, hinge, rows, cons, limit_state)
 
     carry = (tuple(q), tuple(lim), tuple(mot), tuple(map(tuple, ni)), tuple(map(tuple, ti)))
     q, lim, mot, ni, ti = jax.lax.fori_loop(0, VELOCITY_ITERATIONS, vel_iter, carry)
-
-    # back to body velocities
-    vels = [(q[0], q[1], q[2])]
-    for leg in range(2):
-        e, f = ef[leg]
-        j = q[3 + leg]
-        vels.append((q[0] + q[2] * e[0] + j * f[0], q[1] + q[2] * e[1] + j * f[1], q[2] + j))
+    vels = _body_velocities(q, geo)
     jimps = [(0.0, 0.0, lim[leg], mot[leg]) for leg in range(2)]
     cimps = [(ni[leg], ti[leg]) for leg in range(2)]
-    return tuple(vels), jimps, cimps, dict(q=q, rows=rows, hinge=hinge)
+    return vels, jimps, cimps, dict(q=q, rows=rows, hinge=hinge)
 
 
 def _assemble(hx, hy, ha, th):
@@ -469,41 +516,55 @@ def _assemble(hx, hy, ha, th):
 
 
 # ------------------------------------------------------------ the world step
-def _world_step(s: LunarLanderState, gravity):
-    """One Box2D-style `world.Step(1/50)`; returns (new state, hull touched ground, asleep)."""
-    f32 = jnp.float32
-    bodies = [
+def _unpack_bodies(s: LunarLanderState):
+    """Per body (hull, legs[0], legs[1]) the scalars [x, y, angle, vx, vy, w]."""
+    return [
         [s.pos[b, 0], s.pos[b, 1], s.angle[b], s.vel[b, 0], s.vel[b, 1], s.omega[b]] for b in range(3)
     ]
-    # ---- Collide(): contacts from the positions the previous step ended with
-    hull_hit = _hull_touches_ground(bodies[0][0], bodies[0][1], bodies[0][2], s.ground_y)
-    cons = []  # per leg: dict of per-vertex arrays
-    leg_contact = []
+
+
+def _leg_contacts(bx, by, ba, ground_y):
+    """Contacts of one leg's feet with the ground; returns (per-vertex fields, any foot touches)."""
+    vx, vy = _leg_vertices(bx, by, ba)
+    sep, nx, ny, sx, sy, inside = _ground_sep(vx, vy, ground_y)
+    active = (sep - TOUCH <= 0.0) & inside
+    touching = jnp.any(active)
+    # contact point: midway between the two skins (Box2D's world manifold)
+    px, py = vx - 0.5 * sep * nx, vy - 0.5 * sep * ny
+    rx, ry = px - bx, py - by
+    tx, ty = ny, -nx
+    act = active.astype(jnp.float32)
+    fields = dict(active=act, nx=nx, ny=ny, tx=tx, ty=ty, rx=rx, ry=ry, sx=sx, sy=sy)
+    # per-vertex scalars: keeps every solver op elementwise on one shape under vmap
+    return {name: [v[k] for k in range(N_FEET)] for name, v in fields.items()}, touching
+
+
+def _collide(bodies, ground_y):
+    """Collide(): contacts from the positions the previous step ended with.
+
+    Returns (per leg: dict of per-vertex contact fields, hull touches ground, bool[2] leg contact)."""
+    hull_hit = _hull_touches_ground(bodies[0][0], bodies[0][1], bodies[0][2], ground_y)
+    cons, leg_contact = [], []
     for leg in range(2):
-        bx, by, ba = bodies[leg + 1][:3]
-        vx, vy = _leg_vertices(bx, by, ba)
-        sep, nx, ny, sx, sy, inside = _ground_sep(vx, vy, s.ground_y)
-        active = (sep - TOUCH <= 0.0) & inside
-        leg_contact.append(jnp.any(active))
-        # contact point: midway between the two skins (Box2D's world manifold)
-        px, py = vx - 0.5 * sep * nx, vy - 0.5 * sep * ny
-        rx, ry = px - bx, py - by
-        tx, ty = ny, -nx
-        act = active.astype(f32)
-        fields = dict(active=act, nx=nx, ny=ny, tx=tx, ty=ty, rx=rx, ry=ry, sx=sx, sy=sy)
-        # per-vertex scalars: keeps every solver op elementwise on one shape under vmap
-        cons.append({name: [v[k] for k in range(N_FEET)] for name, v in fields.items()})
+        c, touching = _leg_contacts(*bodies[leg + 1][:3], ground_y)
+        cons.append(c)
+        leg_contact.append(touching)
     leg_contact = jnp.stack(leg_contact)
-    cons, hull_hit, leg_contact = _barrier((cons, hull_hit, leg_contact))
+    return _barrier((cons, hull_hit, leg_contact))
 
-    # ---- integrate velocities (gravity; forces are only the reset push, folded into v)
-    for b in range(3):
-        bodies[b][4] = bodies[b][4] + DT * gravity
 
-    # ---- joints: limit states and the reduced (joint-space) velocity coordinates
-    # q = (hull vx, hull vy, hull w, leg0 relative w, leg1 relative w).  The hinge point
-    # constraints hold exactly in these coordinates, so only the limits, the motors and
-    # the contacts are iterated (see _solve_velocities).
+def _integrate_velocities(bodies, gravity):
+    """Integrate velocities (gravity; forces are only the reset push, folded into v)."""
+    return [b[:4] + [b[4] + DT * gravity] + b[5:] for b in bodies]
+
+
+def _joint_geometry(bodies):
+    """Joints: limit states (decided at the start of the step) and each leg's (e, f).
+
+    The reduced (joint-space) velocity coordinates are q = (hull vx, hull vy, hull w,
+    leg0 relative w, leg1 relative w).  The hinge point constraints hold exactly in
+    these coordinates, so only the limits, the motors and the contacts are iterated
+    (see _solve_velocities)."""
     limit_state, geo = [], []
     for leg in range(2):
         A, B = bodies[0], bodies[leg + 1]
@@ -514,76 +575,110 @@ def _world_step(s: LunarLanderState, gravity):
         limit_state.append(jnp.where(ang <= lower, 1, jnp.where(ang >= upper, 2, 0)).astype(jnp.int32))
         # leg velocity = (q0, q1) + q2 * e + q[3+leg] * f ; leg w = q2 + q[3+leg]
         geo.append(((d[1] - u[1], u[0] - d[0]), (d[1], -d[0])))
-    vels, jimps, cimps, extra = _solve_velocities(bodies, geo, cons, limit_state, s)
+    return limit_state, geo
 
-    # ---- integrate positions in joint space (the hinges stay closed by construction)
-    q = extra["q"]
+
+def _integrate_positions(bodies, q):
+    """Integrate positions in joint space (the hinges stay closed by construction).
+
+    Returns the hull pose (x, y, angle) and the two hinge angles (leg relative to hull)."""
     hx, hy, ha = bodies[0][0] + DT * q[0], bodies[0][1] + DT * q[1], bodies[0][2] + DT * q[2]
     th = [bodies[leg + 1][2] - bodies[0][2] + DT * q[3 + leg] for leg in range(2)]
+    return hx, hy, ha, th
 
-    # ---- position correction: Box2D's targets (push feet out of the ground down to
-    # the slop, put limits back within their slop, both clamped per step), solved as
-    # one linearised projected Gauss-Seidel in joint space instead of Box2D's
-    # non-linear iterations over maximal coordinates.
+
+def _limit_position_row(leg, th, ls, hinge):
+    """A hinge limit's position error (back within the slop, clamped per step) and its row."""
+    lower, upper = LEG_LIMITS[leg]
+    err_low = jnp.clip(lower - th - ANGULAR_SLOP, 0.0, MAX_ANGULAR_CORRECTION)
+    err_up = jnp.clip(th - upper - ANGULAR_SLOP, 0.0, MAX_ANGULAR_CORRECTION)
+    sign = jnp.where(ls == 2, -1.0, 1.0)
+    err = jnp.where(ls == 1, err_low, jnp.where(ls == 2, err_up, 0.0))
+    Wv, meff = hinge
+    J = [0.0] * 5
+    J[3 + leg] = sign
+    return err, (J, [sign * w for w in Wv], meff)
+
+
+def _foot_position_rows(pose, c, leg_rows):
+    """A leg's feet: errors (out of the ground down to the slop, clamped per step) and normal rows."""
+    bx, by, ba = pose
+    vx, vy = _leg_vertices(bx, by, ba)
+    errs, jrows = [], []
+    for k in range(N_FEET):
+        sep = c["nx"][k] * (vx[k] - c["sx"][k]) + c["ny"][k] * (vy[k] - c["sy"][k]) - TOUCH
+        errs.append(c["active"][k] * jnp.clip(-(sep + 2 * LINEAR_SLOP), 0.0, MAX_LINEAR_CORRECTION))
+        Jt, Wt, mt, Jn, Wn, mn = leg_rows[k]
+        jrows.append((Jn, Wn, mn))
+    return errs, jrows
+
+
+def _position_rows(hx, hy, ha, th, limit_state, cons, extra):
+    """Position errors and rows (J, M^-1 J^T, effective mass): per leg its limit, then its feet."""
     poses = _assemble(hx, hy, ha, th)
     errs, jrows = [], []
-    delta = [0.0] * 5
     for leg in range(2):
-        lower, upper = LEG_LIMITS[leg]
-        ls = limit_state[leg]
-        err_low = jnp.clip(lower - th[leg] - ANGULAR_SLOP, 0.0, MAX_ANGULAR_CORRECTION)
-        err_up = jnp.clip(th[leg] - upper - ANGULAR_SLOP, 0.0, MAX_ANGULAR_CORRECTION)
-        sign = jnp.where(ls == 2, -1.0, 1.0)
-        errs.append(jnp.where(ls == 1, err_low, jnp.where(ls == 2, err_up, 0.0)))
-        Wv, meff = extra["hinge"][leg]
-        J = [0.0] * 5
-        J[3 + leg] = sign
-        jrows.append((J, [sign * w for w in Wv], meff))
-        bx, by, ba = poses[leg + 1]
-        vx, vy = _leg_vertices(bx, by, ba)
-        c = cons[leg]
-        for k in range(N_FEET):
-            sep = c["nx"][k] * (vx[k] - c["sx"][k]) + c["ny"][k] * (vy[k] - c["sy"][k]) - TOUCH
-            errs.append(c["active"][k] * jnp.clip(-(sep + 2 * LINEAR_SLOP), 0.0, MAX_LINEAR_CORRECTION))
-            Jt, Wt, mt, Jn, Wn, mn = extra["rows"][leg][k]
-            jrows.append((Jn, Wn, mn))
-    errs = _barrier(errs)
+        err, row = _limit_position_row(leg, th[leg], limit_state[leg], extra["hinge"][leg])
+        errs.append(err)
+        jrows.append(row)
+        foot_errs, foot_rows = _foot_position_rows(poses[leg + 1], cons[leg], extra["rows"][leg])
+        errs += foot_errs
+        jrows += foot_rows
+    return _barrier(errs), jrows
+
+
+def _position_iteration(carry, jrows, errs):
+    """One projected Gauss-Seidel pass over the position rows (joint-space delta, impulses >= 0)."""
+    delta, lam = list(carry[0]), list(carry[1])
+    for r, (J, Wv, m) in enumerate(jrows):
+        jd = _dot5(J, delta)
+        new = jnp.maximum(lam[r] + m * (errs[r] - jd), 0.0)
+        delta = [d + w * (new - lam[r]) for d, w in zip(delta, Wv)]
+        lam[r] = new
+        delta, lam = _barrier((delta, lam))
+    return tuple(delta), tuple(lam)
+
+
+def _correct_positions(hx, hy, ha, th, limit_state, cons, extra):
+    """Position correction; returns the corrected body poses.
+
+    Box2D's targets (push feet out of the ground down to the slop, put limits back
+    within their slop, both clamped per step), solved as one linearised projected
+    Gauss-Seidel in joint space instead of Box2D's non-linear iterations over
+    maximal coordinates."""
+    errs, jrows = _position_rows(hx, hy, ha, th, limit_state, cons, extra)
     lam = [jnp.zeros_like(errs[0])] * len(jrows)
     delta = [jnp.zeros_like(errs[0])] * 5
+
     def pos_iter(_, carry):
-        delta, lam = list(carry[0]), list(carry[1])
-        for r, (J, Wv, m) in enumerate(jrows):
-            jd = 0.0
-            for x, y in zip(J, delta):
-                if not (isinstance(x, float) and x == 0.0):
-                    jd = jd + x * y
-            new = jnp.maximum(lam[r] + m * (errs[r] - jd), 0.0)
-            delta = [d + w * (new - lam[r]) for d, w in zip(delta, Wv)]
-            lam[r] = new
-            delta, lam = _barrier((delta, lam))
-        return tuple(delta), tuple(lam)
+        return _position_iteration(carry, jrows, errs)
 
     delta, lam = jax.lax.fori_loop(0, POSITION_ITERATIONS, pos_iter, (tuple(delta), tuple(lam)))
-    poses = _assemble(hx + delta[0], hy + delta[1], ha + delta[2], [th[0] + delta[3], th[1] + delta[4]])
-    new_vels = vels
+    return _assemble(hx + delta[0], hy + delta[1], ha + delta[2], [th[0] + delta[3], th[1] + delta[4]])
 
-    # ---- sleeping (island = hull + legs)
+
+def _sleep(vels, sleep_steps):
+    """Sleeping (island = hull + legs); returns (consecutive slow steps, asleep)."""
     slow = jnp.bool_(True)
     for b in range(3):
-        vx, vy, w = new_vels[b]
+        vx, vy, w = vels[b]
         slow = slow & (vx * vx + vy * vy <= LINEAR_SLEEP_TOL**2) & (w * w <= ANGULAR_SLEEP_TOL**2)
-    sleep_steps = jnp.where(slow, s.sleep_steps + 1, 0).astype(jnp.int32)
-    asleep = sleep_steps >= SLEEP_STEPS
-    awake = (~asleep).astype(f32)
+    sleep_steps = jnp.where(slow, sleep_steps + 1, 0).astype(jnp.int32)
+    return sleep_steps, sleep_steps >= SLEEP_STEPS
 
+
+def _pack_state(s, poses, vels, jimps, cimps, limit_state, leg_contact, sleep_steps, asleep):
+    """The new state from the step's scalars; sleeping bodies get zero velocities."""
+    f32 = jnp.float32
+    awake = (~asleep).astype(f32)
     pos = jnp.stack([jnp.stack([p[0], p[1]]) for p in poses]).astype(f32)
     angle = jnp.stack([p[2] for p in poses]).astype(f32)
-    vel = jnp.stack([jnp.stack([v[0], v[1]]) for v in new_vels]).astype(f32) * awake
-    omega = jnp.stack([v[2] for v in new_vels]).astype(f32) * awake
+    vel = jnp.stack([jnp.stack([v[0], v[1]]) for v in vels]).astype(f32) * awake
+    omega = jnp.stack([v[2] for v in vels]).astype(f32) * awake
     joint_impulse = jnp.stack([jnp.stack([jnp.asarray(x, f32) for x in j[:3]]) for j in jimps]).astype(f32)
     motor_impulse = jnp.stack([j[3] for j in jimps]).astype(f32)
     contact_impulse = jnp.stack([jnp.stack([jnp.stack(c[0]), jnp.stack(c[1])], axis=-1) for c in cimps]).astype(f32)
-    s = s.replace(
+    return s.replace(
         pos=pos,
         angle=angle,
         vel=vel,
@@ -595,6 +690,19 @@ def _world_step(s: LunarLanderState, gravity):
         leg_contact=leg_contact,
         sleep_steps=sleep_steps,
     )
+
+
+def _world_step(s: LunarLanderState, gravity):
+    """One Box2D-style `world.Step(1/50)`; returns (new state, hull touched ground, asleep)."""
+    bodies = _unpack_bodies(s)
+    cons, hull_hit, leg_contact = _collide(bodies, s.ground_y)
+    bodies = _integrate_velocities(bodies, gravity)
+    limit_state, geo = _joint_geometry(bodies)
+    vels, jimps, cimps, extra = _solve_velocities(bodies, geo, cons, limit_state, s)
+    hx, hy, ha, th = _integrate_positions(bodies, extra["q"])
+    poses = _correct_positions(hx, hy, ha, th, limit_state, cons, extra)
+    sleep_steps, asleep = _sleep(vels, s.sleep_steps)
+    s = _pack_state(s, poses, vels, jimps, cimps, limit_state, leg_contact, sleep_steps, asleep)
     return s, hull_hit, asleep
 
 
