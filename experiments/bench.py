@@ -42,12 +42,12 @@ def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[s
 
     training = importlib.import_module("possjax.train")  # the module, not the `train` function
     cfg = _config(env, algo, steps, seeds, overrides)
-    programs = training._programs(cfg, seeds)
+    programs = training.PROGRAMS.get(cfg, seeds)
     schedule = training.Schedule.of(cfg, programs.plan_every)
     hp = jax.device_put(training._lane_inputs([cfg]), NamedSharding(training.seed_mesh(seeds), PartitionSpec("seed")))
     runner = programs.init(training.seed_keys(jax.random.PRNGKey(0), seeds), hp)
     blocks = schedule.chunk_blocks
-    chunk = programs.compiled.get(("chunk", blocks)) or programs.chunk(blocks).lower(runner, hp, False, blocks).compile()
+    chunk, _ = programs.compiled(("chunk", blocks), lambda: programs.chunk(blocks).lower(runner, hp, False, blocks))
     runner = jax.block_until_ready(chunk(runner, hp, False, blocks))[0]  # first run off the clock
     chunks = max(1, steps // schedule.chunk_steps)
     start = time.perf_counter()

@@ -1,46 +1,33 @@
-"""The one training loop every algorithm runs on.
+"""The one training loop every algorithm runs on: a Python loop over compiled chunks.
 
-Shape: `jit(shard_map(vmap(scan(block))))`. A block is `plan_every` iterations (or
-one, for agents that do not plan), an iteration is `train_every` env steps followed
-by one update. The lane axis (the seeds; in a sweep, variants × seeds, `possjax.sweep`)
-is sharded across devices and vmapped within each; on CPU each device holds one lane,
-which the program indexes instead of vmapping (see `possjax.devices`). The numeric
-hyperparameters are an input of the program, one value per lane, so configs that
-differ only in them share it. A Python loop over compiled chunks of blocks does
-progress, logging, NaN checks, evaluation and checkpointing, never anything per env
-step. One chunk program serves the whole run: whether it learns (the warm-up does
-not) and how many of its blocks it runs (the last chunk may be shorter) are inputs.
-
-Seeds run in lockstep, so every schedule counter (env steps, updates) is a
-Python integer outside the vmapped state, and the program's branches (learn or
-not, run a block or not) test unbatched inputs: a batched `lax.cond` (which runs
-both branches) never occurs.
+The compiled programs (init, chunk, evaluate) are `possjax.programs`. Here a Python loop
+over chunks of env steps does progress, logging, NaN checks, evaluation and
+checkpointing, never anything per env step: the schedule (`Schedule`), the budget
+(`Budget`), where a run starts (`StartPoint`: fresh, resumed, or continued in place),
+one chunk after another (`Training`), and the results (`TrainResult`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import json
 import math
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.extend.core import jaxpr_as_fun
 from jax.sharding import PartitionSpec as P
 from omegaconf import DictConfig, OmegaConf
 
 from possjax import envs
 from possjax import agents
-from possjax import buffer as replay
 from possjax import checkpoint
 from possjax import sweep
-from possjax.agents.base import ConfigError, Transition
+from possjax.agents.base import ConfigError
 from possjax import memory
+from possjax.programs import MAX_EVAL_STEPS, PROGRAMS, ProgramCache, Programs, Runner  # noqa: F401  (re-exported)
 from possjax.config import (check_config, check_known_keys, check_record, check_resumable, differing_keys, experiment,
                             experiment_digest, load_saved_config)
 from possjax.devices import check_devices, prepare_cpu, seed_mesh
@@ -51,26 +38,8 @@ from possjax.sweep import Variant
 from possjax.validation import check_values
 
 
-DIAGNOSE_KEY = 0x6D6E  # folded into a chunk's final key for `agent.diagnose`, leaving the training keys alone
-# A greedy evaluation episode is cut here: an env without a time limit (env.time_limit=0) could run forever.
-MAX_EVAL_STEPS = 10_000
-
-
 class TrainingDiverged(RuntimeError):
     """A loss or parameter became NaN/inf; the run stopped before saving the bad state."""
-
-
-class Runner(NamedTuple):
-    """The whole training state of one seed (vmapped: every leaf gets a seed axis)."""
-
-    agent: Any
-    buffer: replay.ReplayBuffer
-    env_state: Any
-    obs: jax.Array
-    key: jax.Array
-    eval_key: jax.Array  # fixed per seed; evaluation at step t uses fold_in(eval_key, t)
-    episode_return: jax.Array
-    episode_length: jax.Array
 
 
 @dataclasses.dataclass
@@ -116,199 +85,6 @@ class Schedule:
     def chunk_blocks(self) -> int:
         """Blocks per chunk: the size of the run's one compiled chunk program (`Programs.chunk`)."""
         return self.chunk_steps // self.steps_per_block
-
-
-class Programs(NamedTuple):
-    """Compiled-on-demand functions of one config on a number of lanes (cached: tests and sweeps reuse them).
-
-    Every traced function takes the lanes' hyperparameter inputs `hp` (`possjax.sweep.inputs`, a leading lane axis).
-    """
-
-    env: Any
-    plan_every: int  # the agent's updates between planning updates (0: it never plans)
-    init: Any  # (keys[lanes], hp) -> Runner
-    chunk: Any  # max_blocks -> jitted (Runner, hp, learn, num_blocks) -> (Runner, episodes, metrics, finite)
-    evaluate: Any  # (agent_state, eval_key, step, hp) -> returns[lanes, eval_episodes]
-    compiled: dict  # ("chunk", max_blocks) or ("evaluate",) -> compiled program, shared by every run of it
-
-
-def _finite(tree) -> jax.Array:
-    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
-    return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
-
-
-def _when(condition, fn, runner):
-    """`fn(runner)` -> (runner, out) where `condition` holds, else (runner unchanged, zeros shaped like out).
-
-    For `lax.cond` on a program input. `fn` is traced once (its output's shape comes from the same trace):
-    it may hold the MJX physics, whose trace alone takes a second or two.
-    """
-    closed, shapes = jax.make_jaxpr(fn, return_shape=True)(runner)
-    tree = jax.tree.structure(shapes)
-    zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes[1])
-    return jax.lax.cond(condition, lambda r: jax.tree.unflatten(tree, jaxpr_as_fun(closed)(*jax.tree.leaves(r))),
-                        lambda r: (r, zeros), runner)
-
-
-def _program_key(cfg: DictConfig, lanes: int) -> str:
-    """What the compiled programs depend on: not the numeric hyperparameters' values (they are inputs)."""
-    keep = {k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("env", "algo")}
-    keep["algo"] = sweep.program_part(keep["algo"])
-    keep.update(lanes=lanes, eval_episodes=cfg.eval_episodes)
-    return json.dumps(keep, sort_keys=True)
-
-
-_PROGRAMS: dict[str, Programs] = {}  # by _program_key, the 16 most recently used
-
-
-def _programs(cfg: DictConfig, lanes: int) -> Programs:
-    """The programs of `cfg` on `lanes` lanes, shared by every config that differs from it only in numeric values."""
-    key = _program_key(cfg, lanes)
-    _PROGRAMS[key] = _PROGRAMS.pop(key) if key in _PROGRAMS else _build_programs(cfg, lanes)  # last: most recent
-    while len(_PROGRAMS) > 16:
-        del _PROGRAMS[next(iter(_PROGRAMS))]
-    return _PROGRAMS[key]
-
-
-def _build_programs(cfg: DictConfig, lanes: int) -> Programs:
-    env, env_params = envs.make(cfg.env.name, **envs.options(cfg.env))
-    algo = agents.get(cfg.algo.name)
-    algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
-    train_every, batch_size = algo_cfg["train_every"], algo_cfg["batch_size"]
-    shape = algo.make(env.spec, algo_cfg)  # only for its schedule and hooks: never traced, its values are one config's
-    plan_every, plans = shape.plan_every, shape.plan is not None
-    steps_per_block = train_every * max(plan_every, 1)
-    mesh = seed_mesh(lanes)
-
-    def agent_of(hp):
-        """The agent of one lane: the config with its numeric hyperparameters replaced by the lane's traced inputs."""
-        return algo.make(env.spec, {**algo_cfg, **hp})
-
-    def init_seed(key, hp):
-        agent = agent_of(hp)
-        k_agent, k_env, k_loop, k_eval = jax.random.split(key, 4)
-        agent_state = agent.init(k_agent)
-        obs, env_state = env.reset(k_env, env_params)
-        example_action = agent.act(agent_state, obs, k_loop, False)
-        example = Transition(obs, example_action, jnp.float32(0), obs, jnp.bool_(False), jnp.bool_(False))
-        return Runner(agent_state, replay.init(example, algo_cfg["buffer_size"]), env_state, obs, k_loop, k_eval,
-                      jnp.float32(0), jnp.int32(0))
-
-    def env_step(agent, runner: Runner, keys):
-        k_act, k_env = keys
-        action = agent.act(runner.agent, runner.obs, k_act, True)
-        obs, env_state, reward, terminated, truncated, info = env.step(k_env, runner.env_state, action, env_params)
-        transition = Transition(runner.obs, action, reward, info["final_obs"], terminated, truncated)
-        done = terminated | truncated
-        ep_return, ep_length = runner.episode_return + reward, runner.episode_length + 1
-        runner = runner._replace(
-            buffer=replay.add(runner.buffer, transition), env_state=env_state, obs=obs,
-            episode_return=jnp.where(done, 0.0, ep_return), episode_length=jnp.where(done, 0, ep_length))
-        return runner, (done, ep_return, ep_length)
-
-    def learn_step(runner: Runner, update):
-        key, k_sample, k_update = jax.random.split(runner.key, 3)
-        batch = replay.sample(runner.buffer, k_sample, batch_size)
-        agent_state, metrics = update(runner.agent, batch, k_update)
-        return runner._replace(agent=agent_state, key=key), metrics
-
-    def iteration(agent, runner, _, learn):
-        key, step_keys = jax.random.split(runner.key)
-        # All keys of the iteration's env steps in one call: RNG calls dominate tiny CPU steps.
-        step_keys = jax.random.split(step_keys, (train_every, 2))
-        runner, episodes = jax.lax.scan(functools.partial(env_step, agent), runner._replace(key=key),
-                                        (step_keys[:, 0], step_keys[:, 1]))
-
-        def learning(runner):
-            runner, metrics = learn_step(runner, agent.update)
-            if agent.episode_end is not None:  # e.g. a target update once per episode (the thesis code's)
-                ended = episodes[0].any()
-                after = agent.episode_end(runner.agent)
-                runner = runner._replace(agent=jax.tree.map(lambda a, b: jnp.where(ended, a, b), after, runner.agent))
-            return runner, metrics
-
-        # `learn` is a program input (one value for all lanes, so this stays a branch under vmap): the
-        # warm-up and the learning chunks are one compiled program.
-        runner, metrics = _when(learn, learning, runner)
-        return runner, (episodes, metrics)
-
-    def block(agent, runner, learn):
-        runner, (episodes, metrics) = jax.lax.scan(
-            functools.partial(iteration, agent, learn=learn), runner, None, length=max(plan_every, 1))
-        metrics = jax.tree.map(lambda m: m.mean(0), metrics)
-        if plans:
-            runner, plan_metrics = _when(learn, lambda r: learn_step(r, agent.plan), runner)
-            metrics.update({f"plan_{k}": v for k, v in plan_metrics.items()})
-        # The metrics (a few scalars) are checked after every block: bad parameters show up in the next
-        # block's loss, so a divergence is pinned to within one update. The whole agent state is checked
-        # once per chunk (see chunk_seed): per block, its dozens of reductions cost ~10% of a DQN step.
-        return runner, (jax.tree.map(lambda x: x.reshape(-1), episodes), metrics, _finite(metrics))
-
-    def chunk_seed(runner, hp, learn, num_blocks, max_blocks):
-        """`num_blocks` (<= max_blocks, a program input) blocks; the outputs have max_blocks rows, zeros after
-        num_blocks. One program runs the warm-up, every learning chunk and the shorter last one."""
-        agent = agent_of(hp)
-        runner, (episodes, metrics, finite) = jax.lax.scan(
-            lambda r, index: _when(index < num_blocks, lambda r: block(agent, r, learn), r), runner,
-            jnp.arange(max_blocks))
-        episodes = jax.tree.map(lambda x: x.reshape(-1), episodes)
-        if agent.diagnose is not None:  # once per learning chunk, on its own env steps; reads, never changes
-            def diagnose(runner):
-                return runner, agent.diagnose(runner.agent, runner.buffer, jax.random.fold_in(runner.key, DIAGNOSE_KEY),
-                                              num_blocks * steps_per_block)
-
-            _, diagnostics = _when(learn, diagnose, runner)
-            metrics.update({k: jnp.broadcast_to(v, (max_blocks,)) for k, v in diagnostics.items()})
-        # Never save a chunk whose final state is bad, even if its last loss was still finite.
-        last = num_blocks - 1
-        finite = finite.at[last].set(finite[last] & _finite(runner.agent))
-        return runner, episodes, metrics, finite
-
-    def evaluate_seed(agent_state, eval_key, step, hp):
-        agent = agent_of(hp)
-
-        def episode(key):
-            k_reset, key = jax.random.split(key)
-            obs, env_state = env.reset(k_reset, env_params)
-
-            def body(carry, _):
-                obs, env_state, key, total, running = carry
-                key, k_act, k_env = jax.random.split(key, 3)
-                action = agent.act(agent_state, obs, k_act, False)
-                obs, env_state, reward, terminated, truncated, _ = env.step(k_env, env_state, action, env_params)
-                total = total + jnp.where(running, reward, 0.0)
-                return (obs, env_state, key, total, running & ~(terminated | truncated)), None
-
-            carry = (obs, env_state, key, jnp.float32(0), jnp.bool_(True))
-            carry, _ = jax.lax.scan(body, carry, None, length=min(env.spec.max_episode_steps, MAX_EVAL_STEPS))
-            return carry[3]
-
-        keys = jax.random.split(jax.random.fold_in(eval_key, step), cfg.eval_episodes)
-        # One episode after the other: vmap would re-batch every loop of the env (MJX's are many) each
-        # time the program is traced, seconds of every run's start-up, and on CPU it does not run faster.
-        return jax.lax.map(episode, keys)
-
-    def per_lane(fn, in_specs):
-        """`fn` of one lane, vmapped over the lanes and sharded across the mesh's devices (on CPU one lane each)."""
-        lane_axes = tuple(None if s == P() else 0 for s in in_specs)
-        if lanes == mesh.size:  # one lane per device (always on CPU): the lane axis of each shard has size 1
-            # Index it away rather than vmap over it: the same program, but vmap's batching of every nested
-            # loop (MJX's many, over and over to a fixed point) took most of a cached run's start-up.
-            def on_device(*args):
-                out = fn(*(a if axis is None else jax.tree.map(lambda x: x[0], a) for a, axis in zip(args, lane_axes)))
-                return jax.tree.map(lambda x: jnp.asarray(x)[None], out)
-        else:
-            on_device = jax.vmap(fn, in_axes=lane_axes)
-        return jax.jit(jax.shard_map(on_device, mesh=mesh, in_specs=in_specs, out_specs=P("seed"), check_vma=False),
-                       compiler_options=env.xla_options)
-
-    @functools.lru_cache(maxsize=None)
-    def chunk(max_blocks: int):
-        return per_lane(functools.partial(chunk_seed, max_blocks=max_blocks), (P("seed"), P("seed"), P(), P()))
-
-    init = per_lane(init_seed, (P("seed"), P("seed")))
-    evaluate = per_lane(evaluate_seed, (P("seed"), P("seed"), P(), P("seed")))
-    return Programs(env, plan_every, init, chunk, evaluate, {})
 
 
 def seed_keys(key: jax.Array, num_seeds: int) -> jax.Array:
@@ -381,84 +157,126 @@ def train_sweep(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | No
     return _train(key, sweep.variants(cfg), run_dir, progress, sweep_cfg=cfg)
 
 
-def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: DictConfig | None = None):
+def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: DictConfig | None = None,
+           cache: ProgramCache = PROGRAMS):
     """The training loop of `variants` (configs that differ only in numeric hyperparameters) on
-    len(variants) × num_seeds lanes; `sweep_cfg` is the sweep's own config (None: a single run)."""
+    len(variants) × num_seeds lanes; `sweep_cfg` is the sweep's own config (None: a single run). Its programs come
+    from `cache`."""
     cfgs = [v.cfg for v in variants]
-    cfg, num_variants = cfgs[0], len(cfgs)
-    lanes = num_variants * cfg.num_seeds
+    cfg, lanes = cfgs[0], len(cfgs) * cfgs[0].num_seeds
+    _check(cfgs, lanes, sweep_cfg)  # raises ConfigError before anything is compiled or written
+    own = None if run_dir is None else unfinished_run(run_dir, variants, sweep_cfg)
+    start = _start_point(variants, own, sweep_cfg)
+    training = Training(cfgs, variants, cache.get(cfg, lanes), lanes)  # traced lazily: compiled below
+    runner = training.first_runner(key, start)
+    log = SweepLog(run_dir, variants, sweep_cfg, continuing=own is not None)  # claims run_dir (refuses one in use)
+    try:
+        if own is not None:
+            for variant_log in log.logs:
+                checkpoint.discard_after(variant_log.dir, start.step)  # past the point it continues from: made again
+        log.carry_over(start.histories)
+        runner, step = training.loop(runner, start, log, run_dir, progress)
+        log.episode_limit = training.budget.episodes  # the summary counts each seed's first N episodes only
+        summaries = log.summary(step, training.timing)
+    finally:
+        log.close()
+    states = [runner] if len(cfgs) == 1 else _split_lanes(jax.device_get(runner), len(cfgs))
+    return [TrainResult(state, training.budget.first(variant_log.episode_arrays()), variant_log.eval_arrays(),
+                        variant_log.update_arrays(), summary, variant.values)
+            for state, variant_log, summary, variant in zip(states, log.logs, summaries, variants)]
+
+
+def _check(cfgs: list[DictConfig], lanes: int, sweep_cfg: DictConfig | None) -> None:
+    """Every check of the configs that needs no program, in the order that keeps each message true."""
     for c in cfgs:
         check_known_keys(c)  # no key that nothing reads
         check_values(c)  # every key in range, before JAX starts (the lanes size the CPU devices)
     prepare_cpu(lanes, strict=False)
-    what = f"a sweep of {num_variants} variants × num_seeds={cfg.num_seeds}" if sweep_cfg is not None else None
+    what = f"a sweep of {len(cfgs)} variants × num_seeds={cfgs[0].num_seeds}" if sweep_cfg is not None else None
     check_devices(lanes, what)  # on CPU one device per lane, or a clear refusal
     for c in cfgs:
-        check_config(c)  # raises ConfigError before anything is compiled or written
-    own = None if run_dir is None else unfinished_run(run_dir, variants, sweep_cfg)
-    start = _start_point(variants, own, sweep_cfg)
-    programs = _programs(cfg, lanes)  # traced lazily: compiled below, before the run directory is claimed
-    keys = seed_keys(seed_key(cfg.seed) if key is None else key, cfg.num_seeds)
-    if num_variants > 1:
-        keys = jnp.concatenate([keys] * num_variants)  # each variant's seeds: the keys of a run alone
-    mesh = seed_mesh(lanes)
-    lane_sharding = jax.sharding.NamedSharding(mesh, P("seed"))
-    hp = jax.device_put(_lane_inputs(cfgs), lane_sharding)
-    lane_shapes = jax.eval_shape(programs.init, keys, hp)
-    memory.check_state(lane_shapes)  # before anything of that size is made or compiled
-    if start.checkpoints:
-        template = jax.tree.map(lambda x: jax.ShapeDtypeStruct((cfg.num_seeds, *x.shape[1:]), x.dtype), lane_shapes)
-        parts = [checkpoint.restore(path, template) for path in start.checkpoints]
-        runner = parts[0] if num_variants == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
-    else:
-        runner = programs.init(keys, hp)
-    runner = jax.device_put(runner, lane_sharding)
-    schedule = Schedule.of(cfg, programs.plan_every)
-    max_blocks = schedule.chunk_blocks
-    timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
+        check_config(c)
 
-    def compiled(name, lower):
+
+class Training:
+    """The Python side of one run (or sweep): its compiled chunk, one chunk after another, evaluation and saving."""
+
+    def __init__(self, cfgs: list[DictConfig], variants: list[Variant], programs: Programs, lanes: int):
+        self.cfgs, self.cfg, self.variants, self.programs, self.lanes = cfgs, cfgs[0], variants, programs, lanes
+        self.mesh = seed_mesh(lanes)
+        self.sharding = jax.sharding.NamedSharding(self.mesh, P("seed"))
+        self.hp = jax.device_put(_lane_inputs(cfgs), self.sharding)
+        self.schedule = Schedule.of(self.cfg, programs.plan_every)
+        self.budget = Budget.of(self.cfg)
+        self.timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
+        self.chunk = None
+
+    def compiled(self, name, lower):
         """A program compiled once per process (its compile seconds counted in this run's)."""
-        if name not in programs.compiled:
-            begin = time.perf_counter()
-            programs.compiled[name] = lower().compile()
-            timing["compile_seconds"] += time.perf_counter() - begin
-        return programs.compiled[name]
+        program, seconds = self.programs.compiled(name, lower)
+        self.timing["compile_seconds"] += seconds
+        return program
 
-    chunk = compiled(("chunk", max_blocks), lambda: programs.chunk(max_blocks).lower(runner, hp, True, max_blocks))
-    memory.check_program(chunk, lane_shapes, mesh.size)  # its buffers and temporaries, before the run directory is claimed
-    log = SweepLog(run_dir, variants, sweep_cfg, continuing=own is not None)  # claims run_dir (refuses one in use)
-    try:
+    def first_runner(self, key, start: StartPoint) -> Runner:
+        """The lanes' state at the start: restored from the start point's checkpoints or made from the keys; and the
+        chunk program compiled, both checked against the memory there is before the run directory is claimed."""
+        keys = seed_keys(seed_key(self.cfg.seed) if key is None else key, self.cfg.num_seeds)
+        if len(self.cfgs) > 1:
+            keys = jnp.concatenate([keys] * len(self.cfgs))  # each variant's seeds: the keys of a run alone
+        lane_shapes = jax.eval_shape(self.programs.init, keys, self.hp)
+        memory.check_state(lane_shapes)  # before anything of that size is made or compiled
+        if start.checkpoints:
+            seed_shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct((self.cfg.num_seeds, *x.shape[1:]), x.dtype),
+                                       lane_shapes)
+            parts = [checkpoint.restore(path, seed_shapes) for path in start.checkpoints]
+            runner = parts[0] if len(parts) == 1 else jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
+        else:
+            runner = self.programs.init(keys, self.hp)
+        runner = jax.device_put(runner, self.sharding)
+        blocks = self.schedule.chunk_blocks
+        self.chunk = self.compiled(("chunk", blocks),
+                                   lambda: self.programs.chunk(blocks).lower(runner, self.hp, True, blocks))
+        memory.check_program(self.chunk, lane_shapes, self.mesh.size)  # its buffers and temporaries
+        return runner
+
+    def next_steps(self, step: int) -> int:
+        """Env steps of the chunk that starts at `step`: a full chunk, the rest of the warm-up, or the budget's rest."""
+        schedule = self.schedule
+        learn = step >= schedule.warmup_steps
+        steps = schedule.chunk_steps if learn else min(schedule.chunk_steps, schedule.warmup_steps - step)
+        if not self.budget.episodes:
+            steps = min(steps, math.ceil((self.cfg.total_steps - step) / schedule.steps_per_block)
+                        * schedule.steps_per_block)
+        return steps
+
+    def run_chunk(self, runner, learn: bool, num_blocks: int):
+        """One compiled chunk: the new state, and its episodes, metrics and finiteness without the padding rows."""
+        begin = time.perf_counter()
+        runner, episodes, metrics, finite = jax.block_until_ready(self.chunk(runner, self.hp, learn, num_blocks))
+        steps = num_blocks * self.schedule.steps_per_block
+        self.timing["train_seconds"] += time.perf_counter() - begin
+        self.timing["train_env_steps"] += steps * self.lanes
+        episodes = jax.tree.map(lambda x: x[:, :steps], episodes)  # the rows after num_blocks are the program's padding
+        return runner, episodes, jax.tree.map(lambda x: x[:, :num_blocks], metrics), finite[:, :num_blocks]
+
+    def evaluate(self, runner, step: int):
+        evaluate = self.compiled(("evaluate",),
+                                 lambda: self.programs.evaluate.lower(runner.agent, runner.eval_key, step, self.hp))
+        return jax.device_get(evaluate(runner.agent, runner.eval_key, step, self.hp))
+
+    def loop(self, runner, start: StartPoint, log: SweepLog, run_dir, progress: bool):
+        """Chunks until the budget is spent: log each, evaluate and checkpoint when due, stop cleanly on a signal.
+        Returns the final state and env step."""
+        cfg, schedule, budget = self.cfg, self.schedule, self.budget
         run_dirs = [variant_log.dir for variant_log in log.logs]
-        if own is not None:
-            for d in run_dirs:
-                checkpoint.discard_after(d, start.step)  # past the point it continues from: they will be made again
-        log.carry_over(start.histories)
         step, last_good = start.step, start.checkpoints or None
-
-        def run_chunk(runner, learn, num_blocks):
-            begin = time.perf_counter()
-            runner, episodes, metrics, finite = jax.block_until_ready(chunk(runner, hp, learn, num_blocks))
-            timing["train_seconds"] += time.perf_counter() - begin
-            timing["train_env_steps"] += num_blocks * schedule.steps_per_block * lanes
-            # the rows after num_blocks are the program's padding
-            steps = num_blocks * schedule.steps_per_block
-            episodes = jax.tree.map(lambda x: x[:, :steps], episodes)
-            return runner, episodes, jax.tree.map(lambda x: x[:, :num_blocks], metrics), finite[:, :num_blocks]
-
-        budget = Budget.of(cfg)
         counts = _episode_counts(start.histories, cfg.num_seeds)  # episodes finished per lane
         log.start(step, None if budget.episodes else cfg.total_steps, progress)
         with stop_signals(enabled=run_dir is not None) as stops:
             while not budget.finished(step, counts):
-                learn = step >= schedule.warmup_steps
-                steps = schedule.chunk_steps if learn else min(schedule.chunk_steps, schedule.warmup_steps - step)
-                if not budget.episodes:
-                    steps = min(steps, math.ceil((cfg.total_steps - step) / schedule.steps_per_block)
-                                * schedule.steps_per_block)
-                num_blocks = steps // schedule.steps_per_block
-                new_runner, episodes, metrics, finite = run_chunk(runner, learn, num_blocks)
-                _stop_if_diverged(step, schedule, metrics, finite, last_good, variants)
+                learn, steps = step >= schedule.warmup_steps, self.next_steps(step)
+                new_runner, episodes, metrics, finite = self.run_chunk(runner, learn, steps // schedule.steps_per_block)
+                _stop_if_diverged(step, schedule, metrics, finite, last_good, self.variants)
                 runner, start_step, step = new_runner, step, step + steps
                 episodes = jax.device_get(episodes)
                 counts = counts + np.asarray(episodes[0]).sum(axis=1)
@@ -466,27 +284,17 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
                 if learn:
                     log.updates(step, jax.device_get(metrics))
                 if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
-                    evaluate = compiled(("evaluate",),
-                                        lambda: programs.evaluate.lower(runner.agent, runner.eval_key, step, hp))
-                    log.evals(step, jax.device_get(evaluate(runner.agent, runner.eval_key, step, hp)))
+                    log.evals(step, self.evaluate(runner, step))
                 # A stop signal read here is saved for; one that comes later stops after this chunk's save if it
                 # came during it, else after the next chunk.
                 stopping, saved = stops.pending, False
                 if run_dir is not None and (budget.finished(step, counts) or stopping or (
                         cfg.checkpoint_every and step // cfg.checkpoint_every > start_step // cfg.checkpoint_every)):
-                    last_good, saved = _save(run_dirs, cfgs, step, runner), True
-                log.progress(step, timing)
+                    last_good, saved = _save(run_dirs, self.cfgs, step, runner), True
+                log.progress(step, self.timing)
                 if (stopping or (saved and stops.pending)) and not budget.finished(step, counts):
                     stops.handle(step, last_good)  # raises Preempted, or hands the signal to its earlier handler
-
-        log.episode_limit = budget.episodes  # the summary counts each seed's first N episodes only
-        summaries = log.summary(step, timing)
-    finally:
-        log.close()
-    states = [runner] if num_variants == 1 else _split_lanes(jax.device_get(runner), num_variants)
-    return [TrainResult(state, budget.first(variant_log.episode_arrays()), variant_log.eval_arrays(),
-                        variant_log.update_arrays(), summary, variant.values)
-            for state, variant_log, summary, variant in zip(states, log.logs, summaries, variants)]
+        return runner, step
 
 
 def _lane_inputs(cfgs: list[DictConfig]) -> dict[str, np.ndarray]:
@@ -634,7 +442,7 @@ def load_run(run_dir: str | Path) -> tuple[DictConfig, int, Runner, Programs]:
     cfg = load_saved_config(run_dir)
     step, path = checkpoint.latest(run_dir)
     prepare_cpu(cfg.num_seeds, strict=False)
-    programs = _programs(cfg, cfg.num_seeds)
+    programs = PROGRAMS.get(cfg, cfg.num_seeds)
     template = jax.eval_shape(programs.init, seed_keys(seed_key(0), cfg.num_seeds), _lane_inputs([cfg]))
     return cfg, step, checkpoint.restore(path, template), programs
 

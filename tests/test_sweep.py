@@ -139,7 +139,7 @@ def test_resume_the_whole_sweep_or_one_variant(runs, tmp_path):
     (["sweep.algo.tau=[0.5,0]"], r"sweep variant 1-tau=0: algo.tau must be a number in \(0, 1\], got 0"),
 ])
 def test_what_cannot_be_swept_is_refused_before_anything_runs(monkeypatch, overrides, message):
-    monkeypatch.setattr(importlib.import_module("possjax.train"), "_programs",
+    monkeypatch.setattr(importlib.import_module("possjax.programs").ProgramCache, "get",
                         lambda *_: pytest.fail("a program was built for a refused sweep"))
     with pytest.raises(ConfigError, match=message):
         train_sweep(None, compose_config(TINY + ["total_steps=2000", *overrides]), progress=False)
@@ -176,7 +176,7 @@ BETA_REFUSAL = ("sweep.algo.beta: algo=pdqn reads beta only with algo.action_sel
 
 def test_a_sweep_over_a_key_the_code_path_never_reads_is_refused(monkeypatch, tmp_path):
     """pdqn reads β only in its logvar and std action rules: under the default mev the variants would be one run."""
-    monkeypatch.setattr(importlib.import_module("possjax.train"), "_programs",
+    monkeypatch.setattr(importlib.import_module("possjax.programs").ProgramCache, "get",
                         lambda *_: pytest.fail("a program was built for a refused sweep"))
     cfg = compose_config(TINY + ["algo=pdqn", "total_steps=2000", "sweep.algo.beta=[0.25,0.5]"])
     with pytest.raises(ConfigError) as refused:

@@ -14,6 +14,7 @@ import pytest
 
 import possjax
 from possjax import ConfigError, TrainingDiverged, checkpoint, compose_config, train
+from possjax.programs import ProgramCache
 import importlib
 
 train_module = importlib.import_module("possjax.train")  # the module (possjax.train is also the function)
@@ -77,9 +78,9 @@ def test_warm_up_learning_and_a_short_last_chunk_run_one_compiled_program():
     count are its inputs (each MJX compile takes tens of seconds)."""
     cfg = small("total_steps=2500", "eval_every=0")
     result = train(jax.random.PRNGKey(3), cfg, progress=False)
-    programs = train_module._programs(cfg, 3)
+    programs = train_module.PROGRAMS.get(cfg, 3)
     blocks = train_module.Schedule.of(cfg, programs.plan_every)
-    assert [k for k in programs.compiled if k[0] == "chunk"] == [("chunk", blocks.chunk_steps // blocks.steps_per_block)]
+    assert [k for k in programs.compiled_names() if k[0] == "chunk"] == [("chunk", blocks.chunk_blocks)]
     assert result.summary["env_steps_per_seed"] == 2500
     assert sorted(set(result.updates["step"].tolist())) == [2000, 2500]  # no update metrics for the warm-up chunk
     assert result.episodes["step"].max() <= 2500 and len(result.returns(0)) > 0
@@ -134,7 +135,7 @@ def no_compile(monkeypatch):
     def refuse(*_):
         raise AssertionError("a program was built for a bad config")
 
-    monkeypatch.setattr(train_module, "_programs", refuse)
+    monkeypatch.setattr(ProgramCache, "get", refuse)
 
 
 @pytest.mark.parametrize("overrides, message", [

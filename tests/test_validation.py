@@ -124,7 +124,7 @@ def test_a_value_outside_the_range_is_refused_naming_the_key(key):
 def test_issue_cases_are_refused_before_any_program_is_built(monkeypatch, overrides, message):
     import importlib
 
-    monkeypatch.setattr(importlib.import_module("possjax.train"), "_programs",
+    monkeypatch.setattr(importlib.import_module("possjax.programs").ProgramCache, "get",
                         lambda *_: pytest.fail("a program was built for a bad config"))
     with pytest.raises(ConfigError, match=message):
         train(jax.random.PRNGKey(0), compose_config(overrides), progress=False)
