@@ -39,21 +39,33 @@ def budget_text(folder: Path) -> str:
 
 
 def verdicts(folder: Path) -> dict[str, str]:
+    """Claim id -> verdict in a figure folder's claims.json."""
     return {r["claim"]["id"]: r["verdict"] for r in json.loads((folder / "claims.json").read_text())}
 
 
+def judged_in(result: dict) -> str:
+    """The claim's envs that its verdict covers, and those not run (yet)."""
+    declared = result["claim"]["envs"]
+    if result["claim"]["across"]:
+        return f"across {', '.join(declared)}" if result["parts"] else f"not run: needs all of {', '.join(declared)}"
+    judged = list(dict.fromkeys(p["env"] for p in result["parts"]))
+    missing = [e for e in declared if e not in judged]
+    return ", ".join(judged) + (f" (not run: {', '.join(missing)})" if missing and judged else
+                                f"not run: {', '.join(missing)}" if missing else "")
+
+
 def summary(out: Path) -> str:
-    rows = ["| claim | thesis (section) | figure | budget, episodes per seed | verdict (seeds) | on the thesis's 3 seeds |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| claim | thesis (section) | figure | judged in | budget, episodes per seed | verdict (seeds) "
+            "| on the thesis's 3 seeds |", "|---|---|---|---|---|---|---|"]
     for name, by_seeds in figure_folders(out).items():
         most = max(by_seeds)
-        main, three = verdicts(by_seeds[most]), verdicts(by_seeds[thesis.SEEDS]) if thesis.SEEDS in by_seeds else {}
-        claims = {r["claim"]["id"]: r["claim"] for r in json.loads((by_seeds[most] / "claims.json").read_text())}
-        for cid, verdict in main.items():
-            c = claims[cid]
+        three = verdicts(by_seeds[thesis.SEEDS]) if thesis.SEEDS in by_seeds else {}
+        for r in json.loads((by_seeds[most] / "claims.json").read_text()):
+            c, cid = r["claim"], r["claim"]["id"]
             other = three.get(cid, "–") if most != thesis.SEEDS else "(the same)"
             rows.append(f"| [{cid}]({by_seeds[most].name}/claims.md#{cid}) | “{c['quote']}” ({c['section']}) | "
-                        f"{name} | {budget_text(by_seeds[most])} | **{verdict}** ({most}) | {other} |")
+                        f"{name} | {judged_in(r)} | {budget_text(by_seeds[most])} | **{r['verdict']}** ({most}) "
+                        f"| {other} |")
     return "\n".join(rows) + "\n"
 
 
