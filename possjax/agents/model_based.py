@@ -79,6 +79,7 @@ each difference is an option (protocol=thesis_code sets them, README):
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Callable, NamedTuple
 
@@ -288,6 +289,276 @@ def ball(key, centre, radius, k):
     return centre + length * direction
 
 
+# ----------------------------------------------------------------- the planners
+#
+# A planner, `onestep_plan` or `zerostep_plan`, maps one agent state's networks (`Models`), a batch of real
+# transitions and a key to the imagined targets of one planning update (see `imagine_with_successors`).
+
+
+class Models(NamedTuple):
+    """One agent state's networks as the planners call them: functions of [..., d] arrays (see `models_of`)."""
+
+    actor: Callable  # obs -> μ_φ(obs), the online actor
+    target_actor: Callable  # obs -> μ⁻(obs), the target actor
+    policy: Callable  # obs -> the action DDPG bootstraps with (μ⁻ or μ_φ: `target_actor`, see ddpg.py)
+    value: Callable  # obs -> Q⁻(obs, policy(obs))
+    reward: Callable  # (s, a, s') -> g(s, a, s'), the reward model (reward_inputs=ss: R(s, s'))
+    successors: Callable  # (obs, action, key) -> [n, *obs.shape]: n samples of P(·|obs, action), the state model
+
+
+def models_of(ac: ddpg.ActorCritic, model: StateModel, reward_fn: Callable, n: int, state: MBState) -> Models:
+    """`state`'s networks as `Models`: `reward_fn` is (reward params, s, a, s') -> r̂, n the successors per pair."""
+    s = state.ac
+    value_fn = rowwise(lambda obs: ac.target_value(s, obs)[:, None])
+    rewards = rowwise(lambda obs, action, nxt: reward_fn(state.reward, obs, action, nxt)[:, None])
+
+    def successors(obs, action, key):  # [n, *obs.shape]
+        flat = model.sample(state.model, obs.reshape(-1, obs.shape[-1]), action.reshape(-1, action.shape[-1]),
+                            key, n)
+        return flat.reshape(n, *obs.shape)
+
+    return Models(actor=rowwise(lambda obs: ac.policy(s.actor, obs)),
+                  target_actor=rowwise(lambda obs: ac.policy(s.target_actor, obs)),
+                  policy=rowwise(lambda obs: ac.bootstrap_policy(s, obs)),
+                  value=lambda obs: value_fn(obs)[..., 0],
+                  reward=lambda *x: rewards(*x)[..., 0],
+                  successors=successors)
+
+
+class Targets(NamedTuple):
+    """What both planners' targets need besides the models."""
+
+    gamma: float
+    aggregate: Callable  # (y, axis) -> the aggregate over samples: jnp.max (sample_aggregate=max) or jnp.min
+    terminal_fn: Callable | None = None  # imagined_termination: the env's predicate on observations; None: never
+
+
+class Neighbourhood(NamedTuple):
+    """The zero-step planner's neighbours and the pairs its critic regresses (config keys in brackets)."""
+
+    draw: Callable  # (key, centre, radius, k) -> [k, *centre.shape]: `ball` (neighbourhood=ball) or `cube` (cube)
+    radius: float  # ε (radius)
+    k: int  # K, neighbours per real state (neighbours)
+    target_actor: bool = False  # a*_k = μ⁻(s*_k), the code's (neighbour_actor=target); else μ_φ(s*_k) (online)
+    q_at_real: bool = False  # regress Q(s, a), the real pair (zerostep_q_at=real); else Q(s*_k, a*_k) (neighbour)
+    neighbour_max: bool = False  # one target per real pair, also aggregated over neighbours (neighbour_max)
+
+
+def onestep_plan(models: Models, targets: Targets, batch: Transition, key):
+    """Section 5.2: n successors S_i ~ P(·|s', μ(s')) of each real s' and their two-step returns
+    (`onestep_targets`); the critic regresses the real pair (s, a).
+
+    Returns (obs [B, d], action [B, A], target [B], y [n, B], successors [n, B, d]).
+    """
+    first_action = models.policy(batch.next_obs)
+    successors = models.successors(batch.next_obs, first_action, key)  # [n, B, d]
+    y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, models.policy, models.reward,
+                        models.value, targets.gamma, targets.terminal_fn)
+    return batch.obs, batch.action, targets.aggregate(y, axis=0), y, successors
+
+
+def zerostep_plan(models: Models, targets: Targets, neighbourhood: Neighbourhood, batch: Transition, key):
+    """Section 5.1: K neighbours s*_k of each real s, a*_k = μ_φ(s*_k), n successors s'_{k,i} of each and
+    their one-step returns (`zerostep_targets`).
+
+    Returns (q_obs [N, d], q_action [N, A], target [N], y [n, K, B], successors [n, K, B, d]): N = K B pairs,
+    or the B real pairs with neighbour_max.
+    """
+    nb = neighbourhood
+    k_ball, k_model = jax.random.split(key)
+    neighbours = nb.draw(k_ball, batch.obs, nb.radius, nb.k)  # [K, B, d]
+    # a* = μ_φ(s*), whose value is learned (Algorithm 3 line 27); the code's a* = μ⁻(s*) with neighbour_actor=target
+    actions = (models.target_actor if nb.target_actor else models.actor)(neighbours)
+    successors = models.successors(neighbours, actions, k_model)  # [n, K, B, d]
+    y = zerostep_targets(neighbours, actions, successors, models.reward, models.value, targets.gamma,
+                         targets.terminal_fn)
+    target = targets.aggregate(y, axis=0)  # [K, B]
+    if nb.neighbour_max:  # the code: one target per real pair, also aggregated over neighbours
+        return batch.obs, batch.action, targets.aggregate(target, axis=0), y, successors
+    if nb.q_at_real:  # Algorithm 3 line 36's reading
+        q_obs = jnp.broadcast_to(batch.obs, neighbours.shape)
+        q_action = jnp.broadcast_to(batch.action, actions.shape)
+    else:  # Section 5.1's: Q_θ(s*_k, a*_k)
+        q_obs, q_action = neighbours, actions
+    flat = lambda x: x.reshape(-1, x.shape[-1])  # noqa: E731
+    return flat(q_obs), flat(q_action), target.reshape(-1), y, successors
+
+
+def neighbourhood_of(cfg) -> Neighbourhood:
+    """The zerostep config's `Neighbourhood` (an onestep config has no radius or neighbours)."""
+    return Neighbourhood(draw=cube if cfg.get("neighbourhood", "ball") == "cube" else ball,
+                         radius=cfg["radius"], k=int(cfg["neighbours"]),
+                         target_actor=cfg.get("neighbour_actor", "online") == "target",
+                         q_at_real=cfg.get("zerostep_q_at", "neighbour") == "real",
+                         neighbour_max=cfg.get("neighbour_max", False))
+
+
+def planner(cfg, targets: Targets) -> Callable:
+    """The variant's planner, configured: (Models, Transition, key) -> its imagined targets (see above)."""
+    if cfg["name"] == "onestep":
+        return lambda models, batch, key: onestep_plan(models, targets, batch, key)
+    neighbourhood = neighbourhood_of(cfg)
+    return lambda models, batch, key: zerostep_plan(models, targets, neighbourhood, batch, key)
+
+
+# ----------------------------------------------------------------- the agent
+
+
+def reward_model(cfg):
+    """The reward model g(s, a, s') (reward_inputs=ss: R(s, s')): its network, its input (s, a, s') -> x,
+    and (params, s, a, s') -> r̂."""
+    net = mlp(cfg, 1)
+    of_ss = cfg.get("reward_inputs", "sas") == "ss"
+
+    def inputs(obs, action, next_obs):
+        return concat(obs, next_obs) if of_ss else concat(obs, action, next_obs)
+
+    def reward_fn(params, obs, action, next_obs):
+        return net.apply(params, inputs(obs, action, next_obs))[..., 0]
+
+    return net, inputs, reward_fn
+
+
+class Parts(NamedTuple):
+    """What the agent's functions (`init`, `update`, `plan`, `diagnose`, ...) share; `build` makes it."""
+
+    ac: ddpg.ActorCritic
+    model: StateModel
+    reward_net: object  # the reward model's network (`networks.MLP`, `reward_model`)
+    reward_inputs: Callable  # (s, a, s') -> the reward network's input
+    reward_fn: Callable  # (reward params, s, a, s') -> r̂
+    model_opt: optax.GradientTransformation
+    reward_opt: optax.GradientTransformation
+    planner: Callable  # (Models, Transition, key) -> imagined targets: `onestep_plan` or `zerostep_plan` (`planner`)
+    samples: int  # n successors per imagined pair
+    gamma: float
+    plan_probability: float | None  # null: `plan` every plan_every env steps; p: `real_or_imagined` in `update`
+    env_terminated: Callable | None  # the env's termination predicate on observations, None if it has none
+    aggregated_sample: Callable  # (y, axis) -> the index of the sample the aggregate picks (argmax or argmin)
+    onestep: bool  # variant onestep (else zerostep)
+    obs0: jax.Array  # zero observation and action, the networks' example inputs
+    act0: jax.Array
+
+
+def imagine_with_successors(parts: Parts, state: MBState, batch: Transition, key):
+    """The optimistic imagined targets of one planning update.
+
+    Returns the (obs, action) pairs the critic regresses, their targets
+    (max over samples), all targets before the max (samples first) and the
+    imagined successors they bootstrap from ([n, ..., d], aligned with them).
+    """
+    return parts.planner(models_of(parts.ac, parts.model, parts.reward_fn, parts.samples, state), batch, key)
+
+
+def imagine(parts: Parts, state: MBState, batch: Transition, key):
+    return imagine_with_successors(parts, state, batch, key)[:4]
+
+
+def init(parts: Parts, key) -> MBState:
+    k_ac, k_model, k_reward = jax.random.split(key, 3)
+    model_params = parts.model.init(k_model)
+    reward_params = parts.reward_net.init(k_reward, parts.reward_inputs(parts.obs0, parts.act0, parts.obs0))
+    return MBState(parts.ac.init(k_ac), model_params, reward_params, parts.model_opt.init(model_params),
+                   parts.reward_opt.init(reward_params))
+
+
+def act(parts: Parts, state: MBState, obs, key, explore):
+    return parts.ac.act(state.ac, obs, key, explore)
+
+
+def train_models(parts: Parts, state: MBState, batch: Transition):
+    """One step of the state model (its loss) and of the reward model (MSE against r): (state, both losses)."""
+    model_loss, model_grads = jax.value_and_grad(parts.model.loss)(state.model, batch.obs, batch.action,
+                                                                   batch.next_obs)
+    updates, m_opt = parts.model_opt.update(model_grads, state.model_opt, state.model)
+    model_params = optax.apply_updates(state.model, updates)
+
+    def reward_loss_fn(params):
+        return jnp.mean((parts.reward_fn(params, batch.obs, batch.action, batch.next_obs) - batch.reward) ** 2)
+
+    reward_loss, reward_grads = jax.value_and_grad(reward_loss_fn)(state.reward)
+    updates, r_opt = parts.reward_opt.update(reward_grads, state.reward_opt, state.reward)
+    reward_params = optax.apply_updates(state.reward, updates)
+    return MBState(state.ac, model_params, reward_params, m_opt, r_opt), model_loss, reward_loss
+
+
+def update(parts: Parts, state: MBState, batch: Transition, key):
+    """Real-transition training (Algorithm 3/4 lines 7-20): models, critic, actor, targets."""
+    new, model_loss, reward_loss = train_models(parts, state, batch)
+    if parts.plan_probability is None:
+        ac_state, metrics = parts.ac.update(state.ac, batch, key)
+    else:
+        ac_state, metrics = real_or_imagined(parts, new, batch, key)
+    metrics.update(model_loss=model_loss, reward_loss=reward_loss)
+    return new._replace(ac=ac_state), metrics
+
+
+def real_or_imagined(parts: Parts, state: MBState, batch: Transition, key):
+    """`plan_probability`: one critic step on the imagined targets (with the models just trained, as the
+    code orders it) with probability p, else on the real ones; then the actor step. The real pairs are
+    repeated as often as the imagined regression has pairs per sample, so one critic step serves both."""
+    ac = parts.ac
+    k_coin, k_imagine = jax.random.split(key)
+    q_obs, q_action, plan_target, _ = imagine(parts, state, batch, k_imagine)
+    real_target = td_target(batch.reward, batch.terminated, ac.target_value(state.ac, batch.next_obs), parts.gamma)
+    copies = q_obs.shape[0] // batch.obs.shape[0]
+    tile = lambda x: jnp.broadcast_to(x, (copies, *x.shape)).reshape(-1, *x.shape[1:])  # noqa: E731
+    planned = jax.random.uniform(k_coin) < parts.plan_probability
+    pick = lambda imagined, real: jnp.where(planned, imagined, tile(real))  # noqa: E731
+    ac_state, loss, value = ac.critic_step(state.ac, pick(q_obs, batch.obs), pick(q_action, batch.action),
+                                           pick(plan_target, real_target))
+    ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
+    metrics = {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean(),
+               "planned": planned.astype(jnp.float32)}
+    return ac.after_update(ac_state), metrics
+
+
+def plan(parts: Parts, state: MBState, batch: Transition, key):
+    """Planning update: critic on the imagined targets (mean over neighbours and batch), actor, targets."""
+    ac = parts.ac
+    q_obs, q_action, target, y = imagine(parts, state, batch, key)
+    ac_state, loss, _ = ac.critic_step(state.ac, q_obs, q_action, target)
+    ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
+    metrics = {"loss": loss, "actor_loss": actor_loss, "target_mean": target.mean(),
+               "optimism": (y.max(0) - y.mean(0)).mean()}
+    return state._replace(ac=ac.after_update(ac_state)), metrics
+
+
+def diagnose(parts: Parts, state: MBState, buffer, key, window):
+    """DDPG's diagnostics (ddpg.py) and, on a batch drawn like a planning batch (held out: no model or
+    critic step saw it as its batch), the models' and the imagined targets':
+
+    - `model_error`: mean squared error of the state model's point prediction of s' (per component);
+    - `reward_error`: mean squared error of g(s, a, s') against the observed r;
+    - `target_gap`: imagined optimistic target minus the real-transition target
+      r + γ (1 - terminated) Q⁻(s', μ⁻(s')) of the same batch transition (zerostep: of every
+      neighbour target against its centre's real target; the neighbour's action is μ(s*), not a);
+    - with an env predicate (`possjax.envs.termination`): `imagined_terminal`, the fraction of
+      imagined successors it calls terminal, and `argmax_terminal`, the fraction of targets whose
+      maximising successor is one: above `imagined_terminal`, the optimistic max prefers falls.
+    """
+    ac = parts.ac
+    k_recent, k_batch, k_imagine = jax.random.split(key, 3)
+    metrics = ac.diagnose(state.ac, buffer, k_recent, window)
+    batch = replay.sample(buffer, k_batch, ddpg.DIAGNOSTIC_SAMPLES)
+    predicted = parts.model.predict(state.model, batch.obs, batch.action)
+    reward = parts.reward_fn(state.reward, batch.obs, batch.action, batch.next_obs)
+    _, _, target, y, successors = imagine_with_successors(parts, state, batch, k_imagine)
+    real = td_target(batch.reward, batch.terminated, ac.target_value(state.ac, batch.next_obs), parts.gamma)
+    metrics.update(model_error=jnp.mean((predicted - batch.next_obs) ** 2),
+                   reward_error=jnp.mean((reward - batch.reward) ** 2),
+                   target_gap=jnp.mean(target.reshape(-1, real.shape[0]) - real))
+    if parts.env_terminated is not None:
+        falls = parts.env_terminated(successors).astype(jnp.float32)  # [n, ..., B], aligned with y
+        picked = jnp.take_along_axis(falls, parts.aggregated_sample(y, axis=0)[None], axis=0)[0]
+        # onestep imagines nothing after a real terminal transition (its target is r): leave those out
+        live = jnp.broadcast_to(1.0 - batch.terminated.astype(jnp.float32) if parts.onestep else 1.0,
+                                picked.shape)
+        metrics.update(imagined_terminal=(falls * live).sum() / (falls.shape[0] * live.sum()),
+                       argmax_terminal=(picked * live).sum() / live.sum())
+    return metrics
+
+
 class ModelBased(NamedTuple):
     """The agent's pieces; `imagine` is exposed for tests."""
 
@@ -296,174 +567,39 @@ class ModelBased(NamedTuple):
     reward_fn: Callable  # (reward params, s, a, s') -> r̂
     imagine: Callable  # (MBState, Transition, key) -> (q_obs, q_action, target, all targets)
     agent: Agent
-    diagnose: Callable  # (MBState, ReplayBuffer, key, window) -> metrics (see `build`)
+    diagnose: Callable  # (MBState, ReplayBuffer, key, window) -> metrics (see `diagnose`)
+
+
+def parts_of(spec, cfg) -> Parts:
+    """The networks, optimisers and planner of the config, read from it."""
+    ac = ddpg.actor_critic(spec, cfg)
+    model = state_model(spec, cfg)
+    reward_net, reward_inputs, reward_fn = reward_model(cfg)
+    model_opt = adam(ddpg.lr_cfg(cfg, "model_lr"))
+    reward_opt = adam(ddpg.lr_cfg(cfg, "reward_lr"))
+    gamma, n = cfg["gamma"], int(cfg["samples"])
+    env_terminated = termination.terminated(spec.name)  # diagnostics; also the targets' with imagined_termination
+    terminal_fn = env_terminated if cfg.get("imagined_termination", False) else None
+    aggregate, aggregated_sample = AGGREGATES[cfg.get("sample_aggregate", "max")]
+    return Parts(ac, model, reward_net, reward_inputs, reward_fn, model_opt, reward_opt,
+                 planner(cfg, Targets(gamma, aggregate, terminal_fn)), n, gamma, cfg.get("plan_probability"),
+                 env_terminated, aggregated_sample, cfg["name"] == "onestep",
+                 jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
 
 
 def build(spec, cfg) -> ModelBased:
     variant = cfg["name"]
     if variant not in VARIANTS:
         raise ConfigError(f"model_based builds {', '.join(VARIANTS)}, not {variant!r}.")
-    ac = ddpg.actor_critic(spec, cfg)
-    model = state_model(spec, cfg)
-    reward_net = mlp(cfg, 1)
-    model_opt = adam(ddpg.lr_cfg(cfg, "model_lr"))
-    reward_opt = adam(ddpg.lr_cfg(cfg, "reward_lr"))
-    gamma, n = cfg["gamma"], int(cfg["samples"])
-    env_terminated = termination.terminated(spec.name)  # diagnostics; also the targets' with imagined_termination
-    terminal_fn = env_terminated if cfg.get("imagined_termination", False) else None
-    obs0 = jnp.zeros(spec.obs_shape, jnp.float32)
-    act0 = jnp.zeros((spec.action_dim,), jnp.float32)
-    reward_of_ss = cfg.get("reward_inputs", "sas") == "ss"
-    aggregate, aggregated_sample = AGGREGATES[cfg.get("sample_aggregate", "max")]
-    plan_probability = cfg.get("plan_probability")
-    neighbourhood = cube if cfg.get("neighbourhood", "ball") == "cube" else ball
-
-    def reward_fn(params, obs, action, next_obs):
-        inputs = concat(obs, next_obs) if reward_of_ss else concat(obs, action, next_obs)
-        return reward_net.apply(params, inputs)[..., 0]
-
-    def init(key):
-        k_ac, k_model, k_reward = jax.random.split(key, 3)
-        model_params = model.init(k_model)
-        reward_params = reward_net.init(k_reward, concat(obs0, obs0) if reward_of_ss else concat(obs0, act0, obs0))
-        return MBState(ac.init(k_ac), model_params, reward_params, model_opt.init(model_params),
-                       reward_opt.init(reward_params))
-
-    def act(state, obs, key, explore):
-        return ac.act(state.ac, obs, key, explore)
-
-    def update(state, batch: Transition, key):
-        """Real-transition training (Algorithm 3/4 lines 7-20): models, critic, actor, targets."""
-        model_loss, model_grads = jax.value_and_grad(model.loss)(state.model, batch.obs, batch.action, batch.next_obs)
-        updates, m_opt = model_opt.update(model_grads, state.model_opt, state.model)
-        model_params = optax.apply_updates(state.model, updates)
-
-        def reward_loss_fn(params):
-            return jnp.mean((reward_fn(params, batch.obs, batch.action, batch.next_obs) - batch.reward) ** 2)
-
-        reward_loss, reward_grads = jax.value_and_grad(reward_loss_fn)(state.reward)
-        updates, r_opt = reward_opt.update(reward_grads, state.reward_opt, state.reward)
-        reward_params = optax.apply_updates(state.reward, updates)
-
-        new = MBState(state.ac, model_params, reward_params, m_opt, r_opt)
-        if plan_probability is None:
-            ac_state, metrics = ac.update(state.ac, batch, key)
-        else:
-            ac_state, metrics = real_or_imagined(new, batch, key)
-        metrics.update(model_loss=model_loss, reward_loss=reward_loss)
-        return new._replace(ac=ac_state), metrics
-
-    def real_or_imagined(state, batch: Transition, key):
-        """`plan_probability`: one critic step on the imagined targets (with the models just trained, as the
-        code orders it) with probability p, else on the real ones; then the actor step. The real pairs are
-        repeated as often as the imagined regression has pairs per sample, so one critic step serves both."""
-        k_coin, k_imagine = jax.random.split(key)
-        q_obs, q_action, plan_target, _ = imagine(state, batch, k_imagine)
-        real_target = td_target(batch.reward, batch.terminated, ac.target_value(state.ac, batch.next_obs), gamma)
-        copies = q_obs.shape[0] // batch.obs.shape[0]
-        tile = lambda x: jnp.broadcast_to(x, (copies, *x.shape)).reshape(-1, *x.shape[1:])  # noqa: E731
-        planned = jax.random.uniform(k_coin) < plan_probability
-        pick = lambda imagined, real: jnp.where(planned, imagined, tile(real))  # noqa: E731
-        ac_state, loss, value = ac.critic_step(state.ac, pick(q_obs, batch.obs), pick(q_action, batch.action),
-                                               pick(plan_target, real_target))
-        ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
-        metrics = {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean(),
-                   "planned": planned.astype(jnp.float32)}
-        return ac.after_update(ac_state), metrics
-
-    def imagine_with_successors(state, batch: Transition, key):
-        """The optimistic imagined targets of one planning update.
-
-        Returns the (obs, action) pairs the critic regresses, their targets
-        (max over samples), all targets before the max (samples first) and the
-        imagined successors they bootstrap from ([n, ..., d], aligned with them).
-        """
-        s = state.ac
-        policy = rowwise(lambda obs: ac.bootstrap_policy(s, obs))
-        value_fn = rowwise(lambda obs: ac.target_value(s, obs)[:, None])
-        value_fn_ = lambda obs: value_fn(obs)[..., 0]  # noqa: E731
-        rewards = rowwise(lambda obs, action, nxt: reward_fn(state.reward, obs, action, nxt)[:, None])
-        rewards_ = lambda *x: rewards(*x)[..., 0]  # noqa: E731
-
-        def successors_of(obs, action, key):  # [n, *obs.shape]
-            flat = model.sample(state.model, obs.reshape(-1, obs.shape[-1]), action.reshape(-1, action.shape[-1]),
-                                key, n)
-            return flat.reshape(n, *obs.shape)
-
-        if variant == "onestep":
-            first_action = policy(batch.next_obs)
-            successors = successors_of(batch.next_obs, first_action, key)  # [n, B, d]
-            y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, policy, rewards_,
-                                value_fn_, gamma, terminal_fn)
-            return batch.obs, batch.action, aggregate(y, axis=0), y, successors
-        k_ball, k_model = jax.random.split(key)
-        neighbours = neighbourhood(k_ball, batch.obs, cfg["radius"], int(cfg["neighbours"]))  # [K, B, d]
-        # a* = μ_φ(s*), whose value is learned (Algorithm 3 line 27); the code's a* = μ⁻(s*) with neighbour_actor=target
-        actor = s.target_actor if cfg.get("neighbour_actor", "online") == "target" else s.actor
-        actions = rowwise(lambda obs: ac.policy(actor, obs))(neighbours)
-        successors = successors_of(neighbours, actions, k_model)  # [n, K, B, d]
-        y = zerostep_targets(neighbours, actions, successors, rewards_, value_fn_, gamma, terminal_fn)
-        target = aggregate(y, axis=0)  # [K, B]
-        if cfg.get("neighbour_max", False):  # the code: one target per real pair, also aggregated over neighbours
-            return batch.obs, batch.action, aggregate(target, axis=0), y, successors
-        if cfg.get("zerostep_q_at", "neighbour") == "real":  # Algorithm 3 line 36's reading
-            q_obs = jnp.broadcast_to(batch.obs, neighbours.shape)
-            q_action = jnp.broadcast_to(batch.action, actions.shape)
-        else:  # Section 5.1's: Q_θ(s*_k, a*_k)
-            q_obs, q_action = neighbours, actions
-        flat = lambda x: x.reshape(-1, x.shape[-1])  # noqa: E731
-        return flat(q_obs), flat(q_action), target.reshape(-1), y, successors
-
-    def imagine(state, batch: Transition, key):
-        return imagine_with_successors(state, batch, key)[:4]
-
-    def plan(state, batch: Transition, key):
-        """Planning update: critic on the imagined targets (mean over neighbours and batch), actor, targets."""
-        q_obs, q_action, target, y = imagine(state, batch, key)
-        ac_state, loss, _ = ac.critic_step(state.ac, q_obs, q_action, target)
-        ac_state, actor_loss = ac.actor_step(ac_state, batch.obs)
-        metrics = {"loss": loss, "actor_loss": actor_loss, "target_mean": target.mean(),
-                   "optimism": (y.max(0) - y.mean(0)).mean()}
-        return state._replace(ac=ac.after_update(ac_state)), metrics
-
-    def diagnose(state, buffer, key, window):
-        """DDPG's diagnostics (ddpg.py) and, on a batch drawn like a planning batch (held out: no model or
-        critic step saw it as its batch), the models' and the imagined targets':
-
-        - `model_error`: mean squared error of the state model's point prediction of s' (per component);
-        - `reward_error`: mean squared error of g(s, a, s') against the observed r;
-        - `target_gap`: imagined optimistic target minus the real-transition target
-          r + γ (1 - terminated) Q⁻(s', μ⁻(s')) of the same batch transition (zerostep: of every
-          neighbour target against its centre's real target; the neighbour's action is μ(s*), not a);
-        - with an env predicate (`possjax.envs.termination`): `imagined_terminal`, the fraction of
-          imagined successors it calls terminal, and `argmax_terminal`, the fraction of targets whose
-          maximising successor is one: above `imagined_terminal`, the optimistic max prefers falls.
-        """
-        k_recent, k_batch, k_imagine = jax.random.split(key, 3)
-        metrics = ac.diagnose(state.ac, buffer, k_recent, window)
-        batch = replay.sample(buffer, k_batch, ddpg.DIAGNOSTIC_SAMPLES)
-        predicted = model.predict(state.model, batch.obs, batch.action)
-        reward = reward_fn(state.reward, batch.obs, batch.action, batch.next_obs)
-        _, _, target, y, successors = imagine_with_successors(state, batch, k_imagine)
-        real = td_target(batch.reward, batch.terminated, ac.target_value(state.ac, batch.next_obs), gamma)
-        metrics.update(model_error=jnp.mean((predicted - batch.next_obs) ** 2),
-                       reward_error=jnp.mean((reward - batch.reward) ** 2),
-                       target_gap=jnp.mean(target.reshape(-1, real.shape[0]) - real))
-        if env_terminated is not None:
-            falls = env_terminated(successors).astype(jnp.float32)  # [n, ..., B], aligned with y
-            picked = jnp.take_along_axis(falls, aggregated_sample(y, axis=0)[None], axis=0)[0]
-            # onestep imagines nothing after a real terminal transition (its target is r): leave those out
-            live = jnp.broadcast_to(1.0 - batch.terminated.astype(jnp.float32) if variant == "onestep" else 1.0,
-                                    picked.shape)
-            metrics.update(imagined_terminal=(falls * live).sum() / (falls.shape[0] * live.sum()),
-                           argmax_terminal=(picked * live).sum() / live.sum())
-        return metrics
-
+    parts = parts_of(spec, cfg)
+    ac = parts.ac
+    bound = lambda fn: functools.partial(fn, parts)  # noqa: E731
     episode_end = None if ac.episode_end is None else (lambda state: state._replace(ac=ac.episode_end(state.ac)))
-    planning = plan_probability is None  # else the imagined targets are used inside `update` (real_or_imagined)
-    agent = Agent(init=init, act=act, update=update, plan=plan if planning else None,
-                  plan_every=plan_every_updates(cfg) if planning else 0, diagnose=diagnose, episode_end=episode_end)
-    return ModelBased(ac, model, reward_fn, imagine, agent, diagnose)
+    planning = parts.plan_probability is None  # else the imagined targets are used inside `update` (real_or_imagined)
+    agent = Agent(init=bound(init), act=bound(act), update=bound(update), plan=bound(plan) if planning else None,
+                  plan_every=plan_every_updates(cfg) if planning else 0, diagnose=bound(diagnose),
+                  episode_end=episode_end)
+    return ModelBased(ac, parts.model, parts.reward_fn, bound(imagine), agent, agent.diagnose)
 
 
 def make(spec, cfg) -> Agent:
