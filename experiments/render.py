@@ -32,12 +32,10 @@ def main(argv=None) -> None:
         raise SystemExit(f"error: {err}") from None
     if not 0 <= args.seed < cfg.num_seeds:
         raise SystemExit(f"error: --seed must be in [0, {cfg.num_seeds}), the run has {cfg.num_seeds} seeds")
-    from omegaconf import OmegaConf
-
     from possjax import agents
 
     env = programs.env
-    agent = agents.get(cfg.algo.name).make(env.spec, OmegaConf.to_container(cfg.algo, resolve=True))  # this run's values
+    agent = agents.get(cfg.algo.name).make(env.spec, agents.algo_dict(cfg))  # this run's values
     params = env.default_params
     agent_state = jax.tree.map(lambda x: x[args.seed], state.agent)
     act = jax.jit(lambda s, o, k: agent.act(s, o, k, False))

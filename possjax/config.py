@@ -62,7 +62,7 @@ def check_config(cfg: DictConfig):
         raise ConfigError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}.")
     algo = agents.get(cfg.algo.name)
     if hasattr(algo, "check"):
-        algo.check(env.spec, OmegaConf.to_container(cfg.algo, resolve=True))
+        algo.check(env.spec, agents.algo_dict(cfg))
     loggers.check(cfg)
     return env, env_params, algo
 

@@ -91,7 +91,7 @@ class Loop:
     def of(cls, cfg: DictConfig) -> "Loop":
         env, env_params = envs.make(cfg.env.name, **envs.options(cfg.env))
         algo = agents.get(cfg.algo.name)
-        algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
+        algo_cfg = agents.algo_dict(cfg)  # every key of the algo's dataclass (an old run's config may lack one)
         shape = algo.make(env.spec, algo_cfg)  # only for its schedule and hooks: never traced, its values are one config's
         return cls(env, env_params, algo, algo_cfg, shape.plan_every, shape.plan is not None, cfg.eval_episodes)
 

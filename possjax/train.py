@@ -78,7 +78,7 @@ class Schedule:
     def of_config(cls, cfg: DictConfig) -> "Schedule":
         """The schedule a run of `cfg` follows (builds the agent's shape, nothing traced): for readers of its files."""
         env, _ = envs.make(cfg.env.name, **envs.options(cfg.env))
-        shape = agents.get(cfg.algo.name).make(env.spec, OmegaConf.to_container(cfg.algo, resolve=True))
+        shape = agents.get(cfg.algo.name).make(env.spec, agents.algo_dict(cfg))
         return cls.of(cfg, shape.plan_every)
 
     @property
@@ -299,7 +299,7 @@ class Training:
 
 def _lane_inputs(cfgs: list[DictConfig]) -> dict[str, np.ndarray]:
     """The hyperparameter inputs of every lane, variant-major: each variant's values once per seed."""
-    per_variant = [sweep.inputs(OmegaConf.to_container(c.algo, resolve=True)) for c in cfgs]
+    per_variant = [sweep.inputs(agents.algo_dict(c)) for c in cfgs]
     return {k: np.repeat(np.stack([inputs[k] for inputs in per_variant]), cfgs[0].num_seeds) for k in per_variant[0]}
 
 

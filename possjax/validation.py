@@ -1,10 +1,10 @@
-"""The values every config key may take, in one table, checked before anything runs.
+"""The values every config key may take, checked before anything runs.
 
-Every key of `experiments/conf/config.yaml` and of every `experiments/conf/algo/*.yaml`
-has a rule here (tests/test_validation.py walks them all), so a new key without a
-rule fails the tests instead of accepting anything. Choices between code paths
-(`algo.loss`, `algo.action_selection`, ...) differ per algo and are checked by the
-algo's own `check`; here they only have to be strings.
+Every key of `experiments/conf/config.yaml` (and of the env and logger files) has a rule
+in `RULES` here (tests/test_validation.py walks them all), so a new key without a rule
+fails the tests instead of accepting anything. The `algo.*` keys take theirs from the
+algo's config dataclass (`possjax.agents.hyper`), where each field has its rule, choices
+between code paths (`algo.loss`, `algo.action_selection`, ...) included (`Choice`).
 """
 
 from __future__ import annotations
@@ -84,6 +84,21 @@ class Text:
 
 
 @dataclass(frozen=True)
+class Choice:
+    """One of a few strings (or values) that pick a code path."""
+
+    values: tuple
+    why: str = ""  # shown after the choices, e.g. why an option other algos have is not one
+    nullable: bool = False  # None allowed (e.g. "null: the shared activation")
+
+    def problem(self, value) -> str | None:
+        if (value is None and self.nullable) or (isinstance(value, str) and value in self.values):
+            return None
+        return (f"one of {', '.join(map(str, self.values))}" + (" or null" if self.nullable else "")
+                + (f" ({self.why})" if self.why else ""))
+
+
+@dataclass(frozen=True)
 class Flag:
     def problem(self, value) -> str | None:
         return None if isinstance(value, bool) else "true or false"
@@ -113,80 +128,14 @@ RULES = {
     "env.time_limit": Integer(0, nullable=True),  # null: the env's own limit; 0: none
     "env.terminal_reward": Text(),  # sparse_lunar_lander; its choices are checked by the env
     "protocol.name": Text(),  # paper or thesis_code, checked by possjax.config.check_config
-    "algo.name": Text(),
+    "algo.name": Text(),  # registered or not: checked by possjax.agents.get
+    # the algo's own keys: the rules of its config dataclass (`algo_rules`)
     # where the metrics also go (experiments/conf/logger/; the choices are checked by possjax.loggers.check)
     "logger.name": Text(),
     "logger.project": Text(),
     "logger.entity": Text(nullable=True),
     "logger.group": Text(nullable=True),
     "logger.mode": Text(nullable=True),
-    # networks and optimisation (every algo)
-    "algo.hidden": POSITIVE,
-    "algo.layers": COUNT,  # 0: a linear map
-    "algo.lr": RATE,
-    "algo.actor_lr": OPTIONAL_RATE,
-    "algo.critic_lr": OPTIONAL_RATE,
-    "algo.model_lr": OPTIONAL_RATE,
-    "algo.reward_lr": OPTIONAL_RATE,
-    "algo.max_grad_norm": OPTIONAL_RATE,
-    "algo.model_layers": Integer(0, nullable=True),  # null: layers
-    "algo.model_activation": Text(nullable=True),  # null: activation
-    "algo.batch_size": POSITIVE,
-    "algo.buffer_size": POSITIVE,
-    "algo.train_every": POSITIVE,
-    "algo.learning_starts": COUNT,
-    "algo.gamma": FRACTION,
-    "algo.epsilon": FRACTION,
-    "algo.tau": Real(0.0, 1.0, low_open=True),  # 0 would freeze the target network
-    # possibilistic parts
-    "algo.beta": Real(),  # log-variance weight: negative values (pessimism) are meaningful
-    "algo.var_floor": RATE,
-    "algo.size": POSITIVE,
-    "algo.alpha": Real(0.0, 1.0, high_open=True),  # EMA floor: 1 would freeze the weights
-    "algo.atoms": Integer(2),
-    "algo.v_min": Real(),
-    "algo.v_max": Real(),
-    "algo.sigma": RATE,
-    "algo.count_bits": Integer(1),  # the pseudo-count table has 2^count_bits rows per action
-    "algo.resample_below": Real(0.0, 1.0, low_open=True, nullable=True),  # θ on the possibility; null: off
-    "algo.resample_patience": POSITIVE,
-    "algo.resample_noise": Real(0.0),  # 0: an exact copy of the best member
-    "algo.ema_prior": Flag(),
-    "algo.weight_floor": Real(0.0, 1.0, high_open=True),  # 0: no floor; 1 would pin every weight at 1
-    "algo.kappa": Real(),  # weight of the members' disagreement: negative values (pessimism) are meaningful
-    # model-based parts
-    "algo.noise": Real(0.0),
-    "algo.target_actor": Flag(),
-    "algo.samples": POSITIVE,
-    "algo.plan_every": POSITIVE,
-    "algo.neighbours": POSITIVE,
-    "algo.radius": Real(0.0),
-    "algo.quantile_tau": Real(0.0, 0.5, low_open=True, high_open=True),  # the lower of the two quantile levels
-    "algo.predict_delta": Flag(),
-    "algo.imagined_termination": Flag(),
-    "algo.min_log_std": Real(),
-    "algo.max_log_std": Real(),
-    "algo.plan_probability": Real(0.0, 1.0, nullable=True),  # null: plan every plan_every env steps
-    "algo.neighbour_max": Flag(),
-    # choices of code path, checked by each algo's `check`
-    "algo.loss": Text(),
-    "algo.action_selection": Text(),
-    "algo.target": Text(),
-    "algo.possibility_update": Text(),
-    "algo.state_model": Text(),
-    "algo.aggregate": Text(),
-    "algo.zerostep_q_at": Text(),
-    "algo.variance_scaling": Text(),
-    "algo.sigma_scaling": Text(),
-    "algo.activation": Text(),
-    "algo.conservative_target": Text(),
-    "algo.weight_normalisation": Text(),
-    "algo.actor_output": Text(),
-    "algo.target_update": Text(),
-    "algo.reward_inputs": Text(),
-    "algo.sample_aggregate": Text(),
-    "algo.neighbourhood": Text(),
-    "algo.neighbour_actor": Text(),
 }
 
 # Pairs that must be ordered: (smaller, larger, strict, why).
@@ -198,9 +147,21 @@ ORDERED = [
 ]
 
 
+def algo_rules(name: str) -> dict:
+    """{"algo.KEY": rule} of algo `name`, from its config dataclass; {} for an unregistered name (which
+    `possjax.config.check_config` refuses)."""
+    from possjax import agents
+    from possjax.agents import hyper
+
+    if name not in agents.names():
+        return {}
+    return {f"algo.{key}": rule for key, rule in hyper.rules(agents.config_class(name)).items()}
+
+
 def check_values(cfg: DictConfig) -> None:
     """Raise ConfigError naming the first key whose value is outside its meaningful range."""
-    for key, rule in RULES.items():
+    name = OmegaConf.select(cfg, "algo.name", default=None)
+    for key, rule in {**RULES, **algo_rules(str(name))}.items():
         if OmegaConf.select(cfg, key, default=_MISSING) is _MISSING:
             continue  # keys of other algos
         value = OmegaConf.select(cfg, key)

@@ -16,14 +16,13 @@ from possjax.envs import two_state
 from possjax.envs.core import EnvSpec
 from possjax import possibility as poss
 from possjax.agents import ConfigError, Transition, atomic
+from possjax.agents.hyper import as_dict
 
 CONF = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "conf"
 
 
 def _cfg(**overrides):
-    cfg = yaml.safe_load((CONF / "algo" / "atomic.yaml").read_text())
-    cfg.update(overrides)
-    return cfg
+    return as_dict(atomic.AtomicConfig, **overrides)
 
 
 # ------------------------------------------------------------------------- the MDP

@@ -12,6 +12,7 @@ from possjax import envs
 from possjax import ConfigError, compose_config, train
 from possjax.agents import mv_ensemble
 from possjax.agents.base import Transition
+from possjax.validation import check_values
 
 SPEC = envs.make("cartpole")[0].spec
 GRID = np.linspace(-30.0, 30.0, 600_001)  # step 1e-4
@@ -104,7 +105,7 @@ def test_a_member_far_from_the_targets_loses_possibility():
 ])
 def test_mv_ensemble_bad_options(change, message):
     with pytest.raises(ConfigError, match=message):
-        mv_ensemble.check(SPEC, algo_cfg("mv_ensemble", change))
+        check_values(compose_config(["algo=mv_ensemble", change]))
 
 
 def test_mv_ensemble_learns_cartpole():

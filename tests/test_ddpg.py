@@ -47,12 +47,11 @@ POINT = ["env.name=point", "num_seeds=3", "total_steps=6000", "log_every=1000", 
 
 
 def algo_cfg(name="ddpg", **overrides):
-    """The algo config group as composed from the YAML files (defaults included)."""
-    from omegaconf import OmegaConf
+    """The plain dict `make` takes: algo `name`'s config dataclass (e.g. `DDPGConfig`) with `overrides`."""
+    from possjax import agents
+    from possjax.agents.hyper import as_dict
 
-    cfg = OmegaConf.to_container(compose_config([f"algo={name}"]).algo, resolve=True)
-    cfg.update(overrides)
-    return cfg
+    return as_dict(agents.config_class(name), **overrides)
 
 
 def linear(kernel, bias):

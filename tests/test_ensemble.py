@@ -13,7 +13,10 @@ from omegaconf import OmegaConf
 
 from possjax import envs
 from possjax import ConfigError, compose_config, train
+from possjax import agents
 from possjax.agents import dqn, ensemble
+from possjax.agents.hyper import as_dict
+from possjax.validation import check_values
 from possjax.agents.base import Transition
 
 SPEC = envs.make("cartpole")[0].spec
@@ -21,9 +24,8 @@ ALPHA = 0.9
 
 
 def algo_cfg(name, **changes):
-    cfg = OmegaConf.to_container(compose_config([f"algo={name}"]).algo, resolve=True)
-    cfg.update(changes)
-    return cfg
+    """The plain dict `make` takes: algo `name`'s config dataclass with `changes`."""
+    return as_dict(agents.config_class(name), **changes)
 
 
 def leaves(tree):
@@ -57,8 +59,8 @@ def test_size_one_is_dqn():
     """
     base = algo_cfg("dqn")
     d = dqn.make(SPEC, base)
-    e = ensemble.make(SPEC, dict(base, name="ensemble", size=1, possibility_update="none", action_selection="mev",
-                                 target="independent"))
+    e = ensemble.make(SPEC, algo_cfg("ensemble", **{k: v for k, v in base.items() if k != "name"}, size=1,
+                                     possibility_update="none", action_selection="mev", target="independent"))
     key = jax.random.PRNGKey(3)
     sd, se = jax.jit(d.init)(key), jax.jit(e.init)(key)
     single = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731
@@ -216,8 +218,9 @@ def test_conservative_and_independent_targets_on_hand_built_case():
     ({"action_selection": "softmax"}, r"algo.action_selection must be one of mev, vote"),
 ])
 def test_bad_config_is_refused(change, message):
+    (key, value), = change.items()
     with pytest.raises(ConfigError, match=message):
-        ensemble.check(SPEC, algo_cfg("ensemble", **change))
+        check_values(compose_config(["algo=ensemble", f"algo.{key}={value}"]))
 
 
 # ------------------------------------------------------------------- the training loop

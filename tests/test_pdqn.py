@@ -8,6 +8,7 @@ import pytest
 from possjax import envs
 from possjax import ConfigError, compose_config
 from possjax.agents import pdqn
+from possjax.validation import check_values
 from possjax.agents.base import Transition
 from omegaconf import OmegaConf
 
@@ -63,4 +64,4 @@ def test_trying_an_action_shrinks_its_variance_and_mev_then_explores_the_other()
 ])
 def test_bad_options(override, message):
     with pytest.raises(ConfigError, match=message):
-        pdqn.check(envs.make("cartpole")[0].spec, algo_cfg(override))
+        check_values(compose_config(["algo=pdqn", override]))

@@ -10,7 +10,9 @@ from omegaconf import OmegaConf
 
 from possjax import ConfigError, compose_config, train
 from possjax.config import CONFIG_DIR
-from possjax.validation import RULES, Flag, Integer, Real, Text, check_values
+from possjax import agents
+from possjax.agents import hyper
+from possjax.validation import RULES, Choice, Flag, Integer, Real, Text, algo_rules, check_values
 
 ALGOS = sorted(p.stem for p in (CONFIG_DIR / "algo").glob("*.yaml"))
 ENVS = sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.yaml"))
@@ -75,6 +77,8 @@ def bad_values(rule):
         return out
     if isinstance(rule, Flag):
         return ["yes", 1]
+    if isinstance(rule, Choice):
+        return ["<not a choice>", 3, True] + ([] if rule.nullable else [None])
     assert isinstance(rule, Text)
     return [3] + ([] if rule.nullable else [None])
 
@@ -82,10 +86,29 @@ def bad_values(rule):
 def test_every_key_of_every_config_file_has_a_rule():
     keys = config_keys()
     assert len(keys) > 40
-    missing = [k for k in keys if k not in RULES]
+    run_keys = [k for k in keys if not k.startswith("algo.") or k == "algo.name"]
+    missing = [k for k in run_keys if k not in RULES]
     assert not missing, f"keys without a rule in possjax/validation.py: {missing}"
-    # and every rule is a real key (no stale rules)
+    # and every rule is a real key (no stale rules; the algo's own keys have theirs in its dataclass)
     assert not [k for k in RULES if k not in keys]
+    assert not [k for k in RULES if k.startswith("algo.") and k != "algo.name"]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_the_algo_keys_are_its_dataclass_fields(algo):
+    """Each algo's keys are exactly the fields of its config dataclass, each with a rule."""
+    composed = [k for k in keys_of(OmegaConf.to_container(default_config(algo).algo)) if k != "name"]
+    assert composed == list(hyper.fields(agents.config_class(algo)))
+    assert list(algo_rules(algo)) == [f"algo.{k}" for k in composed]
+
+
+def test_the_yaml_files_are_generated_from_the_dataclasses(tmp_path):
+    """experiments/conf/algo/*.yaml are written by `python -m possjax.agents` from the dataclasses."""
+    assert sorted(ALGOS) == agents.names(), "an algo without a yaml file, or a yaml file without an algo"
+    stale = [path.name for path in hyper.write_yaml(tmp_path)
+             if path.read_text() != (CONFIG_DIR / "algo" / path.name).read_text()]
+    assert not stale, (f"experiments/conf/algo/{', '.join(stale)} differ from the config dataclasses: regenerate "
+                       "them with `PYTHONPATH=. python -m possjax.agents` (edit the dataclass, not the yaml)")
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -100,10 +123,14 @@ def test_logger_defaults_are_accepted(logger):
     check_values(logger_config(logger))
 
 
-@pytest.mark.parametrize("key", sorted(RULES))
-def test_a_value_outside_the_range_is_refused_naming_the_key(key):
-    base = config_with(key)
-    for value in bad_values(RULES[key]):
+RULE_CASES = [(None, key, rule) for key, rule in sorted(RULES.items())] + [
+    (algo, key, rule) for algo in ALGOS for key, rule in algo_rules(algo).items()]
+
+
+@pytest.mark.parametrize("algo, key, rule", RULE_CASES, ids=[f"{a}-{k}" if a else k for a, k, _ in RULE_CASES])
+def test_a_value_outside_the_range_is_refused_naming_the_key(algo, key, rule):
+    base = default_config(algo) if algo else config_with(key)
+    for value in bad_values(rule):
         cfg = copy.deepcopy(base)
         OmegaConf.update(cfg, key, value)
         with pytest.raises(ConfigError, match=rf"^{key.replace('.', r'[.]')} must be "):

@@ -7,7 +7,7 @@ from types import ModuleType
 
 from possjax.agents.base import Agent, ConfigError, Transition
 
-__all__ = ["Agent", "ConfigError", "Transition", "get", "names"]
+__all__ = ["Agent", "ConfigError", "Transition", "algo_dict", "complete", "config_class", "get", "names"]
 
 _REGISTRY = {
     "dqn": "possjax.agents.dqn",
@@ -19,6 +19,9 @@ _REGISTRY = {
     "zerostep": "possjax.agents.model_based",
     "onestep": "possjax.agents.model_based",
 }
+# Where an algo's typed config (its module's CONFIGS[name], `possjax.agents.hyper`) lives when not in its agent
+# module: zerostep's and onestep's move into model_based.py once its restructuring is merged.
+_CONFIG_HOME = {"zerostep": "possjax.agents.model_based_config", "onestep": "possjax.agents.model_based_config"}
 
 
 def names() -> list[str]:
@@ -32,3 +35,25 @@ def get(name: str) -> ModuleType:
         return importlib.import_module(_REGISTRY[name])
     except ModuleNotFoundError as err:  # registered but not written yet
         raise ConfigError(f"Algo {name!r} is registered but not available: {err}") from err
+
+
+def config_class(name: str) -> type:
+    """The frozen dataclass of algo `name`'s hyperparameters (`possjax.agents.hyper`)."""
+    if name not in _REGISTRY:
+        raise ConfigError(f"Unknown algo {name!r}. Registered algos: {', '.join(names())}.")
+    return importlib.import_module(_CONFIG_HOME.get(name, _REGISTRY[name])).CONFIGS[name]
+
+
+def algo_dict(cfg) -> dict:
+    """The plain, complete dict (`complete`) of a run config's `algo` node: what `make` and `check` get."""
+    from omegaconf import OmegaConf
+
+    return complete(OmegaConf.to_container(cfg.algo, resolve=True))
+
+
+def complete(algo_cfg: dict) -> dict:
+    """The plain dict of an `algo` config (e.g. a run directory's saved one) with every key its dataclass has:
+    a missing one at its default. The agents read `cfg[key]`; the loop builds them from this."""
+    from possjax.agents import hyper
+
+    return hyper.complete(config_class(algo_cfg["name"]), algo_cfg)

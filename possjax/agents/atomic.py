@@ -17,7 +17,7 @@ States are read from one-hot observations (argmax). σ, α and ε live in the
 agent state as float32 scalars, so a σ-sweep is a `vmap` over
 `init_with(key, sigma=sigmas)` in one compile.
 
-Config keys (`experiments/conf/algo/atomic.yaml`): atoms, v_min, v_max, sigma,
+Config keys (`AtomicConfig`, from which `experiments/conf/algo/atomic.yaml` is generated): atoms, v_min, v_max, sigma,
 alpha, epsilon, gamma, aggregate ("sum" as in the thesis, or "max"), sigma_scaling ("none", or
 "count": the kernel width of an update of (s, a) is σ/√(1 + N(s, a)), N its earlier updates, so a
 well-visited pair gets a tight distribution; Chapter 8's count-scaled variance).
@@ -25,29 +25,50 @@ well-visited pair gets a tight distribution; Chapter 8's count-scaled variance).
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from dataclasses import dataclass
+from typing import Callable, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from possjax import possibility as poss
-from possjax.agents.base import Agent, ConfigError, Transition, check_choice
-
-DEFAULTS = {
-    "atoms": 51,
-    "v_min": 0.0,
-    "v_max": 5.0,
-    "sigma": 3.0,
-    "alpha": 0.9,
-    "epsilon": 0.0,
-    "gamma": 0.5,
-    "aggregate": "sum",
-    "sigma_scaling": "none",
-}
-
+from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.hyper import hyper
+from possjax.validation import COUNT, FRACTION, POSITIVE, RATE, Choice, Integer, Real
 
 SIGMA_SCALINGS = ("none", "count")
+
+
+@dataclass(frozen=True)
+class AtomicConfig:
+    """Tabular possibilistic atomic Q-learning (thesis Section 3.1); needs a one-hot tabular env (env=two_state).
+    The schedule is online tabular Q-learning through the replay loop: every update sees exactly the latest
+    transition (train_every = batch_size = buffer_size = learning_starts = 1)."""
+
+    name: ClassVar[str] = "atomic"
+    atoms: int = hyper(51, Integer(2), doc="N atoms equally spaced in [v_min, v_max]")
+    v_min: float = hyper(0.0, Real(), traced=True)
+    v_max: float = hyper(5.0, Real(), traced=True, doc="above max Q* = 4 of two_state, so the optimistic top atom "
+                                                       "is never the truth itself")
+    sigma: float = hyper(3.0, RATE, traced=True, doc="Gaussian-kernel width σ; on two_state σ <= 1 (and σ = 100) "
+                                                     "are trapped, see tests/test_atomic.py")
+    alpha: float = hyper(0.9, Real(0.0, 1.0, high_open=True), traced=True,
+                         doc="EMA floor: a possibility never drops below α times its old value (Section 3.1.2)")
+    epsilon: float = hyper(0.0, FRACTION, traced=True, doc="ε-greedy on top of max-expected-value action "
+                                                           "selection; 0 = the greedy policy of Figure B.5")
+    aggregate: str = hyper("sum", Choice(("sum", "max")), doc="support of a source atom over target atoms: "
+                                                              "\"sum\" (thesis) or \"max\" (maxitive variant)")
+    gamma: float = hyper(0.5, FRACTION, traced=True, doc="Figure B.4")
+    train_every: int = hyper(1, POSITIVE, doc="env steps per update")
+    batch_size: int = hyper(1, POSITIVE)
+    buffer_size: int = hyper(1, POSITIVE)
+    learning_starts: int = hyper(1, COUNT)
+    sigma_scaling: str = hyper("none", Choice(SIGMA_SCALINGS), doc="none; count: kernel width σ/√(1 + N(s,a)) for "
+                                                                   "a pair updated N times before")
+
+
+CONFIGS = {"atomic": AtomicConfig}
 
 # σ, α, ε, γ, v_min and v_max are read under every choice (see possjax.agents.base).
 READ_ONLY_WITH = {}
@@ -68,21 +89,12 @@ class AtomicState(NamedTuple):
     counts: jax.Array | None = None  # [S, A] visits N(s, a) learnt from, with sigma_scaling=count (else None)
 
 
-def _cfg(cfg) -> dict:
-    out = dict(DEFAULTS)
-    out.update({k: v for k, v in dict(cfg or {}).items()})
-    return out
-
-
 def check(spec, cfg) -> None:
     """Raise ConfigError unless the env is discrete with one-hot observations (ranges: possjax.validation)."""
-    c = _cfg(cfg)
     if not spec.discrete:
         raise ConfigError(f"atomic needs a discrete-action env; {spec.name} is {spec.describe_actions()}")
     if len(spec.obs_shape) != 1 or spec.obs_shape[0] < 1:
         raise ConfigError(f"atomic needs one-hot observations of shape (num_states,); {spec.name} has {spec.obs_shape}")
-    check_choice(c, "aggregate", ("sum", "max"))
-    check_choice(c, "sigma_scaling", SIGMA_SCALINGS)
     _check_one_hot(spec)
 
 
@@ -117,14 +129,13 @@ def make(spec, cfg) -> Agent:
 
 def build(spec, cfg) -> AtomicParts:
     """Agent functions closed over the static config (atoms, γ); σ, α, ε come from the state."""
-    c = _cfg(cfg)
-    num_states, num_actions, n = spec.obs_shape[0], spec.num_actions, int(c["atoms"])
-    atoms = poss.uniform_atoms(c["v_min"], c["v_max"], n)
-    gamma = c["gamma"]
-    aggregate = c["aggregate"]
-    count_sigma = c["sigma_scaling"] == "count"
+    num_states, num_actions, n = spec.obs_shape[0], spec.num_actions, int(cfg["atoms"])
+    atoms = poss.uniform_atoms(cfg["v_min"], cfg["v_max"], n)
+    gamma = cfg["gamma"]
+    aggregate = cfg["aggregate"]
+    count_sigma = cfg["sigma_scaling"] == "count"
 
-    def init_with(key, sigma=c["sigma"], alpha=c["alpha"], epsilon=c["epsilon"]):
+    def init_with(key, sigma=cfg["sigma"], alpha=cfg["alpha"], epsilon=cfg["epsilon"]):
         del key  # ignorance prior: deterministic
         return AtomicState(
             p=jnp.ones((num_states, num_actions, n), jnp.float32),

@@ -40,16 +40,60 @@ at its bounds gets no gradient (README, "Lost seeds on Hopper").
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from dataclasses import dataclass
+from typing import Callable, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
 from possjax import buffer as replay
-from possjax.agents.base import Agent, ConfigError, Transition, check_choice
+from possjax.agents.base import Agent, ConfigError, Transition
 from possjax.agents.dqn import adam, td_target
+from possjax.agents.hyper import hyper
 from possjax.networks import ACTIVATIONS, concat, mlp
+from possjax.validation import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
+
+
+@dataclass(frozen=True)
+class DDPGConfig:
+    """DDPG (the thesis's continuous-action baseline): tanh actor scaled to the action box, critic Q(s, a)."""
+
+    name: ClassVar[str] = "ddpg"
+    hidden: int = hyper(128, POSITIVE,
+                        doc="width of each hidden layer (actor, critic; and the models of zerostep/onestep)")
+    layers: int = hyper(1, COUNT, doc="hidden layers (the thesis gives only the width, 128; 1 matches dqn.yaml, "
+                                      "see the report); 0: a linear map")
+    activation: str = hyper("relu", Choice(tuple(ACTIVATIONS)),
+                            doc="hidden activation of every network: relu, or sigmoid (the thesis code's actor, "
+                                "critic, reward and quantile models)")
+    lr: float = hyper(1.0e-3, RATE, traced=True, doc="Adam, actor and critic")
+    actor_lr: float | None = hyper(None, OPTIONAL_RATE, traced=True, doc="null: lr")
+    critic_lr: float | None = hyper(None, OPTIONAL_RATE, traced=True, doc="null: lr")
+    batch_size: int = hyper(256, POSITIVE)
+    gamma: float = hyper(0.99, FRACTION, traced=True)
+    tau: float = hyper(0.005, Real(0.0, 1.0, low_open=True), traced=True,
+                       doc="Polyak rate of the soft target updates (actor and critic), per update")
+    target_update: str = hyper("update", Choice(("update", "episode")),
+                               doc="when the Polyak update happens: update (after every update) or episode (once "
+                                   "per finished episode, the thesis code)")
+    actor_output: str = hyper("tanh", Choice(("tanh", "linear")),
+                              doc="tanh: μ(s) = mid + half·tanh(net(s)), noise clipped to the box; linear: net(s), "
+                                  "unclipped (the thesis code; the env clamps ctrl)")
+    noise: float = hyper(0.1, Real(0.0), traced=True,
+                         doc="Gaussian exploration noise std, as a fraction of the action half-range; clipped to "
+                             "the box")
+    target_actor: bool = hyper(True, Flag(), doc="bootstrap with the target actor μ⁻ (DDPG); false: the online "
+                                                 "actor μ_φ (Algorithms 3-4)")
+    train_every: int = hyper(10, POSITIVE, doc="env steps per update")
+    learning_starts: int = hyper(1000, COUNT, doc="env steps collected (by the untrained actor plus noise) before "
+                                                  "the first update")
+    buffer_size: int = hyper(100000, POSITIVE)
+    max_grad_norm: float | None = hyper(None, OPTIONAL_RATE, traced=True,
+                                        doc="clip the global gradient norm before Adam (null: no clipping)")
+
+
+CONFIGS = {"ddpg": DDPGConfig}
 
 DIAGNOSTIC_SAMPLES = 256  # transitions per chunk the diagnostics look at
 SATURATED = 0.99  # |μ - mid| / half above this: within 1% of the half-range from a bound
@@ -70,14 +114,11 @@ def check(spec, cfg) -> None:
             f"algo={cfg['name']} needs a continuous action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space. Use a discrete-action algo (dqn, pdqn, ensemble)."
         )
-    check_choice(cfg, "activation", tuple(ACTIVATIONS), "relu")
-    check_choice(cfg, "actor_output", ("tanh", "linear"), "tanh")
-    check_choice(cfg, "target_update", ("update", "episode"), "update")
 
 
 def lr_cfg(cfg, key):
     """The Adam config of one network: `<key>` overrides the shared `lr` when set."""
-    lr = cfg.get(key)
+    lr = cfg[key]
     return {**cfg, "lr": cfg["lr"] if lr is None else lr}
 
 
@@ -112,9 +153,9 @@ def actor_critic(spec, cfg) -> ActorCritic:
     actor_net, critic_net = mlp(cfg, action_dim), mlp(cfg, 1)
     actor_opt, critic_opt = adam(lr_cfg(cfg, "actor_lr")), adam(lr_cfg(cfg, "critic_lr"))
     gamma, tau, noise = cfg["gamma"], cfg["tau"], cfg["noise"]
-    use_target_actor = bool(cfg.get("target_actor", True))
-    linear = cfg.get("actor_output", "tanh") == "linear"
-    per_episode = cfg.get("target_update", "update") == "episode"
+    use_target_actor = bool(cfg["target_actor"])
+    linear = cfg["actor_output"] == "linear"
+    per_episode = cfg["target_update"] == "episode"
 
     def init(key):
         k_actor, k_critic = jax.random.split(key)

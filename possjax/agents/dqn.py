@@ -2,14 +2,44 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from possjax.agents.base import Agent, ConfigError, Transition, check_choice
+from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.hyper import hyper
 from possjax.networks import ACTIVATIONS, mlp
+from possjax.validation import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Real
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """DQN: MLP Q-network, ε-greedy, MSE TD loss, soft (Polyak) target updates."""
+
+    name: ClassVar[str] = "dqn"
+    hidden: int = hyper(128, POSITIVE, doc="width of each hidden layer")
+    layers: int = hyper(1, COUNT, doc="hidden layers (the thesis gives only the width, 128); 0: a linear map")
+    activation: str = hyper("relu", Choice(tuple(ACTIVATIONS)),
+                            doc="hidden activation: relu, or sigmoid (most of the thesis code's networks, qnets.py)")
+    lr: float = hyper(1.0e-3, RATE, traced=True, doc="Adam")
+    batch_size: int = hyper(256, POSITIVE)
+    gamma: float = hyper(0.99, FRACTION, traced=True)
+    epsilon: float = hyper(0.1, FRACTION, traced=True, doc="ε-greedy rate")
+    tau: float = hyper(0.05, Real(0.0, 1.0, low_open=True), traced=True,
+                       doc="Polyak rate of the soft target update, per update (0 would freeze the target network)")
+    train_every: int = hyper(5, POSITIVE, doc="env steps per update")
+    learning_starts: int = hyper(1000, COUNT,
+                                 doc="env steps collected (acting with the fresh network) before the first update")
+    buffer_size: int = hyper(20000, POSITIVE,
+                             doc="small on purpose: recent data keeps CartPole from learning to drift off the track")
+    max_grad_norm: float | None = hyper(None, OPTIONAL_RATE, traced=True,
+                                        doc="clip the global gradient norm before Adam (null: no clipping)")
+
+
+CONFIGS = {"dqn": DQNConfig}
 
 
 # Every numeric hyperparameter of dqn.yaml is read whenever it is set (see possjax.agents.base).
@@ -28,7 +58,6 @@ def check(spec, cfg) -> None:
             f"algo={cfg['name']} needs a discrete action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space. Use a continuous-action algo (ddpg, zerostep, onestep)."
         )
-    check_choice(cfg, "activation", tuple(ACTIVATIONS), "relu")
 
 
 def epsilon_greedy(key: jax.Array, greedy_action: jax.Array, num_actions: int, epsilon: float) -> jax.Array:
@@ -45,7 +74,7 @@ def td_target(reward, terminated, next_value, gamma):
 
 def adam(cfg) -> optax.GradientTransformation:
     """Adam at `lr`, after clipping the global gradient norm to `max_grad_norm` (if set)."""
-    clip = cfg.get("max_grad_norm")
+    clip = cfg["max_grad_norm"]
     adam = optax.adam(cfg["lr"])
     return adam if clip is None else optax.chain(optax.clip_by_global_norm(clip), adam)
 

@@ -11,7 +11,7 @@ axis, never a loop over members. (Measured in training on this 2-core CPU, the
 plain vmap ran ~25% faster than the block-diagonal wide matmul used before, and
 as fast as a hand-laid-out member-batched version, so it is the only form.)
 
-Options (`experiments/conf/algo/ensemble.yaml`):
+Options (`EnsembleConfig`, from which `experiments/conf/algo/ensemble.yaml` is generated):
 
 * `target`: `independent`, y_i = r + γ max_a' Q_i⁻(s', a') (4.1.1), or
   `conservative`, y = r + γ max_a' min_j Q_j⁻(s', a') shared by all (4.1.2);
@@ -44,7 +44,8 @@ parameter updates agree with dqn's to float rounding (tests/test_ensemble.py).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -52,8 +53,10 @@ import optax
 
 from possjax import possibility as poss
 from possjax.agents import dqn
-from possjax.agents.base import SET, Agent, Transition, check_choice
+from possjax.agents.base import SET, Agent, Transition
+from possjax.agents.hyper import hyper
 from possjax.networks import mlp
+from possjax.validation import OPTIONAL_RATE, POSITIVE, Choice, Flag, Real
 
 TARGETS = ("independent", "conservative")
 POSSIBILITY_UPDATES = ("bayes", "ema", "none", "avg_likelihood_ema")
@@ -61,6 +64,50 @@ CONSERVATIVE_TARGETS = ("max_min", "min_max")
 NORMALISATIONS = ("max", "sum")
 AVG_EMA_FLOOR = 0.1  # avg_likelihood_ema keeps every weight >= 0.1 (the code's constant)
 ACTION_SELECTIONS = ("mev", "vote")
+
+
+@dataclass(frozen=True)
+class EnsembleConfig(dqn.DQNConfig):
+    """Possibilistic Q-ensembles (thesis Chapter 4, Algorithm 2). Network, optimiser and schedule as dqn's."""
+
+    name: ClassVar[str] = "ensemble"
+    max_grad_norm: float | None = hyper(None, OPTIONAL_RATE, traced=True,
+                                        doc="clip each member's gradient norm before Adam (null: no clipping)")
+    size: int = hyper(5, POSITIVE, doc="ensemble members N, each with its own init, target network and Adam state")
+    target: str = hyper("conservative", Choice(TARGETS),
+                        doc="independent: y_i = r + γ max_a' Q_i⁻(s',a') (4.1.1); conservative: r + γ max_a' "
+                            "min_j Q_j⁻(s',a') (4.1.2)")
+    possibility_update: str = hyper("ema", Choice(POSSIBILITY_UPDATES),
+                                    doc="bayes: p_i ← p_i ℓ_i / max_j p_j ℓ_j, ℓ_i = exp(-L_i); ema: max(α p_i_old, "
+                                        "bayes) (4.2); none: p = 1; avg_likelihood_ema: clip((1-α) p_i + α ℓ_i / "
+                                        "mean_j ℓ_j, 0.1, 1) (the thesis code's unused option)")
+    conservative_target: str = hyper("max_min", Choice(CONSERVATIVE_TARGETS),
+                                     doc="target=conservative: max_min, max_a' min_j Q_j⁻(s',a') (4.1.2); min_max, "
+                                         "min_j max_a' Q_j⁻(s',a') (the thesis code)")
+    ema_prior: bool = hyper(True, Flag(), doc="possibility_update=ema: true, max(α p_i_old, p_i ℓ_i / max_j p_j ℓ_j) "
+                                              "(4.2); false, min(max(α p_i_old, ℓ_i / max_j p_j ℓ_j), 1), the prior "
+                                              "dropped (the thesis code)")
+    weight_floor: float = hyper(0.0, Real(0.0, 1.0, high_open=True), traced=True,
+                                doc="every weight is raised to at least this after each update (the thesis code: "
+                                    "0.001); 0: no floor (1 would pin every weight at 1)")
+    weight_normalisation: str = hyper("max", Choice(NORMALISATIONS),
+                                      doc="after each update the weights are divided by their max (max p = 1, Ch. 4) "
+                                          "or by their sum (sum; the thesis code's normalise option)")
+    alpha: float = hyper(0.9, Real(0.0, 1.0, high_open=True), traced=True,
+                         doc="EMA floor: no weight falls by more than a factor α per update (1 would freeze them)")
+    action_selection: str = hyper("mev", Choice(ACTION_SELECTIONS),
+                                  doc="mev: argmax_a max_i p_i Q_i(s,a) (4.3.1); vote: p-weighted majority vote "
+                                      "(4.3.2)")
+    resample_below: float | None = hyper(None, Real(0.0, 1.0, low_open=True, nullable=True), traced=True,
+                                         doc="θ: a member whose possibility stays below θ ...")
+    resample_patience: int = hyper(100, POSITIVE, traced=True,
+                                   doc="... for this many consecutive updates is replaced by the best member + "
+                                       "noise, weight reset to 1 (null θ: off)")
+    resample_noise: float = hyper(0.01, Real(0.0), traced=True,
+                                  doc="std of that noise, relative to each parameter array's RMS (0: an exact copy)")
+
+
+CONFIGS = {"ensemble": EnsembleConfig}
 
 # The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
 # α is the EMA of those two weight rules (`update_log_possibility`); the patience and the noise exist
@@ -93,11 +140,6 @@ class EnsembleState(NamedTuple):
 
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
-    for key, allowed in (("target", TARGETS), ("possibility_update", POSSIBILITY_UPDATES),
-                         ("action_selection", ACTION_SELECTIONS)):
-        check_choice(cfg, key, allowed)
-    check_choice(cfg, "conservative_target", CONSERVATIVE_TARGETS, "max_min")
-    check_choice(cfg, "weight_normalisation", NORMALISATIONS, "max")
 
 
 # ------------------------------------------------------------------ pure pieces
@@ -120,7 +162,7 @@ def member_optimiser(optimiser, cfg):
     agree, all members step together); only per-member gradient clipping needs a vmap over members.
     (The unvmapped form is also the one that matches dqn bit for bit at size 1.)
     """
-    if cfg.get("max_grad_norm") is not None:
+    if cfg["max_grad_norm"] is not None:
         return jax.vmap(optimiser.init), jax.vmap(optimiser.update)
     return optimiser.init, optimiser.update
 
@@ -141,10 +183,8 @@ def ensemble_target(next_q: jax.Array, reward, terminated, gamma: float, target:
         next_value = next_q.max(axis=-1)
     elif target == "conservative" and order == "min_max":  # y = r + γ min_j max_a' Q_j⁻(s', a')
         next_value = next_q.max(axis=-1).min(axis=-1, keepdims=True)
-    elif target == "conservative":  # y = r + γ max_a' min_j Q_j⁻(s', a')
+    else:  # conservative: y = r + γ max_a' min_j Q_j⁻(s', a')
         next_value = next_q.min(axis=-2).max(axis=-1, keepdims=True)
-    else:
-        raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
     return dqn.td_target(reward[:, None], terminated[:, None], next_value, gamma)
 
 
@@ -172,8 +212,6 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
             # so no weight falls by more than a factor α per update. Algorithm 2 line 15 instead writes
             # `p ← p ℓ / max; p ← max(α p, p)`, a no-op that is plain `bayes`; we follow the prose.
             new = poss.ema_floor_log(log_p, new, alpha)
-        elif rule != "bayes":
-            raise ValueError(f"possibility_update must be one of {POSSIBILITY_UPDATES}, got {rule!r}")
     new = poss.sup_normalise_log(jnp.maximum(new, LOG_P_MIN))
     new = jnp.maximum(new, jnp.log(floor))  # floor 0: log 0 = -inf, no floor (no `if`: a sweep's floor is traced)
     if normalisation == "sum":
@@ -182,9 +220,9 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
 
 
 def weight_options(cfg) -> dict:
-    """The keyword options of `update_log_possibility` an algo config sets (absent keys: the defaults)."""
-    return {"ema_prior": bool(cfg.get("ema_prior", True)), "floor": cfg.get("weight_floor", 0.0),
-            "normalisation": cfg.get("weight_normalisation", "max")}
+    """The keyword options of `update_log_possibility` an algo config sets."""
+    return {"ema_prior": bool(cfg["ema_prior"]), "floor": cfg["weight_floor"],
+            "normalisation": cfg["weight_normalisation"]}
 
 
 def resample_members(key, members: dict, log_p, state: Resampling, below: float, patience: int, noise: float):
@@ -233,7 +271,7 @@ def resampler(cfg, size: int):
     far) and "members_alive" (members with p ≥ θ after the update: what an actual shrink would keep).
     Works on any state with params / target_params / opt_state / resampling fields.
     """
-    if cfg.get("resample_below") is None:
+    if cfg["resample_below"] is None:
         return None
     below, patience, noise = cfg["resample_below"], cfg["resample_patience"], cfg["resample_noise"]
 
@@ -274,10 +312,9 @@ def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
     # (p_i ≈ 0) scores ≈ 0, above the others; CartPole's Q-values are positive.
     if rule == "mev":  # argmax_a max_i p_i Q_i(s, a) (4.3.1)
         return jnp.argmax(jnp.max(p[:, None] * q, axis=0)).astype(jnp.int32)
-    if rule == "vote":  # p-weighted majority vote of the members' greedy actions (4.3.2)
-        votes = jax.nn.one_hot(jnp.argmax(q, axis=-1), q.shape[-1], dtype=p.dtype)  # [N, A]
-        return jnp.argmax(p @ votes).astype(jnp.int32)  # a tie goes to the lowest action index
-    raise ValueError(f"action_selection must be one of {ACTION_SELECTIONS}, got {rule!r}")
+    # vote: p-weighted majority vote of the members' greedy actions (4.3.2)
+    votes = jax.nn.one_hot(jnp.argmax(q, axis=-1), q.shape[-1], dtype=p.dtype)  # [N, A]
+    return jnp.argmax(p @ votes).astype(jnp.int32)  # a tie goes to the lowest action index
 
 
 # ------------------------------------------------------------------------ agent
@@ -288,9 +325,9 @@ def make(spec, cfg) -> Agent:
     optimiser = dqn.adam(cfg)
     size = int(cfg["size"])
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
-    target_rule, possibility_rule = cfg.get("target", "conservative"), cfg.get("possibility_update", "ema")
-    action_rule, alpha = cfg.get("action_selection", "mev"), cfg.get("alpha", 0.9)
-    order, weights = cfg.get("conservative_target", "max_min"), weight_options(cfg)
+    target_rule, possibility_rule = cfg["target"], cfg["possibility_update"]
+    action_rule, alpha = cfg["action_selection"], cfg["alpha"]
+    order, weights = cfg["conservative_target"], weight_options(cfg)
 
     optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)
     resample = resampler(cfg, size)

@@ -54,7 +54,8 @@ max_i p_i Q_i (4.3.1) or the MEV, which depend on where 0 is.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -62,11 +63,45 @@ import optax
 
 from possjax import counts as pseudo_counts
 from possjax.agents import dqn, ensemble, pdqn
-from possjax.agents.base import Agent, ConfigError, Transition, check_choice
+from possjax.agents.base import Agent, Transition
+from possjax.agents.hyper import hyper
 from possjax.networks import mlp
+from possjax.validation import RATE, Choice, Integer, Real
 
 TARGETS = ("independent", "conservative")
 ACTION_SELECTIONS = ("disagreement", "mean")
+
+
+@dataclass(frozen=True)
+class MVEnsembleConfig(ensemble.EnsembleConfig):
+    """Possibilistic ensemble of mean–variance networks (thesis Ch. 8 future work; possjax/agents/mv_ensemble.py).
+    Ensemble keys (size, possibility_update, alpha, max_grad_norm) as ensemble's, the network as dqn's."""
+
+    name: ClassVar[str] = "mv_ensemble"
+    target: str = hyper("independent", Choice(TARGETS),
+                        doc="independent: each member its own MV-PDQN target; conservative: μ_tgt = r + γ min_j "
+                            "μ_j⁻(s', a'), a' = argmax min_j μ_j⁻")
+    conservative_target: str = hyper("max_min", Choice(("max_min",), "min_max is the thesis code's ensemble target; "
+                                                                     "mv_ensemble's conservative target is max_min "
+                                                                     "only"),
+                                     doc="target=conservative: max_min, max_a' min_j μ_j⁻(s',a') (the only one here)")
+    action_selection: str = hyper("disagreement", Choice(ACTION_SELECTIONS),
+                                  doc="disagreement: argmax_a m + κ d (p-weighted mean and spread of the members' μ); "
+                                      "mean: argmax_a m")
+    loss: str = hyper("kl", Choice(pdqn.LOSSES), doc="MV-PDQN loss of each member: kl (thesis) or w2")
+    var_floor: float = hyper(1.0e-2, RATE, traced=True,
+                             doc="floor of the target variance (it is 0 at terminal transitions)")
+    kappa: float = hyper(1.0, Real(), traced=True,
+                         doc="weight κ of the members' disagreement d (epistemic) in the action rule; negative "
+                             "values (pessimism) are meaningful")
+    variance_scaling: str = hyper("none", Choice(pseudo_counts.SCALINGS),
+                                  doc="none; count: target variance × 1/(1 + N̂(s,a)), N̂ a hashed pseudo-count "
+                                      "(possjax/counts.py)")
+    count_bits: int = hyper(12, Integer(1), doc="variance_scaling=count: SimHash bits, a table of 2^bits × "
+                                                "actions counts")
+
+
+CONFIGS = {"mv_ensemble": MVEnsembleConfig}
 
 # The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
 # the ensemble's; κ of the disagreement rule (`action_scores`); var_floor, the floor of σ²_tgt, which
@@ -90,13 +125,6 @@ class MVEnsembleState(NamedTuple):
 
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
-    for key, allowed in (("target", TARGETS), ("possibility_update", ensemble.POSSIBILITY_UPDATES),
-                         ("action_selection", ACTION_SELECTIONS), ("loss", pdqn.LOSSES),
-                         ("variance_scaling", pseudo_counts.SCALINGS)):
-        check_choice(cfg, key, allowed)
-    if cfg.get("conservative_target", "max_min") != "max_min":
-        raise ConfigError("algo.conservative_target=min_max is the thesis code's ensemble target; "
-                          "mv_ensemble's conservative target is max_min only.")
 
 
 # ------------------------------------------------------------------ pure pieces
@@ -116,11 +144,9 @@ def member_targets(next_mu, next_log_var, reward, terminated, gamma: float, var_
         pessimistic = next_mu.min(axis=-2)  # [B, A]: min_j μ_j⁻(s', ·)
         action = jnp.argmax(pessimistic, axis=-1)[:, None]  # [B, 1], shared by the members
         next_value = pdqn.take(pessimistic[:, None, :], action)
-    elif target == "independent":
+    else:  # independent
         action = jnp.argmax(next_mu, axis=-1)  # [B, N]
         next_value = pdqn.take(next_mu, action)
-    else:
-        raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
     return pdqn.mv_target(next_value, pdqn.take(next_log_var, action), reward[:, None], terminated[:, None],
                           gamma, var_floor, None if var_scale is None else var_scale[:, None])
 
@@ -136,11 +162,7 @@ def weighted_spread(mu, p):
 def action_scores(mu, p, rule: str, kappa: float):
     """Q̄(s, a) of every action from member means mu [N, A] and weights p [N] (see the module docstring)."""
     m, d = weighted_spread(mu, p)
-    if rule == "disagreement":
-        return m + kappa * d
-    if rule == "mean":
-        return m
-    raise ValueError(f"action_selection must be one of {ACTION_SELECTIONS}, got {rule!r}")
+    return m + kappa * d if rule == "disagreement" else m  # mean: κ = 0
 
 
 # ------------------------------------------------------------------------ agent

@@ -11,7 +11,8 @@ listed at `action_scores`.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -19,12 +20,43 @@ import optax
 
 from possjax import counts as pseudo_counts
 from possjax.agents import dqn
-from possjax.agents.base import Agent, Transition, check_choice
+from possjax.agents.base import Agent, Transition
+from possjax.agents.hyper import hyper
 from possjax.networks import mlp
 from possjax.possibility import gaussian_mev, gaussian_mev_argmax
+from possjax.validation import RATE, Choice, Integer, Real
 
 ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative", "std")
 LOSSES = ("kl", "w2", "mse_var", "nll")
+
+
+@dataclass(frozen=True)
+class PDQNConfig(dqn.DQNConfig):
+    """Mean–Variance Possibilistic DQN (thesis Section 3.2, Algorithm 1); shares DQN's loop settings."""
+
+    name: ClassVar[str] = "pdqn"
+    loss: str = hyper("kl", Choice(LOSSES),
+                      doc="kl (the thesis's choice) or w2; the thesis code's \"Dkl\" is mse_var, (μ - μ_tgt)² + σ², "
+                          "and its \"Wasserstein\" is nll, the Gaussian NLL ½ log 2πσ² + (μ_tgt - μ)²/2σ² (both "
+                          "ignore σ²_tgt)")
+    action_selection: str = hyper("mev", Choice(ACTION_RULES),
+                                  doc="mev: q* = (μ + √(μ² + 4σ²))/2 (thesis); mev_sup: q*·f(q*), the supremum "
+                                      "itself; mev_sup_relative: b + sup_q (q-b) f(q), b = min_a μ(s,a) "
+                                      "(shift-invariant); logvar: μ + β log σ²; std: μ + β σ (defined in the thesis "
+                                      "code, unused by it); greedy: μ")
+    beta: float = hyper(0.25, Real(), traced=True,
+                        doc="weight of log σ² (logvar) or σ (std) (thesis: 0.25, 0.5; its code also ran -0.25 and "
+                            "0); negative values (pessimism) are meaningful")
+    var_floor: float = hyper(1.0e-2, RATE, traced=True,
+                             doc="floor of the target variance (it is 0 at terminal transitions)")
+    variance_scaling: str = hyper("none", Choice(pseudo_counts.SCALINGS),
+                                  doc="none; count: target variance × 1/(1 + N̂(s,a)), N̂ a hashed pseudo-count "
+                                      "(possjax/counts.py)")
+    count_bits: int = hyper(12, Integer(1), doc="variance_scaling=count: SimHash bits, a table of 2^bits × "
+                                                "actions counts")
+
+
+CONFIGS = {"pdqn": PDQNConfig}
 LOG_VAR_RANGE = (-20.0, 20.0)  # keeps exp(log σ²) finite whatever the network outputs
 
 # The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
@@ -47,9 +79,6 @@ class CountedState(NamedTuple):
 
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
-    check_choice(cfg, "action_selection", ACTION_RULES)
-    check_choice(cfg, "loss", LOSSES)
-    check_choice(cfg, "variance_scaling", pseudo_counts.SCALINGS)
 
 
 def action_scores(mu, log_var, rule: str, beta: float = 0.0):
@@ -139,7 +168,7 @@ def make(spec, cfg) -> Agent:
     net = mlp(cfg, 2 * num_actions)
     optimiser = dqn.adam(cfg)
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
-    rule, beta, var_floor = cfg["action_selection"], cfg.get("beta", 0.0), cfg["var_floor"]
+    rule, beta, var_floor = cfg["action_selection"], cfg["beta"], cfg["var_floor"]
     loss_fn_of = LOSS_FNS[cfg["loss"]]
     scaler = pseudo_counts.batch_scaler(spec, cfg)
 

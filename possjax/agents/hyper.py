@@ -1,0 +1,105 @@
+"""The typed config of an algorithm: one frozen dataclass per algo, next to its agent.
+
+Each field is one hyperparameter, declared once with `hyper(default, rule, traced=..., doc=...)`:
+
+* its default (the value `experiments/conf/algo/<name>.yaml` holds: that file is generated from the
+  dataclass, `python -m possjax.agents`, and tests/test_validation.py fails until it is regenerated);
+* its rule (`possjax.validation`'s `Integer`, `Real`, `Text`, `Flag`, or `Choice` for a code path), which
+  `possjax.validation.check_values` applies to `algo.<key>`;
+* whether it is traced, an input of the compiled program (one value per lane, sweepable: `possjax.sweep`;
+  int32 for an `Integer` rule, else float32), or static (it shapes the program or picks its code path);
+* a short doc string, the comment of its line in the yaml file.
+
+The agents read `cfg["key"]`: the dict they get is always completed from these defaults (`complete`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from pathlib import Path
+
+from possjax.validation import Integer
+
+_MISSING = object()
+
+
+def hyper(default, rule, traced: bool = False, doc: str = ""):
+    """A field of an algo's config dataclass (see the module docstring)."""
+    return dataclasses.field(default=default, metadata={"rule": rule, "traced": traced, "doc": doc})
+
+
+def fields(config_class) -> dict[str, dataclasses.Field]:
+    """The hyperparameters of a config dataclass, in their order (the yaml file's)."""
+    return {f.name: f for f in dataclasses.fields(config_class)}
+
+
+def defaults(config_class) -> dict:
+    return {name: f.default for name, f in fields(config_class).items()}
+
+
+def rules(config_class) -> dict:
+    return {name: f.metadata["rule"] for name, f in fields(config_class).items()}
+
+
+def traced(config_class) -> dict[str, str]:
+    """{key: "int32" or "float32"} of the program inputs."""
+    return {name: "int32" if isinstance(f.metadata["rule"], Integer) else "float32"
+            for name, f in fields(config_class).items() if f.metadata["traced"]}
+
+
+def complete(config_class, cfg: dict) -> dict:
+    """`cfg` (the plain dict of an `algo` config, maybe partial) with every missing key at its default."""
+    return {**defaults(config_class), **cfg}
+
+
+def as_dict(config, **overrides) -> dict:
+    """The plain dict an agent's `make` takes, e.g. `as_dict(DDPGConfig, layers=2)` (or of an instance):
+    the defaults with `overrides`, and "name"."""
+    instance = config(**overrides) if isinstance(config, type) else dataclasses.replace(config, **overrides)
+    return {"name": instance.name, **dataclasses.asdict(instance)}
+
+
+# ---------------------------------------------------------------- the yaml files, generated
+
+
+def _scalar(value) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        text = repr(value)
+        if "e" in text and "." not in text.split("e")[0]:  # YAML reads 1e-05 as a string: 1.0e-05
+            mantissa, exponent = text.split("e")
+            text = f"{mantissa}.0e{exponent}"
+        return text
+    return str(value)
+
+
+def yaml_text(name: str, config_class) -> str:
+    """The text of experiments/conf/algo/<name>.yaml: the defaults, each line commented with its doc."""
+    lines = ["# GENERATED from " + f"{config_class.__module__}.{config_class.__name__}"
+             + " by `python -m possjax.agents`: edit the dataclass, not this file."]
+    lines += [f"# {line}".rstrip() for line in inspect.cleandoc(config_class.__doc__ or "").splitlines()]
+    entries = [("name", name, "")] + [(k, _scalar(f.default), ("[sweepable] " if f.metadata["traced"] else "")
+                                       + f.metadata["doc"]) for k, f in fields(config_class).items()]
+    width = max(len(f"{k}: {v}") for k, v, _ in entries) + 2
+    for key, value, doc in entries:
+        line = f"{key}: {value}"
+        lines.append(f"{line:{width}s}# {doc}".rstrip() if doc else line)
+    return "\n".join(lines) + "\n"
+
+
+def write_yaml(directory: Path | None = None) -> list[Path]:
+    """(Re)generate every experiments/conf/algo/<name>.yaml from its dataclass; the paths written."""
+    from possjax import agents
+    from possjax.config import CONFIG_DIR
+
+    directory = Path(directory or CONFIG_DIR / "algo")
+    written = []
+    for name in agents.names():
+        path = directory / f"{name}.yaml"
+        path.write_text(yaml_text(name, agents.config_class(name)))
+        written.append(path)
+    return written
