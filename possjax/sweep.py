@@ -1,6 +1,7 @@
 """Sweeps of numeric hyperparameters, trained as ONE compiled program.
 
-The numeric hyperparameters (`SWEEPABLE`: rates, discounts, widths, ...) are
+The numeric hyperparameters declared traced in the algo's config dataclass
+(`hyper(..., traced=True)`, `possjax.agents.hyper`: rates, discounts, widths, ...) are
 inputs of the compiled training program, not constants baked into it: every lane
 (one seed of one variant) gets its own values, and the agents read them as traced
 scalars (`possjax.agents.base`). So configs that differ only in these values share
@@ -26,37 +27,36 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from possjax import agents, checkpoint
+from possjax.agents import hyper
 from possjax.agents.base import SET, ConfigError
 from possjax.validation import check_values
 
-# Keys of the algo config the program takes as inputs: numbers used only in arithmetic.
-SWEEPABLE = frozenset({
-    "lr", "actor_lr", "critic_lr", "model_lr", "reward_lr", "max_grad_norm",  # optimisation
-    "gamma", "epsilon", "tau", "noise",  # discount, exploration, target updates
-    "beta", "var_floor", "alpha", "kappa", "sigma", "v_min", "v_max",  # possibilistic parts
-    "resample_below", "resample_patience", "resample_noise", "weight_floor",  # ensemble weights
-    "radius", "quantile_tau", "min_log_std", "max_log_std", "plan_probability",  # model-based parts
-})
-INTEGER = frozenset({"resample_patience"})  # an int32 input; the others are float32
 INPUT = "<input>"  # stands for a value in a program's cache key
 
 SWEEP_CONFIG = "sweep.yaml"  # in a sweep's directory: its config (what resume= reads)
 SWEEP_SUMMARY = "sweep.json"
 
 
+def traced(algo: str) -> dict[str, str]:
+    """{key: "int32" or "float32"}: the keys of algo `algo` the program takes as inputs (its dataclass's traced
+    fields, `possjax.agents.hyper`): numbers used only in arithmetic."""
+    return hyper.traced(agents.config_class(algo))
+
+
 def inputs(algo_cfg: dict) -> dict[str, np.ndarray]:
-    """The values the compiled program takes for one config: its SWEEPABLE keys that are set (not null)."""
-    return {k: np.asarray(v, np.int32 if k in INTEGER else np.float32)
-            for k, v in sorted(algo_cfg.items()) if k in SWEEPABLE and v is not None}
+    """The values the compiled program takes for one config: its traced keys that are set (not null)."""
+    keys = traced(algo_cfg["name"])
+    return {k: np.asarray(v, keys[k]) for k, v in sorted(algo_cfg.items()) if k in keys and v is not None}
 
 
 def program_part(algo_cfg: dict) -> dict:
     """The algo config as the compiled program sees it: the input values replaced by a marker (null stays null)."""
-    return {k: INPUT if k in SWEEPABLE and v is not None else v for k, v in algo_cfg.items()}
+    keys = traced(algo_cfg["name"])
+    return {k: INPUT if k in keys and v is not None else v for k, v in algo_cfg.items()}
 
 
 def unread(algo_cfg: dict) -> dict[str, dict]:
-    """The SWEEPABLE keys of `algo_cfg` that are set but that its code path never reads, each with the
+    """The traced keys of `algo_cfg` that are set but that its code path never reads, each with the
     choices that would read it (its algo module's `READ_ONLY_WITH`, see `possjax.agents.base`)."""
     declared = getattr(agents.get(algo_cfg["name"]), "READ_ONLY_WITH", {})
     return {key: condition for key, condition in declared.items()
@@ -151,7 +151,7 @@ def check_key(cfg: DictConfig, key: str, values) -> None:
     if name not in cfg.algo:
         raise ConfigError(f"sweep.{key}: algo={cfg.algo.name} has no key {name!r} "
                           f"(its keys: {', '.join(k for k in cfg.algo if k != 'name')}).")
-    if name not in SWEEPABLE:
+    if name not in traced(cfg.algo.name):
         raise ConfigError(f"sweep.{key}: {key} shapes the compiled program or picks its code path (sizes, layer "
                           "counts, schedules, action rules, losses: anything but a number used in arithmetic), so "
                           f"its values cannot share one program; {_multirun(key, values)}.")

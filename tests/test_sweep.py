@@ -334,7 +334,7 @@ def test_read_only_with_names_keys_and_options_of_the_algo(name):
     assert hasattr(module, "READ_ONLY_WITH"), f"{module.__name__} declares no READ_ONLY_WITH (possjax.agents.base)"
     algo = compose_config([f"algo={name}"]).algo
     for key, condition in module.READ_ONLY_WITH.items():
-        assert key in sweep.SWEEPABLE, (name, key)
+        assert key in sweep.traced(name), (name, key)
         if key not in algo:  # a key only another algo of the same module has
             continue
         for option, values in condition.items():

@@ -15,12 +15,16 @@ functions are pure and act on ONE seed (the loop vmaps them over seeds):
 ensemble member); it must contain "loss", which the loop checks for NaN/inf.
 `diagnose` reads (never changes) the agent and its replay buffer at the end of each
 logged chunk, `window` being the chunk's env steps; its scalars join updates.csv.
+Every module declares its typed config, `CONFIGS = {name: <frozen dataclass>}`
+(`possjax.agents.hyper`): each key's default, rule and doc, and whether it is traced.
+`cfg` always has every key of it (the loop completes it from the defaults), and
+its values were checked by those rules (`possjax.validation`), choices included.
 A module may also expose `check(spec, cfg)` raising `ConfigError` for settings it
 cannot run (e.g. a discrete-action algorithm on a continuous env); the loop calls
 it before compiling anything.
 
-Numeric hyperparameters (the keys in `possjax.sweep.SWEEPABLE`: rates, discounts,
-widths, ...) are inputs of the compiled program, not constants baked into it: the
+Numeric hyperparameters (the fields of the dataclass declared traced: rates,
+discounts, widths, ...) are inputs of the compiled program, not constants baked into it: the
 loop calls `make` inside its traced functions with those entries of `cfg` set to
 traced scalars, so one program serves every value and a sweep vmaps them. Read
 them as `cfg[key]` and use them only in jnp arithmetic: never `float()`, `int()`,
