@@ -155,3 +155,14 @@ def test_issue_cases_are_refused_before_any_program_is_built(monkeypatch, overri
                         lambda *_: pytest.fail("a program was built for a bad config"))
     with pytest.raises(ConfigError, match=message):
         train(jax.random.PRNGKey(0), compose_config(overrides), progress=False)
+
+
+def test_an_old_run_config_lacking_a_key_is_completed_from_the_dataclass():
+    """A run directory saved before a key existed resumes with that key at its default: the agents read
+    `cfg[key]` from `agents.algo_dict`, which completes the saved config from the dataclass."""
+    saved = copy.deepcopy(default_config("ensemble"))
+    del saved.algo["resample_noise"], saved.algo["weight_floor"]
+    algo = agents.algo_dict(saved)
+    assert set(algo) == {"name", *hyper.fields(agents.config_class("ensemble"))}
+    assert (algo["resample_noise"], algo["weight_floor"]) == (0.01, 0.0)
+    check_values(saved)  # a missing key is not a bad value
