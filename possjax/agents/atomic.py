@@ -60,7 +60,6 @@ class AtomicConfig:
     aggregate: str = hyper("sum", Choice(("sum", "max")), doc="support of a source atom over target atoms: "
                                                               "\"sum\" (thesis) or \"max\" (maxitive variant)")
     gamma: float = hyper(0.5, FRACTION, traced=True, doc="Figure B.4")
-    reward_scale: float = hyper(1.0, RATE, traced=True, doc="made up: every reward is multiplied by this")
     train_every: int = hyper(1, POSITIVE, doc="env steps per update")
     batch_size: int = hyper(1, POSITIVE)
     buffer_size: int = hyper(1, POSITIVE)
@@ -132,7 +131,7 @@ def build(spec, cfg) -> AtomicParts:
     """Agent functions closed over the static config (atoms, γ); σ, α, ε come from the state."""
     num_states, num_actions, n = spec.obs_shape[0], spec.num_actions, int(cfg["atoms"])
     atoms = poss.uniform_atoms(cfg["v_min"], cfg["v_max"], n)
-    gamma, reward_scale = cfg["gamma"], cfg["reward_scale"]
+    gamma = cfg["gamma"]
     aggregate = cfg["aggregate"]
     count_sigma = cfg["sigma_scaling"] == "count"
 
@@ -169,7 +168,7 @@ def build(spec, cfg) -> AtomicParts:
         if counts is not None:  # the width for this pair from its visits so far (σ itself on the first)
             sigma = count_scaled_sigma(sigma, counts[s, a])
         a_star = jnp.argmax(poss.atomic_mev(atoms, p[s_next]))
-        reward = reward_scale * jnp.asarray(tr.reward, jnp.float32).reshape(())
+        reward = jnp.asarray(tr.reward, jnp.float32).reshape(())
         discount = gamma * (1.0 - jnp.asarray(tr.terminated, jnp.float32).reshape(()))  # bootstrap on truncation
         new = poss.atomic_bellman_update(p[s, a], p[s_next, a_star], atoms, reward, discount, sigma, alpha, aggregate)
         return p.at[s, a].set(new), jnp.max(jnp.abs(new - p[s, a]))

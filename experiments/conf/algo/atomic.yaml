@@ -11,7 +11,6 @@ alpha: 0.9           # [sweepable] EMA floor: a possibility never drops below α
 epsilon: 0.0         # [sweepable] ε-greedy on top of max-expected-value action selection; 0 = the greedy policy of Figure B.5
 aggregate: sum       # support of a source atom over target atoms: "sum" (thesis) or "max" (maxitive variant)
 gamma: 0.5           # [sweepable] Figure B.4
-reward_scale: 1.0    # [sweepable] made up: every reward is multiplied by this
 train_every: 1       # env steps per update
 batch_size: 1
 buffer_size: 1
