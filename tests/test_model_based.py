@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from possjax import ConfigError, compose_config, train
-from possjax.agents import Transition, model_based
+from possjax.agents import Transition, hyper, model_based
+from possjax.agents.model_based_config import OneStepConfig, ZeroStepConfig
 from possjax.envs import termination
 from possjax.envs.core import EnvSpec
 from test_ddpg import POINT, Point, algo_cfg, filled_buffer, hand_actor_critic, linear
@@ -34,11 +35,18 @@ def one_transition(terminated=False, truncated=False):
                       terminated=jnp.array([terminated]), truncated=jnp.array([truncated]))
 
 
+def mb_cfg(name, **overrides):
+    """`algo_cfg` of zerostep or onestep, for tests parametrized over both: zerostep's own keys (radius,
+    neighbours, ...) are left out for onestep, whose dataclass has none."""
+    own = set(hyper.fields(ZeroStepConfig)) - set(hyper.fields(OneStepConfig))
+    return algo_cfg(name, **{k: v for k, v in overrides.items() if name == "zerostep" or k not in own})
+
+
 def hand_agent(name, state_model, **overrides):
     """μ ≡ 0.5, Q(s, a) = 2 s + 4 a + 1, g(s, a, s') = s + 2 a + 3 s' + 0.5, and a state
     model of zero spread predicting s' = s + 0.2 (Gaussian: log σ at its floor, e^-30;
     quantile: both bounds equal)."""
-    cfg = algo_cfg(name, layers=0, gamma=GAMMA, state_model=state_model, min_log_std=-30.0, **overrides)
+    cfg = mb_cfg(name, layers=0, gamma=GAMMA, state_model=state_model, min_log_std=-30.0, **overrides)
     mb = model_based.build(Point.spec, cfg)
     state = mb.agent.init(jax.random.PRNGKey(0))
     if state_model == "gaussian":  # outputs [mean of s' - s, log σ]
@@ -94,7 +102,7 @@ def test_zerostep_target_radius_0_one_sample(state_model):
 @pytest.mark.parametrize("name", ["zerostep", "onestep"])
 @pytest.mark.parametrize("state_model", ["gaussian", "quantile"])
 def test_max_over_samples_is_never_below_the_mean_target(name, state_model):
-    cfg = algo_cfg(name, state_model=state_model, samples=6, radius=0.5)
+    cfg = mb_cfg(name, state_model=state_model, samples=6, radius=0.5)
     mb = model_based.build(Point.spec, cfg)
     state = mb.agent.init(jax.random.PRNGKey(0))
     keys = jax.random.split(jax.random.PRNGKey(1), 5)
@@ -128,7 +136,7 @@ STANDING = jnp.zeros(11).at[0].set(1.0)  # height z = obs[0] = 1, angle and the 
 
 def hand_hopper_agent(name, state_model="quantile", **overrides):
     """On Hopper's observation layout (obs[0] = height z): the agent and `hopper_state(...)` for it."""
-    cfg = algo_cfg(name, layers=0, gamma=GAMMA, state_model=state_model, min_log_std=-30.0, radius=0.0, **overrides)
+    cfg = mb_cfg(name, layers=0, gamma=GAMMA, state_model=state_model, min_log_std=-30.0, radius=0.0, **overrides)
     return model_based.build(HOPPER, cfg)
 
 
