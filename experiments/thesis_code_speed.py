@@ -14,13 +14,17 @@ For each (figure, agent, env) of the slice it runs the thesis code's own trainin
 
 The clock starts at the agent's first action (after imports, network construction and the code's random
 buffer prefill) and stops inside env.step after N further env steps (episodes run to their natural or
-time-limit end; `episodes` is set past reach). Prints one row per run: steps timed, seconds, env-steps/s.
+time-limit end; `episodes` is set past reach). Prints one row per run: steps timed, episodes begun, wall seconds,
+env-steps/s, and the process's CPU seconds (user + system, all threads) with env-steps per CPU second: on a
+shared machine the CPU figure moves less with other load than the wall-clock one. Torch's thread count is
+its default (the core count) unless OMP_NUM_THREADS is set.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import os
 import platform
 import random
@@ -52,6 +56,7 @@ class Stop(BaseException):
 class Clock:
     def __init__(self, steps: int):
         self.steps, self.start, self.seconds, self.n, self.episodes = steps, None, None, 0, 0
+        self.cpu_start = self.cpu_seconds = None
 
 
 class Counted(gym.Wrapper):
@@ -68,7 +73,7 @@ class Counted(gym.Wrapper):
         if c.start is not None:
             c.n += 1
             if c.n == c.steps:
-                c.seconds = time.perf_counter() - c.start
+                c.seconds, c.cpu_seconds = time.perf_counter() - c.start, time.process_time() - c.cpu_start
                 raise Stop
         return out
 
@@ -83,7 +88,7 @@ def timed(loop, clock: Clock, wanted):
 
         def select(**a):
             if clock.start is None:
-                clock.start = time.perf_counter()
+                clock.start, clock.cpu_start = time.perf_counter(), time.process_time()
             return act(**a)
         kw[key], kw["env"] = select, Counted(kw["env"], clock)
         return loop(**kw)
@@ -95,7 +100,7 @@ def measure(agent: str, env_name: str, steps: int) -> Clock:
     from torch import optim
 
     import action_selection as sel
-    import experiments as ex
+    ex = importlib.import_module("experiments")  # the thesis code's src/experiments.py, not possjax's folder
     import loss_func
     import qnets
     import training_loop
@@ -104,8 +109,9 @@ def measure(agent: str, env_name: str, steps: int) -> Clock:
     random.seed(0), np.random.seed(0), torch.manual_seed(0)
     clock, far = Clock(steps), 10**9
     qn = lambda wanted: timed(training_loop.training_loop_qn, clock, wanted)  # noqa: E731
+    mode = "null" if agent == "ddpg" else "gaussian"
     ex.training_loop_ac = timed(training_loop.training_loop_ac, clock,
-                                lambda kw: kw["loss_func"].next_state_sample == ("null" if agent == "ddpg" else "gaussian"))
+                                lambda kw: kw["loss_func"].next_state_sample == mode)
     try:
         if agent == "pdqn":  # as run_exp_1.py
             ex.training_loop_qn = qn(lambda kw: isinstance(kw["select_action"], sel.mean_logvar_maxexpected))
@@ -147,13 +153,14 @@ def main() -> None:
     print(f"# {time.strftime('%Y-%m-%d %H:%M:%S %Z')}  {platform.node()}  nproc={os.cpu_count()}  {cpu}  "
           f"torch {torch.__version__} threads={torch.get_num_threads()}  gymnasium {gym.__version__}")
     runs = [r for r in SLICE if not args.runs or f"{r[1]}:{r[2]}" in args.runs]
-    print(f"{'fig':<5}{'agent':<10}{'env':<16}{'steps':>7}{'episodes':>9}{'seconds':>9}{'env-steps/s':>13}  thesis code")
+    print(f"{'fig':<5}{'agent':<10}{'env':<16}{'steps':>7}{'episodes':>9}{'seconds':>9}{'env-steps/s':>13}"
+          f"{'cpu s':>8}{'steps/cpu-s':>13}  thesis code")
     for fig, agent, env_name in runs:
         steps = args.steps or (20_000 if agent in DISCRETE else 10_000)
         with contextlib.redirect_stdout(sys.stderr):  # the thesis code's own prints
             c = measure(agent, env_name, steps)
         print(f"{fig:<5}{agent:<10}{env_name:<16}{c.n:>7}{c.episodes:>9}{c.seconds:>9.1f}{c.n / c.seconds:>13.1f}"
-              f"  {WHAT[agent]}", flush=True)
+              f"{c.cpu_seconds:>8.1f}{c.n / c.cpu_seconds:>13.1f}  {WHAT[agent]}", flush=True)
 
 
 if __name__ == "__main__":
