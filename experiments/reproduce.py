@@ -631,11 +631,19 @@ def main(argv=None) -> None:
                 log(f"{name}: {compare_protocols(out, figure, scales, args['protocols'], args['seeds']) / 'claims.md'} "
                     "written")
         return
+    from possjax import Preempted
+    from possjax.preemption import PREEMPTED_EXIT_CODE
+
     prepare_cpu(args["seeds"])  # before JAX's first computation: one CPU device per seed
     cli.use_compile_cache(args["compile_cache"])
-    for name in args["names"]:
-        reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=log,
-                  protocols=args["protocols"], extra=tuple(args["extra"]), seeds=args["seeds"])
+    try:
+        for name in args["names"]:
+            reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=log,
+                      protocols=args["protocols"], extra=tuple(args["extra"]), seeds=args["seeds"])
+    except Preempted as err:
+        print(f"stopped by {err.signal_name} at env step {err.step} of a run, after its checkpoint; the same command "
+              "again continues from there.", file=sys.stderr)
+        raise SystemExit(PREEMPTED_EXIT_CODE) from None
 
 
 if __name__ == "__main__":
