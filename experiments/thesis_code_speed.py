@@ -1,6 +1,9 @@
 """Env-steps/s of the thesis's own PyTorch code (github.com/tejaey/RL_possibility_theory, src/), one seed.
 
-    /tmp/thesis-venv/bin/python experiments/thesis_code_speed.py --code /tmp/thesis_code [--steps N] [AGENT:ENV ...]
+    VENV/bin/python experiments/thesis_code_speed.py --code CHECKOUT [--steps N] [AGENT:ENV ...]
+
+VENV: a venv with `pip install torch==2.13.0 "gymnasium[mujoco,box2d]" json_tricks matplotlib readchar tqdm`;
+CHECKOUT: a checkout of the thesis's repository (its src/ is imported).
 
 Runs in a venv with torch + gymnasium, never with possjax (it imports nothing of possjax, nothing imports it).
 For each (figure, agent, env) of the slice it runs the thesis code's own training loop, `training_loop_qn` or
