@@ -19,8 +19,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from possjax.agents.hyper import hyper
+from possjax.validation import Choice, Integer
+
 SCALINGS = ("none", "count")
 PROJECTION_SEED = 20261214  # the hash is part of the algorithm, not of a run: the same for every seed
+
+
+def variance_scaling_field():
+    """The `variance_scaling` config field of an agent whose target variance these counts can scale."""
+    return hyper("none", Choice(SCALINGS),
+                 doc="none; count: target variance × 1/(1 + N̂(s,a)), N̂ a hashed pseudo-count (possjax/counts.py)")
+
+
+def count_bits_field():
+    """The `count_bits` config field that goes with `variance_scaling_field`."""
+    return hyper(12, Integer(1), doc="variance_scaling=count: SimHash bits, a table of 2^bits × actions counts")
 
 
 def projection(obs_dim: int, bits: int) -> jax.Array:
@@ -60,7 +74,7 @@ def batch_scaler(spec, cfg):
     step(counts, obs [B, ...], action [B]) -> (counts, 1/(1 + N̂(s_b, a_b)) [B]): the batch is counted
     first (each sample weighs `train_every / batch_size`, see the module docstring), then looked up.
     """
-    if cfg.get("variance_scaling", "none") == "none":
+    if cfg["variance_scaling"] == "none":
         return None
     bits, weight = int(cfg["count_bits"]), float(cfg["train_every"]) / float(cfg["batch_size"])
     proj = projection(int(np.prod(spec.obs_shape)), bits)

@@ -72,8 +72,8 @@ class MLP(nn.Module):
 
 def mlp(cfg: dict, out: int) -> MLP:
     """The MLP an algo config asks for (`hidden`, `layers`, `activation`)."""
-    return MLP(hidden=int(cfg["hidden"]), layers=int(cfg.get("layers", 1)), out=out,
-               activation=cfg.get("activation", "relu"))
+    return MLP(hidden=int(cfg["hidden"]), layers=int(cfg["layers"]), out=out,
+               activation=cfg["activation"])
 
 
 def concat(*xs: Sequence[jnp.ndarray]) -> jnp.ndarray:

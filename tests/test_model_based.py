@@ -12,7 +12,7 @@ import pytest
 
 from possjax import ConfigError, compose_config, train
 from possjax.agents import Transition, hyper, model_based
-from possjax.agents.model_based_config import OneStepConfig, ZeroStepConfig
+from possjax.agents.model_based import OneStepConfig, ZeroStepConfig
 from possjax.envs import termination
 from possjax.envs.core import EnvSpec
 from test_ddpg import POINT, Point, algo_cfg, filled_buffer, hand_actor_critic, linear

@@ -19,9 +19,6 @@ _REGISTRY = {
     "zerostep": "possjax.agents.model_based",
     "onestep": "possjax.agents.model_based",
 }
-# Where an algo's typed config (its module's CONFIGS[name], `possjax.agents.hyper`) lives when not in its agent
-# module: zerostep's and onestep's move into model_based.py once its restructuring is merged.
-_CONFIG_HOME = {"zerostep": "possjax.agents.model_based_config", "onestep": "possjax.agents.model_based_config"}
 
 
 def names() -> list[str]:
@@ -41,7 +38,7 @@ def config_class(name: str) -> type:
     """The frozen dataclass of algo `name`'s hyperparameters (`possjax.agents.hyper`)."""
     if name not in _REGISTRY:
         raise ConfigError(f"Unknown algo {name!r}. Registered algos: {', '.join(names())}.")
-    return importlib.import_module(_CONFIG_HOME.get(name, _REGISTRY[name])).CONFIGS[name]
+    return importlib.import_module(_REGISTRY[name]).CONFIGS[name]
 
 
 def algo_dict(cfg) -> dict:

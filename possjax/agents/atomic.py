@@ -25,6 +25,7 @@ well-visited pair gets a tight distribution; Chapter 8's count-scaled variance).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Callable, ClassVar, NamedTuple
 
@@ -127,6 +128,30 @@ def make(spec, cfg) -> Agent:
     return build(spec, cfg).agent
 
 
+def epsilon_greedy_act(atoms, num_actions, state: AtomicState, obs, key, explore=False):
+    """The max-expected-value action in the one-hot state `obs`; with `explore`, a uniform one with probability ε."""
+    s = jnp.argmax(obs)
+    greedy = jnp.argmax(poss.atomic_mev(atoms, state.p[s])).astype(jnp.int32)
+    if not explore:
+        return greedy
+    k_eps, k_act = jax.random.split(key)
+    rand = jax.random.randint(k_act, (), 0, num_actions, jnp.int32)
+    return jnp.where(jax.random.uniform(k_eps) < state.epsilon, rand, greedy)
+
+
+def learn_transition(atoms, gamma, aggregate, p, tr: Transition, sigma, alpha, counts=None):
+    """The atomic Bellman update of π(s, a) from one transition (Section 3.1): (new table, its largest change)."""
+    s, s_next = jnp.argmax(tr.obs), jnp.argmax(tr.next_obs)
+    a = jnp.asarray(tr.action, jnp.int32).reshape(())
+    if counts is not None:  # the width for this pair from its visits so far (σ itself on the first)
+        sigma = count_scaled_sigma(sigma, counts[s, a])
+    a_star = jnp.argmax(poss.atomic_mev(atoms, p[s_next]))
+    reward = jnp.asarray(tr.reward, jnp.float32).reshape(())
+    discount = gamma * (1.0 - jnp.asarray(tr.terminated, jnp.float32).reshape(()))  # bootstrap on truncation
+    new = poss.atomic_bellman_update(p[s, a], p[s_next, a_star], atoms, reward, discount, sigma, alpha, aggregate)
+    return p.at[s, a].set(new), jnp.max(jnp.abs(new - p[s, a]))
+
+
 def build(spec, cfg) -> AtomicParts:
     """Agent functions closed over the static config (atoms, γ); σ, α, ε come from the state."""
     num_states, num_actions, n = spec.obs_shape[0], spec.num_actions, int(cfg["atoms"])
@@ -153,25 +178,8 @@ def build(spec, cfg) -> AtomicParts:
         """[S, A] maximum expected values."""
         return poss.atomic_mev(atoms, state.p)
 
-    def act(state, obs, key, explore=False):
-        s = jnp.argmax(obs)
-        greedy = jnp.argmax(poss.atomic_mev(atoms, state.p[s])).astype(jnp.int32)
-        if not explore:
-            return greedy
-        k_eps, k_act = jax.random.split(key)
-        rand = jax.random.randint(k_act, (), 0, num_actions, jnp.int32)
-        return jnp.where(jax.random.uniform(k_eps) < state.epsilon, rand, greedy)
-
-    def learn_one(p, tr: Transition, sigma, alpha, counts=None):
-        s, s_next = jnp.argmax(tr.obs), jnp.argmax(tr.next_obs)
-        a = jnp.asarray(tr.action, jnp.int32).reshape(())
-        if counts is not None:  # the width for this pair from its visits so far (σ itself on the first)
-            sigma = count_scaled_sigma(sigma, counts[s, a])
-        a_star = jnp.argmax(poss.atomic_mev(atoms, p[s_next]))
-        reward = jnp.asarray(tr.reward, jnp.float32).reshape(())
-        discount = gamma * (1.0 - jnp.asarray(tr.terminated, jnp.float32).reshape(()))  # bootstrap on truncation
-        new = poss.atomic_bellman_update(p[s, a], p[s_next, a_star], atoms, reward, discount, sigma, alpha, aggregate)
-        return p.at[s, a].set(new), jnp.max(jnp.abs(new - p[s, a]))
+    act = functools.partial(epsilon_greedy_act, atoms, num_actions)
+    learn_one = functools.partial(learn_transition, atoms, gamma, aggregate)
 
     def update(state, batch: Transition, key):
         del key

@@ -53,13 +53,6 @@ class ConfigError(ValueError):
     """A configuration that cannot run; raised before any compile."""
 
 
-def check_choice(cfg: dict, key: str, choices, default=None) -> None:
-    """Raise ConfigError unless `cfg[key]` (`default` when absent) is one of `choices`."""
-    value = cfg.get(key, default)
-    if value not in choices:
-        raise ConfigError(f"algo.{key} must be one of {', '.join(choices)}, got {value!r}.")
-
-
 class Transition(NamedTuple):
     obs: jax.Array
     action: jax.Array

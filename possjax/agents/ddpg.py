@@ -40,6 +40,7 @@ at its bounds gets no gradient (README, "Lost seeds on Hopper").
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Callable, ClassVar, NamedTuple
 
@@ -48,8 +49,9 @@ import jax.numpy as jnp
 import optax
 
 from possjax import buffer as replay
+from possjax import optim
 from possjax.agents.base import Agent, ConfigError, Transition
-from possjax.agents.dqn import adam, td_target
+from possjax.agents.dqn import td_target
 from possjax.agents.hyper import hyper
 from possjax.networks import ACTIVATIONS, concat, mlp
 from possjax.validation import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
@@ -145,24 +147,61 @@ class ActorCritic(NamedTuple):
     episode_end: Callable | None  # ACState -> ACState: soft_update with target_update=episode, else None
 
 
+def init_state(spec, actor_net, critic_net, actor_opt, critic_opt, key) -> ACState:
+    """Fresh networks, their targets equal to them, and their optimiser states."""
+    k_actor, k_critic = jax.random.split(key)
+    obs = jnp.zeros(spec.obs_shape, jnp.float32)
+    actor = actor_net.init(k_actor, obs)
+    critic = critic_net.init(k_critic, concat(obs, jnp.zeros((spec.action_dim,), jnp.float32)))
+    return ACState(actor, critic, actor, critic, actor_opt.init(actor), critic_opt.init(critic))
+
+
+def critic_regression_step(q, critic_opt, state: ACState, obs, action, target):
+    """One optimiser step of Q_θ on the mean squared error to `target`: (state, loss, Q(obs, action))."""
+    target = jax.lax.stop_gradient(target)
+
+    def loss_fn(params):
+        value = q(params, obs, action)
+        return jnp.mean((value - target) ** 2), value
+
+    (loss, value), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.critic)
+    critic, opt = optim.step(critic_opt.update, state.critic, grads, state.critic_opt)
+    return state._replace(critic=critic, critic_opt=opt), loss, value
+
+
+def actor_ascent_step(policy, q, actor_opt, state: ACState, obs):
+    """One optimiser step of μ_φ up the critic, on the loss -mean Q(obs, μ_φ(obs)): (state, loss)."""
+    def loss_fn(params):
+        return -jnp.mean(q(state.critic, obs, policy(params, obs)))
+
+    loss, grads = jax.value_and_grad(loss_fn)(state.actor)
+    actor, opt = optim.step(actor_opt.update, state.actor, grads, state.actor_opt)
+    return state._replace(actor=actor, actor_opt=opt), loss
+
+
+def diagnostics(policy, q, target_value, mid, half, gamma, max_episode_steps, state: ACState, buffer, key, window):
+    """The module docstring's diagnostics on recent replayed pairs: the critic beside the observed return."""
+    index = replay.recent_indices(buffer, key, DIAGNOSTIC_SAMPLES, window)
+    batch = jax.tree.map(lambda x: x[index], buffer.data)
+    returns, steps, last = replay.observed_returns(buffer, index, gamma, max_episode_steps)
+    complete = buffer.data.terminated[last]
+    tail = jnp.where(complete, 0.0, gamma ** steps * target_value(state, buffer.data.next_obs[last]))
+    observed, value = returns + tail, q(state.critic, batch.obs, batch.action)
+    saturated = jnp.abs(policy(state.actor, batch.obs) - mid) > SATURATED * half
+    return {"actor_saturation": saturated.mean(), "critic_q": value.mean(), "observed_return": observed.mean(),
+            "overestimation": (value - observed).mean(), "observed_complete": complete.mean()}
+
+
 def actor_critic(spec, cfg) -> ActorCritic:
-    action_dim = spec.action_dim
     low = jnp.asarray(spec.action_low, jnp.float32)
     high = jnp.asarray(spec.action_high, jnp.float32)
     mid, half = (high + low) / 2.0, (high - low) / 2.0
-    actor_net, critic_net = mlp(cfg, action_dim), mlp(cfg, 1)
-    actor_opt, critic_opt = adam(lr_cfg(cfg, "actor_lr")), adam(lr_cfg(cfg, "critic_lr"))
+    actor_net, critic_net = mlp(cfg, spec.action_dim), mlp(cfg, 1)
+    actor_opt, critic_opt = optim.adam(lr_cfg(cfg, "actor_lr")), optim.adam(lr_cfg(cfg, "critic_lr"))
     gamma, tau, noise = cfg["gamma"], cfg["tau"], cfg["noise"]
     use_target_actor = bool(cfg["target_actor"])
     linear = cfg["actor_output"] == "linear"
     per_episode = cfg["target_update"] == "episode"
-
-    def init(key):
-        k_actor, k_critic = jax.random.split(key)
-        obs = jnp.zeros(spec.obs_shape, jnp.float32)
-        actor = actor_net.init(k_actor, obs)
-        critic = critic_net.init(k_critic, concat(obs, jnp.zeros((action_dim,), jnp.float32)))
-        return ACState(actor, critic, actor, critic, actor_opt.init(actor), critic_opt.init(critic))
 
     def policy(actor_params, obs):
         out = actor_net.apply(actor_params, obs)
@@ -184,28 +223,12 @@ def actor_critic(spec, cfg) -> ActorCritic:
         action = action + noise * half * jax.random.normal(key, action.shape, action.dtype)
         return action if linear else jnp.clip(action, low, high)
 
-    def critic_step(state, obs, action, target):
-        target = jax.lax.stop_gradient(target)
-
-        def loss_fn(params):
-            value = q(params, obs, action)
-            return jnp.mean((value - target) ** 2), value
-
-        (loss, value), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.critic)
-        updates, opt = critic_opt.update(grads, state.critic_opt, state.critic)
-        return state._replace(critic=optax.apply_updates(state.critic, updates), critic_opt=opt), loss, value
-
-    def actor_step(state, obs):
-        def loss_fn(params):
-            return -jnp.mean(q(state.critic, obs, policy(params, obs)))
-
-        loss, grads = jax.value_and_grad(loss_fn)(state.actor)
-        updates, opt = actor_opt.update(grads, state.actor_opt, state.actor)
-        return state._replace(actor=optax.apply_updates(state.actor, updates), actor_opt=opt), loss
+    critic_step = functools.partial(critic_regression_step, q, critic_opt)
+    actor_step = functools.partial(actor_ascent_step, policy, q, actor_opt)
 
     def soft_update(state):
-        return state._replace(target_actor=optax.incremental_update(state.actor, state.target_actor, tau),
-                              target_critic=optax.incremental_update(state.critic, state.target_critic, tau))
+        return state._replace(target_actor=optim.polyak(state.actor, state.target_actor, tau),
+                              target_critic=optim.polyak(state.critic, state.target_critic, tau))
 
     def after_update(state):
         return state if per_episode else soft_update(state)
@@ -217,17 +240,8 @@ def actor_critic(spec, cfg) -> ActorCritic:
         state, actor_loss = actor_step(state, batch.obs)
         return after_update(state), {"loss": loss, "actor_loss": actor_loss, "q_mean": value.mean()}
 
-    def diagnose(state, buffer, key, window):
-        index = replay.recent_indices(buffer, key, DIAGNOSTIC_SAMPLES, window)
-        batch = jax.tree.map(lambda x: x[index], buffer.data)
-        returns, steps, last = replay.observed_returns(buffer, index, gamma, spec.max_episode_steps)
-        complete = buffer.data.terminated[last]
-        tail = jnp.where(complete, 0.0, gamma ** steps * target_value(state, buffer.data.next_obs[last]))
-        observed, value = returns + tail, q(state.critic, batch.obs, batch.action)
-        saturated = jnp.abs(policy(state.actor, batch.obs) - mid) > SATURATED * half
-        return {"actor_saturation": saturated.mean(), "critic_q": value.mean(), "observed_return": observed.mean(),
-                "overestimation": (value - observed).mean(), "observed_complete": complete.mean()}
-
+    init = functools.partial(init_state, spec, actor_net, critic_net, actor_opt, critic_opt)
+    diagnose = functools.partial(diagnostics, policy, q, target_value, mid, half, gamma, spec.max_episode_steps)
     return ActorCritic(init, policy, bootstrap_policy, q, target_value, act, critic_step, actor_step,
                        soft_update, update, diagnose, after_update, soft_update if per_episode else None)
 

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from possjax import optim
 from possjax.agents.base import Agent, ConfigError, Transition
 from possjax.agents.hyper import hyper
 from possjax.networks import ACTIVATIONS, mlp
@@ -72,16 +73,9 @@ def td_target(reward, terminated, next_value, gamma):
     return reward + gamma * (1.0 - terminated.astype(jnp.float32)) * next_value
 
 
-def adam(cfg) -> optax.GradientTransformation:
-    """Adam at `lr`, after clipping the global gradient norm to `max_grad_norm` (if set)."""
-    clip = cfg["max_grad_norm"]
-    adam = optax.adam(cfg["lr"])
-    return adam if clip is None else optax.chain(optax.clip_by_global_norm(clip), adam)
-
-
 def make(spec, cfg) -> Agent:
     net = mlp(cfg, spec.num_actions)
-    optimiser = adam(cfg)
+    optimiser = optim.adam(cfg)
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
 
     def init(key):
@@ -102,9 +96,8 @@ def make(spec, cfg) -> Agent:
             return jnp.mean((q_taken - target) ** 2), q_taken
 
         (loss, q_taken), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        updates, opt_state = optimiser.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, updates)
-        target_params = optax.incremental_update(params, state.target_params, tau)
+        params, opt_state = optim.step(optimiser.update, state.params, grads, state.opt_state)
+        target_params = optim.polyak(params, state.target_params, tau)
         return DQNState(params, target_params, opt_state), {"loss": loss, "q_mean": q_taken.mean()}
 
     return Agent(init=init, act=act, update=update)

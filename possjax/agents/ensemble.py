@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from possjax import optim
 from possjax import possibility as poss
 from possjax.agents import dqn
 from possjax.agents.base import SET, Agent, Transition
@@ -295,9 +296,8 @@ def learn(state, grads, optimiser_update, tau: float, neg_log_lik, rule: str, al
     options of `update_log_possibility`, see `weight_options`), then resampling (`resampler`, or None).
     Returns (state, metrics: "weight", "weight_mean" and the resampling ones).
     """
-    updates, opt_state = optimiser_update(grads, state.opt_state, state.params)
-    params = optax.apply_updates(state.params, updates)
-    target_params = optax.incremental_update(params, state.target_params, tau)
+    params, opt_state = optim.step(optimiser_update, state.params, grads, state.opt_state)
+    target_params = optim.polyak(params, state.target_params, tau)
     log_p = update_log_possibility(state.log_p, neg_log_lik, rule, alpha, **weights)
     state, metrics = state._replace(params=params, target_params=target_params, opt_state=opt_state), {}
     if resample is not None:
@@ -322,7 +322,7 @@ def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
 
 def make(spec, cfg) -> Agent:
     net = mlp(cfg, spec.num_actions)
-    optimiser = dqn.adam(cfg)
+    optimiser = optim.adam(cfg)
     size = int(cfg["size"])
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
     target_rule, possibility_rule = cfg["target"], cfg["possibility_update"]

@@ -81,23 +81,89 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Callable, NamedTuple
+from dataclasses import dataclass
+from typing import Callable, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
 from possjax import buffer as replay
+from possjax import optim
 from possjax.agents import ddpg
-from possjax.agents.base import Agent, ConfigError, Transition, check_choice
-from possjax.agents.ddpg import ACState
-from possjax.agents.dqn import adam, td_target
+from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.ddpg import ACState, DDPGConfig
+from possjax.agents.dqn import td_target
+from possjax.agents.hyper import hyper
 from possjax.envs import termination
 from possjax.networks import concat, mlp
+from possjax.validation import OPTIONAL_RATE, POSITIVE, Choice, Flag, Integer, Real
 
 VARIANTS = ("zerostep", "onestep")
 STATE_MODELS = ("gaussian", "quantile")
 AGGREGATES = {"max": (jnp.max, jnp.argmax), "min": (jnp.min, jnp.argmin)}  # the aggregate and the index of its sample
+
+
+@dataclass(frozen=True)
+class OneStepConfig(DDPGConfig):
+    """One-step possibilistic model-based learning (thesis Algorithm 4, Section 5.2) on the DDPG actor-critic."""
+
+    name: ClassVar[str] = "onestep"
+    state_model: str = hyper("gaussian", Choice(STATE_MODELS),
+                             doc="gaussian: mean-variance network, NLL (5.3.2); quantile: τ and 1-τ networks, "
+                                 "pinball (5.3.1)")
+    quantile_tau: float = hyper(0.1, Real(0.0, 0.5, low_open=True, high_open=True), traced=True,
+                                doc="quantile bounds τ and 1-τ (thesis: 0.1 and 0.9)")
+    samples: int = hyper(5, POSITIVE, doc="n imagined successors per transition; the target is the max over them")
+    plan_every: int = hyper(50, POSITIVE, doc="env steps between planning updates (a multiple of train_every)")
+    model_lr: float | None = hyper(None, OPTIONAL_RATE, traced=True, doc="state-model Adam rate (null: lr)")
+    reward_lr: float | None = hyper(None, OPTIONAL_RATE, traced=True, doc="reward-model Adam rate (null: lr)")
+    predict_delta: bool = hyper(True, Flag(), doc="the state model predicts s' - s (true) or s' itself (false)")
+    model_layers: int | None = hyper(None, Integer(0, nullable=True),
+                                     doc="hidden layers of the state model (null: layers)")
+    model_activation: str | None = hyper(None, Choice(("relu", "sigmoid"), nullable=True),
+                                         doc="hidden activation of the state model, relu or sigmoid (null: "
+                                             "activation)")
+    reward_inputs: str = hyper("sas", Choice(("sas", "ss")),
+                               doc="the reward model's inputs: sas, g(s, a, s') (Algorithms 3-4); ss, R(s, s') (the "
+                                   "thesis code)")
+    sample_aggregate: str = hyper("max", Choice(tuple(AGGREGATES)),
+                                  doc="the imagined targets' aggregate: max (optimistic, the thesis) or min (the "
+                                      "code's pessimistic use_min)")
+    plan_probability: float | None = hyper(None, Real(0.0, 1.0, nullable=True), traced=True,
+                                           doc="null: a planning update every plan_every env steps; p: each update "
+                                               "uses the imagined targets instead of the real ones with probability "
+                                               "p (the code's rl_p; plan_every unused)")
+    min_log_std: float = hyper(-10.0, Real(), traced=True, doc="clip of the Gaussian state model's log σ")
+    max_log_std: float = hyper(2.0, Real(), traced=True)
+    imagined_termination: bool = hyper(False, Flag(),
+                                       doc="true: an imagined successor the env calls terminal (its predicate on "
+                                           "observations, MuJoCo envs) is not bootstrapped")
+
+
+@dataclass(frozen=True)
+class ZeroStepConfig(OneStepConfig):
+    """Zero-step possibilistic model-based learning (thesis Algorithm 3, Section 5.1) on the DDPG actor-critic."""
+
+    name: ClassVar[str] = "zerostep"
+    neighbours: int = hyper(5, POSITIVE, doc="K neighbour states drawn uniformly from the ε-ball around each "
+                                             "sampled state")
+    radius: float = hyper(0.01, Real(0.0), traced=True, doc="ε; Figure B.6: 0.01 beats 0.05 on Hopper")
+    neighbourhood: str = hyper("ball", Choice(("ball", "cube")),
+                               doc="where the K neighbours are drawn: ball, the Euclidean ε-ball; cube, s + [-ε, ε]^d "
+                                   "(the thesis code)")
+    neighbour_actor: str = hyper("online", Choice(("online", "target")),
+                                 doc="a*_k from the online actor μ_φ (Algorithm 3 line 27) or the target actor μ⁻ "
+                                     "(target, the thesis code)")
+    zerostep_q_at: str = hyper("neighbour", Choice(("neighbour", "real")),
+                               doc="regress Q(s*, a*) (Section 5.1, default) or Q(s, a) (Algorithm 3 line 36: "
+                                   "\"real\")")
+    neighbour_max: bool = hyper(False, Flag(),
+                                doc="with zerostep_q_at=real: true, one target per (s, a), the max over neighbours "
+                                    "too (the thesis code); false, the mean over neighbours of the squared errors")
+
+
+CONFIGS = {"onestep": OneStepConfig, "zerostep": ZeroStepConfig}
 
 # The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
 # `lr` is only what a null actor_lr, critic_lr, model_lr or reward_lr falls back to (`ddpg.lr_cfg`);
@@ -125,26 +191,15 @@ def plan_every_updates(cfg) -> int:
 
 def check(spec, cfg) -> None:
     ddpg.check(spec, cfg)
-    if cfg["name"] not in VARIANTS:
-        raise ConfigError(f"algo.name must be one of {', '.join(VARIANTS)} for the model-based agent, got {cfg['name']!r}.")
-    check_choice(cfg, "state_model", STATE_MODELS)
     plan_every, train_every = cfg["plan_every"], cfg["train_every"]
     if plan_every % train_every:
         raise ConfigError(
             f"algo.plan_every ({plan_every}) must be a positive multiple of algo.train_every ({train_every}): "
             "a planning update happens after every plan_every/train_every real-transition updates.")
-    check_choice(cfg, "reward_inputs", ("sas", "ss"), "sas")
-    check_choice(cfg, "sample_aggregate", tuple(AGGREGATES), "max")
-    if cfg.get("model_activation") is not None:
-        check_choice(cfg, "model_activation", ("relu", "sigmoid"))
-    if cfg["name"] == "zerostep":
-        check_choice(cfg, "zerostep_q_at", ("neighbour", "real"))
-        check_choice(cfg, "neighbourhood", ("ball", "cube"), "ball")
-        check_choice(cfg, "neighbour_actor", ("online", "target"), "online")
-        if cfg.get("neighbour_max", False) and cfg["zerostep_q_at"] != "real":
-            raise ConfigError("algo.neighbour_max=true needs algo.zerostep_q_at=real: one target per real pair "
-                              "(s, a), the max over its neighbours; Q(s*, a*) of each neighbour has its own target.")
-    if cfg.get("imagined_termination") and termination.terminated(spec.name) is None:
+    if cfg["name"] == "zerostep" and cfg["neighbour_max"] and cfg["zerostep_q_at"] != "real":
+        raise ConfigError("algo.neighbour_max=true needs algo.zerostep_q_at=real: one target per real pair "
+                          "(s, a), the max over its neighbours; Q(s*, a*) of each neighbour has its own target.")
+    if cfg["imagined_termination"] and termination.terminated(spec.name) is None:
         raise ConfigError(f"algo.imagined_termination needs the env's termination predicate on observations; "
                           f"env={spec.name} has none (the MuJoCo envs have: {', '.join(termination.PREDICATES)}).")
 
@@ -193,8 +248,8 @@ def gaussian_nll(next_obs, mean, log_std):
 
 def state_model(spec, cfg) -> StateModel:
     dim = spec.obs_shape[-1]
-    delta = bool(cfg.get("predict_delta", True))
-    own = {"layers": cfg.get("model_layers"), "activation": cfg.get("model_activation")}  # null: the shared ones
+    delta = bool(cfg["predict_delta"])
+    own = {"layers": cfg["model_layers"], "activation": cfg["model_activation"]}  # null: the shared ones
     cfg = {**cfg, **{k: v for k, v in own.items() if v is not None}}
     lo_log_std, hi_log_std = cfg["min_log_std"], cfg["max_log_std"]
     example = concat(jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
@@ -386,11 +441,11 @@ def zerostep_plan(models: Models, targets: Targets, neighbourhood: Neighbourhood
 
 def neighbourhood_of(cfg) -> Neighbourhood:
     """The zerostep config's `Neighbourhood` (an onestep config has no radius or neighbours)."""
-    return Neighbourhood(draw=cube if cfg.get("neighbourhood", "ball") == "cube" else ball,
+    return Neighbourhood(draw=cube if cfg["neighbourhood"] == "cube" else ball,
                          radius=cfg["radius"], k=int(cfg["neighbours"]),
-                         target_actor=cfg.get("neighbour_actor", "online") == "target",
-                         q_at_real=cfg.get("zerostep_q_at", "neighbour") == "real",
-                         neighbour_max=cfg.get("neighbour_max", False))
+                         target_actor=cfg["neighbour_actor"] == "target",
+                         q_at_real=cfg["zerostep_q_at"] == "real",
+                         neighbour_max=cfg["neighbour_max"])
 
 
 def planner(cfg, targets: Targets) -> Callable:
@@ -408,7 +463,7 @@ def reward_model(cfg):
     """The reward model g(s, a, s') (reward_inputs=ss: R(s, s')): its network, its input (s, a, s') -> x,
     and (params, s, a, s') -> r̂."""
     net = mlp(cfg, 1)
-    of_ss = cfg.get("reward_inputs", "sas") == "ss"
+    of_ss = cfg["reward_inputs"] == "ss"
 
     def inputs(obs, action, next_obs):
         return concat(obs, next_obs) if of_ss else concat(obs, action, next_obs)
@@ -470,15 +525,13 @@ def train_models(parts: Parts, state: MBState, batch: Transition):
     """One step of the state model (its loss) and of the reward model (MSE against r): (state, both losses)."""
     model_loss, model_grads = jax.value_and_grad(parts.model.loss)(state.model, batch.obs, batch.action,
                                                                    batch.next_obs)
-    updates, m_opt = parts.model_opt.update(model_grads, state.model_opt, state.model)
-    model_params = optax.apply_updates(state.model, updates)
+    model_params, m_opt = optim.step(parts.model_opt.update, state.model, model_grads, state.model_opt)
 
     def reward_loss_fn(params):
         return jnp.mean((parts.reward_fn(params, batch.obs, batch.action, batch.next_obs) - batch.reward) ** 2)
 
     reward_loss, reward_grads = jax.value_and_grad(reward_loss_fn)(state.reward)
-    updates, r_opt = parts.reward_opt.update(reward_grads, state.reward_opt, state.reward)
-    reward_params = optax.apply_updates(state.reward, updates)
+    reward_params, r_opt = optim.step(parts.reward_opt.update, state.reward, reward_grads, state.reward_opt)
     return MBState(state.ac, model_params, reward_params, m_opt, r_opt), model_loss, reward_loss
 
 
@@ -575,14 +628,14 @@ def parts_of(spec, cfg) -> Parts:
     ac = ddpg.actor_critic(spec, cfg)
     model = state_model(spec, cfg)
     reward_net, reward_inputs, reward_fn = reward_model(cfg)
-    model_opt = adam(ddpg.lr_cfg(cfg, "model_lr"))
-    reward_opt = adam(ddpg.lr_cfg(cfg, "reward_lr"))
+    model_opt = optim.adam(ddpg.lr_cfg(cfg, "model_lr"))
+    reward_opt = optim.adam(ddpg.lr_cfg(cfg, "reward_lr"))
     gamma, n = cfg["gamma"], int(cfg["samples"])
     env_terminated = termination.terminated(spec.name)  # diagnostics; also the targets' with imagined_termination
-    terminal_fn = env_terminated if cfg.get("imagined_termination", False) else None
-    aggregate, aggregated_sample = AGGREGATES[cfg.get("sample_aggregate", "max")]
+    terminal_fn = env_terminated if cfg["imagined_termination"] else None
+    aggregate, aggregated_sample = AGGREGATES[cfg["sample_aggregate"]]
     return Parts(ac, model, reward_net, reward_inputs, reward_fn, model_opt, reward_opt,
-                 planner(cfg, Targets(gamma, aggregate, terminal_fn)), n, gamma, cfg.get("plan_probability"),
+                 planner(cfg, Targets(gamma, aggregate, terminal_fn)), n, gamma, cfg["plan_probability"],
                  env_terminated, aggregated_sample, cfg["name"] == "onestep",
                  jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
 

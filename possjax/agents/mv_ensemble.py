@@ -62,11 +62,12 @@ import jax.numpy as jnp
 import optax
 
 from possjax import counts as pseudo_counts
+from possjax import optim
 from possjax.agents import dqn, ensemble, pdqn
 from possjax.agents.base import Agent, Transition
 from possjax.agents.hyper import hyper
 from possjax.networks import mlp
-from possjax.validation import RATE, Choice, Integer, Real
+from possjax.validation import RATE, Choice, Real
 
 TARGETS = ("independent", "conservative")
 ACTION_SELECTIONS = ("disagreement", "mean")
@@ -94,11 +95,8 @@ class MVEnsembleConfig(ensemble.EnsembleConfig):
     kappa: float = hyper(1.0, Real(), traced=True,
                          doc="weight κ of the members' disagreement d (epistemic) in the action rule; negative "
                              "values (pessimism) are meaningful")
-    variance_scaling: str = hyper("none", Choice(pseudo_counts.SCALINGS),
-                                  doc="none; count: target variance × 1/(1 + N̂(s,a)), N̂ a hashed pseudo-count "
-                                      "(possjax/counts.py)")
-    count_bits: int = hyper(12, Integer(1), doc="variance_scaling=count: SimHash bits, a table of 2^bits × "
-                                                "actions counts")
+    variance_scaling: str = pseudo_counts.variance_scaling_field()
+    count_bits: int = pseudo_counts.count_bits_field()
 
 
 CONFIGS = {"mv_ensemble": MVEnsembleConfig}
@@ -171,7 +169,7 @@ def action_scores(mu, p, rule: str, kappa: float):
 def make(spec, cfg) -> Agent:
     num_actions = spec.num_actions
     net = mlp(cfg, 2 * num_actions)
-    optimiser_init, optimiser_update = ensemble.member_optimiser(dqn.adam(cfg), cfg)
+    optimiser_init, optimiser_update = ensemble.member_optimiser(optim.adam(cfg), cfg)
     size = int(cfg["size"])
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
     var_floor, loss_fn_of = cfg["var_floor"], pdqn.LOSS_FNS[cfg["loss"]]

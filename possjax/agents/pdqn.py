@@ -19,12 +19,13 @@ import jax.numpy as jnp
 import optax
 
 from possjax import counts as pseudo_counts
+from possjax import optim
 from possjax.agents import dqn
 from possjax.agents.base import Agent, Transition
 from possjax.agents.hyper import hyper
 from possjax.networks import mlp
 from possjax.possibility import gaussian_mev, gaussian_mev_argmax
-from possjax.validation import RATE, Choice, Integer, Real
+from possjax.validation import RATE, Choice, Real
 
 ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative", "std")
 LOSSES = ("kl", "w2", "mse_var", "nll")
@@ -49,11 +50,8 @@ class PDQNConfig(dqn.DQNConfig):
                             "0); negative values (pessimism) are meaningful")
     var_floor: float = hyper(1.0e-2, RATE, traced=True,
                              doc="floor of the target variance (it is 0 at terminal transitions)")
-    variance_scaling: str = hyper("none", Choice(pseudo_counts.SCALINGS),
-                                  doc="none; count: target variance × 1/(1 + N̂(s,a)), N̂ a hashed pseudo-count "
-                                      "(possjax/counts.py)")
-    count_bits: int = hyper(12, Integer(1), doc="variance_scaling=count: SimHash bits, a table of 2^bits × "
-                                                "actions counts")
+    variance_scaling: str = pseudo_counts.variance_scaling_field()
+    count_bits: int = pseudo_counts.count_bits_field()
 
 
 CONFIGS = {"pdqn": PDQNConfig}
@@ -166,7 +164,7 @@ def mv_target(next_mu, next_log_var, reward, terminated, gamma: float, var_floor
 def make(spec, cfg) -> Agent:
     num_actions = spec.num_actions
     net = mlp(cfg, 2 * num_actions)
-    optimiser = dqn.adam(cfg)
+    optimiser = optim.adam(cfg)
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
     rule, beta, var_floor = cfg["action_selection"], cfg["beta"], cfg["var_floor"]
     loss_fn_of = LOSS_FNS[cfg["loss"]]
@@ -200,9 +198,8 @@ def make(spec, cfg) -> Agent:
             return jnp.mean(loss_fn_of(mu, jnp.exp(log_var), mu_tgt, var_tgt)), (mu, log_var)
 
         (loss, (mu, log_var)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        updates, opt_state = optimiser.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, updates)
-        target_params = optax.incremental_update(params, state.target_params, tau)
+        params, opt_state = optim.step(optimiser.update, state.params, grads, state.opt_state)
+        target_params = optim.polyak(params, state.target_params, tau)
         metrics = {"loss": loss, "q_mean": mu.mean(), "log_var_mean": log_var.mean()}
         return state._replace(params=params, target_params=target_params, opt_state=opt_state, **extra), metrics
 

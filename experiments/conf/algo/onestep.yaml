@@ -1,4 +1,4 @@
-# GENERATED from possjax.agents.model_based_config.OneStepConfig by `python -m possjax.agents`: edit the dataclass, not this file.
+# GENERATED from possjax.agents.model_based.OneStepConfig by `python -m possjax.agents`: edit the dataclass, not this file.
 # One-step possibilistic model-based learning (thesis Algorithm 4, Section 5.2) on the DDPG actor-critic.
 name: onestep
 hidden: 128                  # width of each hidden layer (actor, critic; and the models of zerostep/onestep)

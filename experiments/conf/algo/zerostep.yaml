@@ -1,4 +1,4 @@
-# GENERATED from possjax.agents.model_based_config.ZeroStepConfig by `python -m possjax.agents`: edit the dataclass, not this file.
+# GENERATED from possjax.agents.model_based.ZeroStepConfig by `python -m possjax.agents`: edit the dataclass, not this file.
 # Zero-step possibilistic model-based learning (thesis Algorithm 3, Section 5.1) on the DDPG actor-critic.
 name: zerostep
 hidden: 128                  # width of each hidden layer (actor, critic; and the models of zerostep/onestep)
