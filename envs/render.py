@@ -61,6 +61,35 @@ LANDER_EDGE_COLOR = (77, 77, 128)
 FLAG_COLOR = (204, 204, 0)
 
 
+def _draw_flames(draw, to_px, hull_pos, a: float, action: int) -> None:
+    """The flame of the engine `action` fires (2: main, 1 and 3: the side engines) at the hull's engine origin."""
+    from possjax.envs import lunar_lander as ll
+
+    scale = ll.SCALE
+    tip, side = (math.sin(a), math.cos(a)), (-math.cos(a), math.sin(a))
+    ox, oy = ll.HULL_CENTER
+    c0, s0 = math.cos(a), math.sin(a)
+    origin = (hull_pos[0] - (c0 * ox - s0 * oy), hull_pos[1] - (s0 * ox + c0 * oy))
+    flame = (255, 140, 30)
+    if action == 2:
+        base = (origin[0] - tip[0] * 10 / scale, origin[1] - tip[1] * 10 / scale)
+        for length, width_ in ((1.0, 0.25), (0.6, 0.15)):
+            tipp = (base[0] - tip[0] * length, base[1] - tip[1] * length)
+            l = (base[0] + side[0] * width_, base[1] + side[1] * width_)
+            r = (base[0] - side[0] * width_, base[1] - side[1] * width_)
+            draw.polygon([to_px(*l), to_px(*tipp), to_px(*r)], fill=flame if length == 1.0 else (255, 230, 90))
+    elif action in (1, 3):
+        direction = action - 2  # left engine (1) pushes the lander right: flame on its left
+        base = (
+            origin[0] + side[0] * direction * 17 / scale + tip[0] * 14 / scale,
+            origin[1] + side[1] * direction * 17 / scale + tip[1] * 14 / scale,
+        )
+        tipp = (base[0] + side[0] * direction * 0.5, base[1] + side[1] * direction * 0.5)
+        up = (base[0] + tip[0] * 0.1, base[1] + tip[1] * 0.1)
+        down = (base[0] - tip[0] * 0.1, base[1] - tip[1] * 0.1)
+        draw.polygon([to_px(*up), to_px(*tipp), to_px(*down)], fill=flame)
+
+
 def render_lunar_lander(ground_y, pos, angle, action: int = 0) -> np.ndarray:
     """Frame of one LunarLander state (world arrays from `envs.lunar_lander`).
 
@@ -87,30 +116,7 @@ def render_lunar_lander(ground_y, pos, angle, action: int = 0) -> np.ndarray:
     hull_local = ll.HULL_LOCAL.tolist()
     leg_local = ll.LEG_POLY.tolist()
 
-    # engine flames (drawn first, under the hull)
-    a = float(angle[0])
-    tip, side = (math.sin(a), math.cos(a)), (-math.cos(a), math.sin(a))
-    ox, oy = ll.HULL_CENTER
-    c0, s0 = math.cos(a), math.sin(a)
-    origin = (pos[0][0] - (c0 * ox - s0 * oy), pos[0][1] - (s0 * ox + c0 * oy))
-    flame = (255, 140, 30)
-    if action == 2:
-        base = (origin[0] - tip[0] * 10 / scale, origin[1] - tip[1] * 10 / scale)
-        for length, width_ in ((1.0, 0.25), (0.6, 0.15)):
-            tipp = (base[0] - tip[0] * length, base[1] - tip[1] * length)
-            l = (base[0] + side[0] * width_, base[1] + side[1] * width_)
-            r = (base[0] - side[0] * width_, base[1] - side[1] * width_)
-            draw.polygon([to_px(*l), to_px(*tipp), to_px(*r)], fill=flame if length == 1.0 else (255, 230, 90))
-    elif action in (1, 3):
-        direction = action - 2  # left engine (1) pushes the lander right: flame on its left
-        base = (
-            origin[0] + side[0] * direction * 17 / scale + tip[0] * 14 / scale,
-            origin[1] + side[1] * direction * 17 / scale + tip[1] * 14 / scale,
-        )
-        tipp = (base[0] + side[0] * direction * 0.5, base[1] + side[1] * direction * 0.5)
-        up = (base[0] + tip[0] * 0.1, base[1] + tip[1] * 0.1)
-        down = (base[0] - tip[0] * 0.1, base[1] - tip[1] * 0.1)
-        draw.polygon([to_px(*up), to_px(*tipp), to_px(*down)], fill=flame)
+    _draw_flames(draw, to_px, pos[0], float(angle[0]), action)  # first: under the hull
 
     for b, local in ((1, leg_local), (2, leg_local), (0, hull_local)):
         poly = body_poly(local, b)
