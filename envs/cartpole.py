@@ -7,7 +7,7 @@ from gymnax.environments.classic_control import cartpole as gx_cartpole
 
 from possjax.envs.core import EnvSpec, Environment, ObservationNoise
 
-# design.md: StochasticCartPole corrupts the observation by N(0, 0.3²) per component.
+# The thesis's StochasticCartPole corrupts the observation by N(0, 0.3²) per component, not the state.
 STOCHASTIC_OBS_STD = 0.3
 
 

@@ -105,7 +105,7 @@ class ObservationNoise(Environment):
     """Wraps an env so every observation it returns is corrupted by N(0, std²).
 
     The underlying state evolves exactly as in the wrapped env; only what the agent
-    sees is noisy (this is StochasticCartPole in design.md).
+    sees is noisy (this is the thesis's StochasticCartPole).
     """
 
     def __init__(self, env: Environment, std: float, name: str):

@@ -64,7 +64,7 @@ mean return 227 (245); random actions: mean return -175 (-196), mean length 94 (
 Episodes that land score the same; the gap is a few more slides/tip-overs after
 fast touchdowns (the contact model above is where we differ from Box2D).
 
-SparseLunarLander (design.md): reward -0.04*sqrt(x^2+y^2) - 0.02*(|vx|+|vy|)
+SparseLunarLander (the thesis's sparse reward, as possjax reads it): reward -0.04*sqrt(x^2+y^2) - 0.02*(|vx|+|vy|)
 on the observed values each step; on a terminating step the reward is replaced
 by +1 if the lander came to rest and -1 otherwise (crash or |x| >= 1), the
 same way the dense variant replaces the shaping reward by +-100
@@ -898,7 +898,7 @@ TERMINAL_REWARDS = ("rest", "awake")
 
 
 class SparseLunarLander(LunarLander):
-    """design.md: distance/speed penalty each step, +-1 at termination.
+    """The thesis's sparse reward: distance/speed penalty each step, +-1 at termination.
 
     `terminal_reward`: "rest", +1 if the lander came to rest and -1 otherwise (the prose); "awake", +1 if
     it is still awake (crashed or out of bounds) and -1 at rest (what the thesis's code computes).

@@ -22,7 +22,7 @@ One env step (identical to Gymnasium v5 with its default arguments):
 - truncation after 1000 steps (by `envs.core.Environment`);
 - reset: qpos = qpos0 + U(-5e-3, 5e-3), qvel = U(-5e-3, 5e-3), per component.
 
-Sparse variants (design.md), same dynamics and termination, only the reward weights
+Sparse variants (the thesis's, docs/architecture.md), same dynamics and termination, only the reward weights
 differ (they are the env's params, so a dense and a sparse env share one compiled
 step when params are passed explicitly):
 
@@ -40,13 +40,13 @@ replay buffers. `env.state_from(qpos, qvel)` builds a state from given positions
 velocities (used by the fidelity tests against Gymnasium).
 
 Solver (Newton, MuJoCo's default; only the iteration caps change). MuJoCo's defaults
-(100 iterations, 50 line-search iterations) make MJX on CPU ~2x slower (design.md);
+(100 iterations, 50 line-search iterations) make MJX on CPU ~2x slower;
 MJX's solver still stops early at the tolerance, so a cap only costs when a state
 needs it (under vmap: when any batch member needs it). Measured with JAX x64 against
 Gymnasium's MuJoCo C (default solver), random full-range actions, fixed seeds:
 
 - Hopper: (3, 6) and (4, 8) match MuJoCo C to ~1e-14 over 60 env steps, (2, 4)
-  drifts by 1e-4 by step 30. We use (4, 8), design.md's measured setting: over 16
+  drifts by 1e-4 by step 30. We use (4, 8): over 16
   seeds x 100 steps the error stays below 1.1e-7 for 50 steps (it grows to 7e-5 by
   step 100, long after the hopper has fallen, on 3 of 16 seeds).
 - Walker2d: (4, 8) matches on most trajectories but not all: one double-foot
@@ -58,11 +58,10 @@ Integration: `rk4_step` below, MuJoCo's RK4 with MJX's arithmetic written as one
 loop over the four stages, so each compiled program holds one forward pass instead of
 `mjx.step`'s four (half the compile time). With JAX x64 it matches MuJoCo C
 (default solver) to 2e-14 (Hopper) and 3e-12 (Walker2d) over 8 seeds x 60 env steps
-of random full-range actions. Measured again when the physics became one loop kernel
+of random full-range actions. With the physics as one loop kernel
 (`possjax.devices`, `possjax.cpu_linalg`), on 8 other seeds (numpy seeds 0-7, reset
 noise U(+-5e-3), random full-range actions, 60 env steps): 5.5e-8 (Hopper) and 1.5e-12
-(Walker2d), the same digits as the code before that change, and for Hopper also with
-MuJoCo's default solver caps.
+(Walker2d), and for Hopper the same also with MuJoCo's default solver caps.
 
 In float32 (our default) round-off keeps MJX within ~2e-5 of MuJoCo C on Hopper's
 observations and within 1.6e-4 * max(1, |x|) on Walker2d's (its light, low-armature

@@ -32,7 +32,7 @@ import numpy as np
 from possjax.experiments import judge
 from possjax.experiments.thesis import CARTPOLE_SOLVED, CONTINUOUS, DISCRETE
 
-# design.md's table: where the thesis's published PyTorch code differs from its prose (possjax follows the prose).
+# Where the thesis's published PyTorch code differs from its prose (possjax follows the prose; docs/guides/thesis-code.md).
 CODE_MV_LOSS = "thesis code: the MV-PDQN \"KL\" loss is (μ−y)² + σ², the target variance unused (possjax: the KL of Alg. 1)"
 CODE_CONSERVATIVE = "thesis code: conservative target min_j max_a Q_j⁻ (possjax: max_a min_j, §4.1.2)"
 CODE_EMA = ("thesis code: EMA update drops the prior (ℓ_i / max_j p_j ℓ_j), caps at 1 and floors every weight at 0.001 "

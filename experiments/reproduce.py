@@ -25,7 +25,7 @@ from its latest checkpoint into the next attempt. Then it writes
 Rerunning a finished figure only redraws it.
 
 `protocol=thesis_code` runs every config with the thesis code's settings
-(README: "The thesis as its code ran") under `<out>/runs_thesis_code/` and writes
+(docs/guides/thesis-code.md) under `<out>/runs_thesis_code/` and writes
 `<out>/<figure>_thesis_code/`; `protocol=both` runs both and also writes
 `<out>/<figure>_protocols/claims.md`, the claims judged on each side by side.
 """

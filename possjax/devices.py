@@ -38,7 +38,7 @@ from jax.sharding import Mesh
 from possjax import cpu_linalg
 
 
-# Asked for at `import possjax`: the default num_seeds, so the README's `train(jax.random.PRNGKey(0), cfg)`, whose
+# Asked for at `import possjax`: the default num_seeds, so a user's `train(jax.random.PRNGKey(0), cfg)`, whose
 # key starts JAX before `train` can ask, gets its one device per seed. Not more: idle extra CPU devices slowed
 # 3-seed DQN by 10% (4 devices) to 27% (8 devices) on a 2-core machine.
 DEFAULT_CPU_DEVICES = 3

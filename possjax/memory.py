@@ -1,7 +1,7 @@
 """Will the run fit in memory? Checked before anything of its size is made, compiled or written.
 
-A run that does not fit used to be found out by the kernel: `algo.buffer_size=1000000000`
-grew to 17 GB in half a minute and was killed, with no message. Two checks refuse it
+Without a check, a run that does not fit is found out by the kernel: `algo.buffer_size=1000000000`
+grows to 17 GB in half a minute and is killed, with no message. Two checks refuse it
 in one line instead:
 
 - `check_state`, from the shapes of the training state alone (`jax.eval_shape`: replay

@@ -1,4 +1,4 @@
-"""protocol=thesis_code: every option it switches, against hand-computed values (README: "The thesis as its code ran").
+"""protocol=thesis_code: every option it switches, against hand-computed values (docs/guides/thesis-code.md).
 
 Direct function tests on tiny inputs; the one training run is DDPG on test_ddpg's `Point`, for the loop's
 once-per-episode target update.

@@ -7,7 +7,7 @@ training and a planning update on top.
 
 - actor μ(s) = mid + half * tanh(net(s)), with mid/half the centre and half-width of
   the env's action box, so every action is inside the box by construction;
-- exploration: μ(s) + noise * half * N(0, I), clipped to the box (noise 0.1, design.md);
+- exploration: μ(s) + noise * half * N(0, I), clipped to the box (noise 0.1, the thesis's §6.3);
 - critic target r + γ (1 - terminated) Q⁻(s', μ⁻(s')): bootstraps through
   truncation (time limit), not through termination;
 - `target_actor: true` (default) bootstraps with the Polyak-averaged target actor
@@ -35,7 +35,7 @@ the buffer, i.e. truncated or still running, gets the one bootstrapped tail
 difference; `observed_complete`, the fraction whose return needed no tail.
 On Hopper one DDPG seed of six (200k steps) stayed in that saturated state from its
 first chunk with an accurate critic, and fell after 22 steps ever after: a tanh actor
-at its bounds gets no gradient (README, "Lost seeds on Hopper").
+at its bounds gets no gradient (docs/guides/hopper-collapse.md).
 """
 
 from __future__ import annotations

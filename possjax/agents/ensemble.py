@@ -7,9 +7,10 @@ p_i per member (max_i p_i = 1; ignorance p = 1 at the start).
 Members are ONE stacked pytree: the flax MLP params of `possjax.networks.mlp`
 with a leading member axis [N, ...], so member i is `tree.map(lambda x: x[i])`.
 The forward and backward passes are one `vmap` of the flax network over that
-axis, never a loop over members. (Measured in training on this 2-core CPU, the
-plain vmap ran ~25% faster than the block-diagonal wide matmul used before, and
-as fast as a hand-laid-out member-batched version, so it is the only form.)
+axis, never a loop over members. One plain vmap rather than a block-diagonal
+wide matmul over all members or a hand-laid-out member-batched layout: in
+training on a 2-core CPU it ran about 25% faster than the block-diagonal form and
+as fast as the hand-batched one, and it is the simplest of the three.
 
 Options (`EnsembleConfig`, from which `experiments/conf/algo/ensemble.yaml` is generated):
 
@@ -242,7 +243,8 @@ def resample_members(key, members: dict, log_p, state: Resampling, below: float,
     plausible, and its noise restores the disagreement the action rules and targets feed on.
 
     Returns (members, log_p, Resampling, fired [N] bool). Both outcomes are computed every update (no
-    cond on a vmapped predicate; see design.md), so resampling costs one noise draw per parameter.
+    cond on a vmapped predicate: it would run both branches anyway, see docs/architecture.md), so resampling
+    costs one noise draw per parameter.
     """
     count_below = jnp.where(jnp.exp(log_p) < below, state.below + 1, 0)
     fired = count_below >= patience

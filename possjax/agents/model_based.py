@@ -38,28 +38,15 @@ successor that the env's own termination predicate, written on observations
 (`possjax.envs.termination`), calls terminal gets no bootstrap, Q⁻(S) -> 0, as a
 real terminal transition gets none.
 
-Known failure, measured (issue 18; README "Lost seeds on Hopper"): on Hopper
-the method loses seeds (3 of 6 below the zero-action return at 200k steps), by
-two channels of its optimistic targets. (1) Imagined falls do not end. A seed
-whose early episodes are short gets a state model that imagines a fall from most
-real successors (`imagined_terminal` up to 0.94 in `diagnose`). The targets
-bootstrap those fallen states as if the episode went on, and the max picks them
-(`argmax_terminal` 0.95). (2) The max over samples also picks wherever Q⁻
-extrapolates high (`plan_optimism` up to 101). Either way the imagined targets
-run far above the real ones (`target_gap` up to 136), Q overestimates the
-observed return (up to 591), and the actor saturates at the action bounds
-(`actor_saturation` 1.0) while the hopper falls after 6-10 steps. Those falls
-keep the buffer full of falls. `imagined_termination: true` closes channel (1)
-with the env's own predicate on imagined observations and damps (2)
-(`target_gap` at most 35; 1 of the same 6 seeds collapsed), but it does not
-remove it.
+On Hopper the method loses seeds to its optimistic targets; what `diagnose`'s metrics show and what
+`imagined_termination` changes: docs/guides/hopper-collapse.md.
 
 `predict_delta: true` (default) parameterises the state model's location as
 s + net(s, a) (for quantiles: both bounds), a reparameterisation of the same
 model class that is much easier to fit than s' itself; `false` is the literal one.
 
 The thesis's code (`loss_func.py`, ActorCriticLossMaxMaxFix_*) runs differently;
-each difference is an option (protocol=thesis_code sets them, README):
+each difference is an option (protocol=thesis_code sets them; docs/guides/thesis-code.md):
 
 - `plan_probability: p` (null: off): no separate planning update; each update
   regresses on the imagined targets instead of the real ones with probability p

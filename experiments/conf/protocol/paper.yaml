@@ -1,2 +1,2 @@
-# The thesis as written: its prose and equations (Chapters 3-6, design.md's rule). Every default of algo/ and env/.
+# The thesis as written: its prose and equations (Chapters 3-6; prose over pseudo-code, docs/architecture.md). Every default of algo/ and env/.
 name: paper
