@@ -1,0 +1,174 @@
+"""The documentation: the site builds, its links hold, and the text describes the project as it is.
+
+What is read (`prose`): README.md, every Markdown file under docs/ and reports/, and the docstrings and
+comments of every .py file under possjax/, envs/ and experiments/. The rules:
+
+* No history (`HISTORY`): "issue 12", "Issue #12", "issues 14", "issue-15", "session 5", in any case. The
+  history of the project lives in git and its commit messages, not in its text.
+* No local paths (`LOCAL_PATH`): an absolute path under /work/, /tmp/, /home/, /Users/ or /root/. Example
+  paths are relative (`outputs/my_run`) or placeholders (`RUN_DIR`, `/shared/possjax/...`).
+* No file is named that the repository does not hold: the old design notes (`DESIGN`) are named nowhere in
+  its tracked text unless a file of that name is in it.
+
+`mkdocs build --strict` fails on a broken link or anchor, a page outside the nav, and a `::: object` or
+`[name][object]` reference to a Python object that no longer exists; it is skipped, with the reason, when
+the docs extra (`pip install -e ".[docs]"`) is not installed.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import importlib.util
+import io
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tokenize
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+MARKDOWN_DIRS = ("docs", "reports")
+CODE_DIRS = ("possjax", "envs", "experiments")
+
+HISTORY = re.compile(r"\b(?:issue|session)s?[ \t#-]*\d+", re.IGNORECASE)
+LOCAL_PATH = re.compile(r"(?<![\w.~$}/-])/(?:work|tmp|home|Users|root)/")
+DESIGN = "design" + ".md"  # spelt apart so that this file does not name it either
+
+
+def markdown_files() -> list[Path]:
+    files = [ROOT / "README.md"]
+    for folder in MARKDOWN_DIRS:
+        # docs/reports links to reports/: read each file once, by its real path
+        files += sorted({p.resolve() for p in (ROOT / folder).rglob("*.md")})
+    return files
+
+
+def docstrings_and_comments(path: Path) -> list[tuple[int, str]]:
+    """(line, text) of every docstring (module, class, function) and every comment of a Python file."""
+    source = path.read_text(encoding="utf-8")
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+                    and isinstance(first.value.value, str)):
+                found.append((first.lineno, first.value.value))
+    for token in tokenize.generate_tokens(io.StringIO(source).readline):
+        if token.type == tokenize.COMMENT:
+            found.append((token.start[0], token.string))
+    return found
+
+
+@functools.lru_cache(maxsize=1)
+def prose() -> list[tuple[str, int, str]]:
+    """(file, line, text) of everything the rules read; a docstring counts from its first line."""
+    texts = []
+    for path in markdown_files():
+        for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            texts.append((str(path.relative_to(ROOT)), number, line))
+    for folder in CODE_DIRS:
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            if "__pycache__" in path.parts:
+                continue
+            for start, text in docstrings_and_comments(path):
+                for offset, line in enumerate(text.splitlines()):
+                    texts.append((str(path.relative_to(ROOT)), start + offset, line))
+    return texts
+
+
+def offences(pattern: re.Pattern) -> list[str]:
+    return [f"{file}:{line}: {text.strip()}" for file, line, text in prose() if pattern.search(text)]
+
+
+def test_the_text_tells_no_history():
+    found = offences(HISTORY)
+    assert not found, "history words (git keeps the history):\n" + "\n".join(found)
+
+
+def test_the_text_names_no_local_paths():
+    found = offences(LOCAL_PATH)
+    assert not found, "absolute local paths (use a relative or placeholder path):\n" + "\n".join(found)
+
+
+def test_the_rules_catch_what_they_mean():
+    for text in ("issue 12", "see Issue #12", "issues 14 and 15", "the issue-15 runs", "Session 5"):
+        assert HISTORY.search(text), text
+    for text in ("an issue with 12 seeds", "one session", "issue tracker"):
+        assert not HISTORY.search(text), text
+    for text in ("hydra.run.dir=/tmp/m16/x", "/work/study18", "(/home/me/runs)"):
+        assert LOCAL_PATH.search(text), text
+    for text in ("outputs/x/tmp/y", "~/.cache/possjax", "/shared/possjax/xla", "$tmp/run", "${tmp}/run"):
+        assert not LOCAL_PATH.search(text), text
+
+
+def tracked_text_files() -> list[Path]:
+    """The repository's files as git tracks them (every file but .git/ where git is not available)."""
+    git = shutil.which("git")
+    if git and (ROOT / ".git").exists():
+        listed = subprocess.run([git, "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+        paths = [ROOT / name for name in listed.decode().split("\0") if name]
+    else:
+        paths = [p for p in ROOT.rglob("*") if ".git" not in p.parts]
+    files = []
+    for path in paths:
+        if path.is_file() and not path.is_symlink() and path.suffix not in (".png", ".gif", ".whl"):
+            files.append(path)
+    return files
+
+
+def test_no_file_names_the_missing_design_notes():
+    if any(p.name == DESIGN for p in tracked_text_files()):
+        pytest.skip(f"the repository holds a {DESIGN}")
+    found = []
+    for path in tracked_text_files():
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            continue
+        found += [f"{path.relative_to(ROOT)}:{n}" for n, line in enumerate(text.splitlines(), 1) if DESIGN in line]
+    assert not found, f"{DESIGN} is not in the repository; point at docs/architecture.md instead:\n" + "\n".join(found)
+
+
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def test_the_readme_links_resolve():
+    """Every relative link of README.md names a file of the repository (the site's links: mkdocs)."""
+    broken = []
+    for target in LINK.findall((ROOT / "README.md").read_text(encoding="utf-8")):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue
+        if not (ROOT / target.split("#")[0]).exists():
+            broken.append(target)
+    assert not broken, f"README.md links to missing files: {broken}"
+
+
+def test_the_readme_test_command_is_what_ci_runs():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    (line,) = [line for line in readme.splitlines() if "python -m pytest" in line and line.startswith("pip install")]
+    install, test = (part.strip() for part in line.split("#")[0].split("&&"))
+    extras = re.search(r'"\.\[([^\]]*)\]"', install).group(1)
+    assert f'pip install -q -e ".[{extras}]"' in ci, f".ci/run must install the README's extras [{extras}]"
+    assert test in ci.splitlines(), f".ci/run must run the README's test command: {test}"
+    assert "docs" in extras.split(","), "the suite builds the docs, so the test command installs the docs extra"
+
+
+def test_the_site_builds_strict(tmp_path):
+    missing = [m for m in ("mkdocs", "material", "mkdocstrings", "mkdocstrings_handlers.python")
+               if importlib.util.find_spec(m.split(".")[0]) is None
+               or (m.count(".") and importlib.util.find_spec(m) is None)]
+    if missing:
+        pytest.skip(f"the docs extra is not installed (no {', '.join(missing)}): pip install -e \".[docs]\"")
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
+    build = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file", ROOT / "mkdocs.yml",
+                            "--site-dir", tmp_path / "site"], cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=600)
+    problems = [line for line in build.stderr.splitlines() if line.startswith(("WARNING", "ERROR"))]
+    assert build.returncode == 0, "mkdocs build --strict failed:\n" + "\n".join(problems or [build.stderr[-3000:]])
+    assert (tmp_path / "site" / "reference" / "training" / "index.html").is_file()
