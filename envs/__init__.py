@@ -8,21 +8,30 @@ when asked for, so `make("cartpole")` never pays for MuJoCo or Box2D imports.
 Options (the `env` config group's keys other than `name`) are passed to `make`:
 `time_limit` works for every env, the others go to the env's factory, e.g.
 `make("sparse_lunar_lander", time_limit=0, terminal_reward="awake")`.
+
+Three more kinds of name need no registration:
+
+- `gymnax/<id>`: any gymnax env (`envs/gymnax_env.py`), e.g. `gymnax/Acrobot-v1`;
+- `brax/<name>`: any brax env (`envs/brax_env.py`), e.g. `brax/ant`, option `backend`;
+- `package.module:function`: the function, called with the options, returns an `Environment`.
+
+`register(name, factory)` adds a name of one's own (a callable or a "module:function").
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 from typing import Any, Callable
 
 from possjax.envs.core import EnvSpec, Environment, ObservationNoise, TimeLimitState
 
 __all__ = ["EnvSpec", "Environment", "ObservationNoise", "TimeLimitState", "make", "options", "register", "names",
-           "NO_TIME_LIMIT"]
+           "kind", "family", "NO_TIME_LIMIT"]
 
-# name -> "module:factory"; the factory takes no arguments and returns an Environment.
-_REGISTRY: dict[str, str] = {
+# name -> "module:function" or a callable (`register`): the factory, called with the env's options, returns an Environment.
+_REGISTRY: dict[str, str | Callable[..., Environment]] = {
     "cartpole": "possjax.envs.cartpole:make_cartpole",
     "stochastic_cartpole": "possjax.envs.cartpole:make_stochastic_cartpole",
     "lunar_lander": "possjax.envs.lunar_lander:make_lunar_lander",
@@ -37,13 +46,25 @@ _REGISTRY: dict[str, str] = {
     "two_state": "possjax.envs.two_state:make_two_state",
 }
 
+# "<family>/<id>": every env of another library, made by one adapter from the id (the factory takes it first).
+FAMILIES: dict[str, str] = {
+    "gymnax": "possjax.envs.gymnax_env:make_gymnax",
+    "brax": "possjax.envs.brax_env:make_brax",
+}
+
 # time_limit=0: no time limit. Episodes then end only by termination; the step counter
 # (int32) would need 68 years of 1 kHz stepping to reach this.
 NO_TIME_LIMIT = 2**31 - 1
 
 
-def register(name: str, factory: str | Callable[[], Environment]) -> None:
-    """Register an env under `name`: a "module:function" path or a callable."""
+def register(name: str, factory: str | Callable[..., Environment]) -> None:
+    """Register an env under `name`: a "module:function" path or a callable, either returning an `Environment`
+    (called with the env's options, the `env` config's keys but `name` and `time_limit`)."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"An env name must be a non-empty string, got {name!r}.")
+    if not (callable(factory) or (isinstance(factory, str) and _is_function_path(factory))):
+        raise ValueError(f"register({name!r}, ...): the factory must be a callable or a 'package.module:function' "
+                         f"string, got {factory!r}.")
     _REGISTRY[name] = factory
 
 
@@ -51,14 +72,58 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def _factory(name: str) -> Callable[[], Environment]:
-    if name not in _REGISTRY:
-        raise ValueError(f"Unknown env {name!r}. Registered envs: {', '.join(names())}.")
+def family(name: str) -> str | None:
+    """"gymnax" for "gymnax/<id>", "brax" for "brax/<name>" (`FAMILIES`), None for any other name."""
+    prefix, slash, _ = name.partition("/")
+    return prefix if slash and prefix in FAMILIES else None
+
+
+def _is_function_path(name: str) -> bool:
+    module, colon, function = name.partition(":")
+    return bool(colon and module and function.isidentifier()
+                and all(part.isidentifier() for part in module.split(".")))
+
+
+def kind(name: str) -> str | None:
+    """How `make` finds `name`: "registered", a family ("gymnax", "brax"), "function" (package.module:function),
+    or None (it cannot make it)."""
+    if name in _REGISTRY:
+        return "registered"
+    if family(name):
+        return family(name)
+    return "function" if _is_function_path(name) else None
+
+
+def other_forms() -> str:
+    """The kinds of env name that need no registration, as a clause of an error message."""
+    return ("gymnax/<id> (any gymnax env, e.g. gymnax/Acrobot-v1), brax/<name> (any brax env, e.g. brax/ant) or "
+            "package.module:function (a function returning a possjax.envs.Environment)")
+
+
+def _load(path: str, what: str) -> Callable[..., Environment]:
+    """The function of a "package.module:function" path; ValueError saying what could not be found."""
+    module, _, function = path.partition(":")
+    try:
+        loaded = importlib.import_module(module)
+    except ImportError as err:
+        raise ValueError(f"{what}: cannot import {module} ({err}); the module must be importable (installed, or "
+                         "on PYTHONPATH).") from None
+    if not callable(getattr(loaded, function, None)):
+        raise ValueError(f"{what}: module {module} has no function {function}.")
+    return getattr(loaded, function)
+
+
+def _factory(name: str) -> Callable[..., Environment]:
+    found = kind(name)
+    if found is None:
+        raise ValueError(f"Unknown env {name!r}. Registered envs: {', '.join(names())}. Or name one by "
+                         f"{other_forms()}.")
+    if found == "function":
+        return _load(name, f"env={name}")
+    if found != "registered":
+        return functools.partial(_load(FAMILIES[found], f"env={name}"), name.partition("/")[2])
     factory = _REGISTRY[name]
-    if callable(factory):
-        return factory
-    module, func = factory.split(":")
-    return getattr(importlib.import_module(module), func)
+    return factory if callable(factory) else _load(factory, f"env={name} (registered as {factory})")
 
 
 def make(name: str, time_limit: int | None = None, **options) -> tuple[Environment, Any]:
@@ -75,6 +140,9 @@ def make(name: str, time_limit: int | None = None, **options) -> tuple[Environme
         if not options:
             raise
         raise ValueError(f"env={name} takes no option {', '.join(sorted(options))} ({err}).") from None
+    if not isinstance(env, Environment):
+        raise ValueError(f"env={name}: its factory returned {type(env).__name__}, not a possjax.envs.Environment "
+                         "(a subclass of it with `spec`, `reset_env` and `step_env`).")
     if time_limit is not None:
         if time_limit < 0:
             raise ValueError(f"env.time_limit must be null, 0 (no limit) or a positive number of steps, got {time_limit}.")

@@ -101,6 +101,13 @@ class Environment:
         raise NotImplementedError(f"{self.spec.name} has no renderer")
 
 
+def flat_observation(obs) -> jax.Array:
+    """Every leaf of an observation pytree raveled into one float32 vector: the 1-D observation every agent takes,
+    from an adapted env's images, grids or dicts."""
+    leaves = [jnp.ravel(leaf).astype(jnp.float32) for leaf in jax.tree.leaves(obs)]
+    return leaves[0] if len(leaves) == 1 else jnp.concatenate(leaves)
+
+
 class ObservationNoise(Environment):
     """Wraps an env so every observation it returns is corrupted by N(0, std²).
 

@@ -1,0 +1,79 @@
+"""Every brax environment by name: `envs.make("brax/<name>", backend=...)` wraps `brax.envs.get_environment`.
+
+One adapter for brax's registry (ant, hopper, inverted_pendulum, reacher, ...), no code
+per env. brax's env is the bare one: none of its training wrappers (`EpisodeWrapper`,
+`AutoResetWrapper`, ...), because possjax's core (`envs.core`) applies the time limit
+and the auto-reset itself and keeps truncation apart from termination:
+
+- reset: `brax_env.reset(key)`; step: `brax_env.step(state, action)` (deterministic,
+  the key is unused). The env state is brax's `State`; `state.done` (1.0 where an
+  unhealthy hopper falls, an inverted pendulum tips over, ...) is the termination,
+  which without `EpisodeWrapper` never holds the time limit;
+- time limit: 1000 steps, brax's own training default (`brax.envs.create`'s
+  `episode_length`);
+- actions: `action_size` components in [-1, 1], the range brax's envs are written for
+  (their actuators' control ranges, and brax's own agents squash to it);
+- observations: `state.obs` as one float32 vector (every leaf of a dict observation
+  flattened);
+- `backend`: brax's physics pipeline, one of `BACKENDS`. The default is "mjx", not
+  brax's own "generalized": brax 0.14's generalized, positional and spring pipelines
+  check `MjModel.geom_solmix` when they start, a field MuJoCo 4 removed, so with
+  MuJoCo >= 4 only mjx runs (the others are refused with that reason). MJX programs
+  compile without YNNPACK dot fusions, as possjax's own MuJoCo envs do
+  (`MujocoEnv.xla_options`, envs/mujoco.py, says why).
+
+Termination predicate on observations (`envs.termination`, for `imagined_termination`):
+none, as for every env not listed there.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from possjax.envs.core import EnvSpec, Environment, flat_observation
+
+PREFIX = "brax/"
+BACKENDS = ("generalized", "positional", "spring", "mjx")
+MAX_EPISODE_STEPS = 1000
+DEFAULT_BACKEND = "mjx"
+
+
+class BraxEnv(Environment):
+    """A brax env behind possjax's interface (see the module docstring)."""
+
+    def __init__(self, name: str, backend: str = DEFAULT_BACKEND, **env_kwargs):
+        from brax import envs as brax_envs
+
+        known = sorted(brax_envs._envs)  # brax's registry (get_environment reads it; there is no public list)
+        if name not in known:
+            raise ValueError(f"brax has no env {name!r}; its envs: {', '.join(known)}.")
+        if backend not in BACKENDS:
+            raise ValueError(f"env.backend must be one of {', '.join(BACKENDS)} (brax's physics pipelines), "
+                             f"got {backend!r}.")
+        self.brax_env = brax_envs.get_environment(name, backend=backend, **env_kwargs)
+        if backend == "mjx":
+            self.xla_options = {"xla_cpu_experimental_ynn_fusion_type": ""}
+        size = int(self.brax_env.action_size)
+        try:
+            obs = jax.eval_shape(lambda key: self.reset_env(key, None)[0], jax.random.PRNGKey(0))
+        except AttributeError as err:  # brax's pipelines read MjModel fields newer MuJoCos dropped
+            import mujoco
+
+            raise ValueError(f"brax/{name} with env.backend={backend} cannot start on MuJoCo {mujoco.__version__} "
+                             f"({err}); env.backend=mjx runs on it.") from None
+        self.spec = EnvSpec(name=PREFIX + name, obs_shape=obs.shape, max_episode_steps=MAX_EPISODE_STEPS,
+                            action_low=(-1.0,) * size, action_high=(1.0,) * size)
+
+    def reset_env(self, key, params):
+        state = self.brax_env.reset(key)
+        return flat_observation(state.obs), state
+
+    def step_env(self, key, env_state, action, params):
+        state = self.brax_env.step(env_state, jnp.asarray(action, jnp.float32))
+        return flat_observation(state.obs), state, jnp.asarray(state.reward, jnp.float32), state.done > 0.5
+
+
+def make_brax(name: str, backend: str = DEFAULT_BACKEND, **env_kwargs) -> BraxEnv:
+    """`brax/<name>`; `env_kwargs` go to the brax env's constructor (e.g. hopper's `terminate_when_unhealthy`)."""
+    return BraxEnv(name, backend, **env_kwargs)

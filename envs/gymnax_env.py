@@ -1,0 +1,98 @@
+"""Every gymnax environment by name: `envs.make("gymnax/<id>")` wraps `gymnax.make(<id>)`.
+
+One adapter for all of gymnax's registry (`gymnax.registered_envs`, ids registered
+at runtime with `gymnax.register` included), no code per env:
+
+- dynamics: gymnax's `reset_env` and `step_env`, which neither auto-reset nor apply
+  the time limit (gymnax's `step` does both); possjax's core (`envs.core`) does them,
+  with `max_episode_steps` = the params' `max_steps_in_episode`, so the episode
+  length is gymnax's and truncation is told apart from termination;
+- observations: every leaf flattened into one 1-D float32 vector (MinAtar's
+  (10, 10, C) booleans, DeepSea's grid, ...), the shape read off a traced reset;
+- actions: `Discrete(n)` gives `num_actions = n`; `Box` gives `action_low/high`
+  (its bounds broadcast to its shape), the agent's flat action reshaped back to it.
+
+Termination. Up to 0.0.x gymnax's `step_env` returned one `done` whose `is_terminal`
+included `state.time >= params.max_steps_in_episode`, so a truncated episode read as
+terminated and could not be bootstrapped. gymnax 1.0 split them: `step_env` returns
+`terminated` without the time limit ("Time limits must not be folded into
+`terminated`", its docs say), and the limit is `is_truncated` (`state.time >=
+max_steps_in_episode`), applied only by `step`. So the `terminated` of `step_env`
+already is "done and not time limit" and is passed on as it is; the time limit comes
+back from the core's own counter against the same `max_steps_in_episode`. An older
+gymnax, whose `step_env` has the same signature but the merged `done`, is refused
+(it has no `is_truncated`). Where both happen on one step (DeepSea's last row is
+reached in exactly `max_steps_in_episode` steps) gymnax flags both and the core keeps
+termination (no bootstrap), as for every possjax env.
+
+Two things of gymnax's `step` the core does not do: DeepSea's override carries its
+bsuite diagnostics (`total_bad_episodes`, `denoised_return`) across resets, and these
+state fields restart with each episode here (observations and rewards are the same);
+and `info` from `step_env` is dropped (the core's `info` holds `final_obs`).
+
+Termination predicate on observations (`envs.termination`, for `imagined_termination`
+of the model-based agents): none, the safe default, as gymnax defines termination on
+its states.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from possjax.envs.core import EnvSpec, Environment, flat_observation
+
+PREFIX = "gymnax/"
+
+
+class GymnaxEnv(Environment):
+    """A gymnax env behind possjax's interface (see the module docstring)."""
+
+    def __init__(self, env_id: str, **env_kwargs):
+        import gymnax
+        from gymnax.environments import spaces
+
+        if env_id not in gymnax.registered_envs:
+            raise ValueError(f"gymnax has no env {env_id!r}; its ids: {', '.join(gymnax.registered_envs)}.")
+        self.gymnax_env, self._params = gymnax.make(env_id, **env_kwargs)
+        if not hasattr(self.gymnax_env, "is_truncated"):  # gymnax < 1.0: its step_env's done holds the time limit
+            raise ValueError("gymnax/<id> envs need gymnax >= 1.0, whose step_env keeps the time limit out of "
+                             "`terminated`; this gymnax is older.")
+        space = self.gymnax_env.action_space(self._params)
+        if isinstance(space, spaces.Discrete):
+            actions = {"num_actions": int(space.n)}
+            self._action_shape = None
+        elif isinstance(space, spaces.Box):
+            shape = tuple(space.shape)
+            low = np.broadcast_to(np.asarray(space.low, np.float32), shape).ravel()
+            high = np.broadcast_to(np.asarray(space.high, np.float32), shape).ravel()
+            actions = {"action_low": tuple(map(float, low)), "action_high": tuple(map(float, high))}
+            self._action_shape = shape
+        else:
+            raise ValueError(f"gymnax/{env_id} has a {type(space).__name__} action space; possjax takes Discrete "
+                             "and Box action spaces.")
+        self._action_dtype = space.dtype
+        obs = jax.eval_shape(lambda key: self.reset_env(key, self._params)[0], jax.random.PRNGKey(0))
+        self.spec = EnvSpec(name=PREFIX + env_id, obs_shape=obs.shape,
+                            max_episode_steps=int(self._params.max_steps_in_episode), **actions)
+
+    @property
+    def default_params(self):
+        return self._params
+
+    def reset_env(self, key, params):
+        obs, state = self.gymnax_env.reset_env(key, params)
+        return flat_observation(obs), state
+
+    def step_env(self, key, env_state, action, params):
+        if self._action_shape is not None:
+            action = jnp.reshape(action, self._action_shape)
+        action = jnp.asarray(action, self._action_dtype)
+        obs, state, reward, terminated, _ = self.gymnax_env.step_env(key, env_state, action, params)
+        return flat_observation(obs), state, jnp.reshape(reward, ()).astype(jnp.float32), terminated
+
+
+def make_gymnax(env_id: str, **env_kwargs) -> GymnaxEnv:
+    """`gymnax/<env_id>`; `env_kwargs` go to gymnax's constructor (e.g. DeepSea's `size`)."""
+    return GymnaxEnv(env_id, **env_kwargs)
