@@ -49,14 +49,16 @@ INFO_FLAGS = {"-h", "--help", "--hydra-help", "--version", "-sc", "--shell-compl
 def main() -> None:
     """The CLI: a bad command line (an unknown group choice or key, a launcher whose plugin is not installed,
     anything Hydra cannot compose) is refused in one line with exit code 2; `sweep.algo.KEY=[...]` becomes
-    `++sweep.algo.KEY=[...]` (config.yaml's `sweep` node is empty, and Hydra adds a key there only with `++`);
-    then Hydra runs `run`."""
+    `++sweep.algo.KEY=[...]` (config.yaml's `sweep` node is empty, and Hydra adds a key there only with `++`),
+    and `env=gymnax/<id>` (or brax/<name>, package.module:function) `env=gymnax env.name=gymnax/<id>` (Hydra's env
+    group needs a file per choice: `possjax.config.expand_env_choice`); then Hydra runs `run`."""
+    from possjax.config import expand_env_choice
     from possjax.sweep import hydra_override
 
     problem = launchers.missing_plugin(sys.argv[1:]) or command_line_problem(sys.argv[1:])
     if problem:
         _exit(2, f"error: {problem}")
-    sys.argv = [sys.argv[0], *map(hydra_override, sys.argv[1:])]
+    sys.argv = [sys.argv[0], *map(hydra_override, expand_env_choice(sys.argv[1:]))]
     run()
 
 
@@ -69,13 +71,16 @@ def command_line_problem(argv: list[str]) -> str | None:
     from omegaconf import OmegaConf
 
     from possjax import ConfigError
-    from possjax.config import CONFIG_DIR, GROUPS, check_known_keys, compose_config
+    from possjax.config import CONFIG_DIR, GROUPS, check_known_keys, compose_config, expand_env_choice
     from possjax.validation import check_values
 
     if INFO_FLAGS & set(argv):
         return None
     try:
-        overrides = OverridesParser.create().parse_overrides(get_args_parser().parse_args(argv).overrides)
+        arguments = get_args_parser().parse_args(argv)
+        overrides = OverridesParser.create().parse_overrides(expand_env_choice(arguments.overrides))
+    except ConfigError as err:
+        return str(err)
     except SystemExit:
         return None  # argparse has printed its usage line and exits itself below, in Hydra
     except Exception as err:  # noqa: BLE001 - Hydra's override grammar: a parse error

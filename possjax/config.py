@@ -32,6 +32,8 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
     With "resume=RUN_DIR" the base is that run's saved config instead of the
     defaults (a sweep's directory: the sweep's), and the other overrides may only
     change the schedule keys. "sweep.algo.KEY=[values]" sets up a sweep (`possjax.sweep`).
+    "env=gymnax/<id>", "env=brax/<name>", "env=package.module:function" and names registered in
+    code need no file of their own (`expand_env_choice`).
     """
     resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
     if resume and resume[-1] not in ("", "null", "None"):
@@ -39,12 +41,78 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    overrides = expand_env_choice(overrides)
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base=None):
         cfg = compose(config_name="config", overrides=[hydra_override(o) for o in overrides])
     OmegaConf.set_struct(cfg, False)
     cfg.pop("hydra", None)
     return cfg
+
+
+# experiments/conf/env/ files that stand for a kind of env name, not for one env: each holds the keys of every env
+# of its kind, and `env.name` says which (`expand_env_choice`).
+ENV_KIND_FILES = {"gymnax": "gymnax", "brax": "brax", "function": "factory", "registered": "factory"}
+
+
+def env_file(name: str) -> str | None:
+    """The experiments/conf/env/ file (its stem) with the keys of env `name`: its own, else its kind's (gymnax,
+    brax, and `factory` for package.module:function and names registered in code); None for a name possjax
+    cannot make."""
+    if name not in ENV_KIND_FILES.values() and (CONFIG_DIR / "env" / f"{name}.yaml").is_file():
+        return name
+    kind = envs.kind(name)
+    return ENV_KIND_FILES.get(kind) if kind else None
+
+
+def env_choices() -> list[str]:
+    """The envs with a file of their own: what `env=` lists when it names no env."""
+    kinds = set(ENV_KIND_FILES.values())
+    return sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.yaml") if p.stem not in kinds)
+
+
+def unknown_env(name: str) -> str:
+    return (f"env={name} is not an environment; choose one of {', '.join(env_choices())}, or name one by "
+            f"{envs.other_forms()}.")
+
+
+def expand_env_choice(overrides: Sequence[str]) -> list[str]:
+    """The overrides with `env=NAME` spelt as Hydra composes it where NAME has no file of its own:
+    `env=<its kind's file>` and `env.name=NAME` (raises ConfigError for a name possjax cannot make).
+
+    Hydra's env group needs a file per choice, and gymnax/<id>, brax/<name>, package.module:function and names
+    registered in code are open-ended: their kinds' files (experiments/conf/env/gymnax.yaml, brax.yaml,
+    factory.yaml, `ENV_KIND_FILES`) hold their keys, env.name which env it is. A --multirun sweep `env=a,b` is
+    spelt the same way when its names share a file. Idempotent: `env=gymnax env.name=gymnax/Acrobot-v1` stays.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    out, kinds = [], set(ENV_KIND_FILES.values())
+    names_given = any(o.startswith("env.name=") for o in overrides)
+    for override in overrides:
+        if not override.startswith("env="):
+            out.append(override)
+            continue
+        value = OverridesParser.create().parse_override(override).value()
+        names = value.list if hasattr(value, "list") else [value] if isinstance(value, str) else None
+        if names is None:  # glob(...) or range(...): Hydra expands those over the files
+            out.append(override)
+            continue
+        bare = [n for n in names if n in kinds]
+        if bare and not names_given:
+            raise ConfigError(f"env={bare[0]} stands for a kind of env, not one: name it as "
+                              f"{envs.other_forms()}.")
+        files = [n if n in kinds else env_file(n) for n in names]
+        if None in files:
+            raise ConfigError(unknown_env(names[files.index(None)]))
+        if all(f == n for f, n in zip(files, names)):
+            out.append(override)  # each has its own file
+        elif len(set(files)) == 1:
+            out += [f"env={files[0]}", f"env.name={override.partition('=')[2]}"]
+        else:
+            raise ConfigError(f"a sweep over env= takes names of one kind ({', '.join(names)} are of several): run "
+                              "one sweep per kind.")
+    return out
 
 
 def check_config(cfg: DictConfig):
@@ -96,8 +164,8 @@ def resume_config(run_dir: str, overrides: Sequence[str] = ()) -> DictConfig:
     for override in sorted(overrides, key=lambda o: o.split("=", 1)[0].lstrip("+") != "logger"):
         key, value = override.split("=", 1)
         key = key.lstrip("+")
-        if key in ("env", "algo"):  # a group choice: must name the saved one
-            if value != cfg[key].name:
+        if key in ("env", "algo"):  # a group choice: must name the saved one (or the file of the saved env's kind)
+            if value != cfg[key].name and not (key == "env" and value == env_file(cfg.env.name) != cfg.env.name):
                 raise ConfigError(f"resume={run_dir} is an {key}={cfg[key].name} run; it cannot continue as {key}={value}.")
             continue
         if key == "logger":  # a group choice a resumed run may change: that logger's defaults
@@ -169,11 +237,12 @@ def check_record(cfg: DictConfig, meta: dict, path: Path) -> None:
 def check_known_keys(cfg: DictConfig) -> None:
     """Refuse keys that no config file defines (`+algo.typo=3` would otherwise be silently unused).
 
-    A group whose choice has no file (an env registered in code, a name that check_config then refuses) has its
-    keys taken as they are.
+    A group whose choice has no file (an env registered in code or made by package.module:function, whose keys are
+    its factory's arguments, or a name that check_config then refuses) has its keys taken as they are; a gymnax/ or
+    brax/ env has those of its kind's file (`env_file`).
     """
     choices = {group: str(OmegaConf.select(cfg, f"{group}.name", default="")) for group in GROUPS}
-    with_file = tuple((g, name) for g, name in choices.items() if (CONFIG_DIR / g / f"{name}.yaml").is_file())
+    with_file = tuple((g, name) for g, name in choices.items() if _has_file(g, name))
     known = _known_keys(with_file)
     given = _flat({k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k not in ("sweep", "hydra")})
     unchecked = tuple(f"{g}." for g in GROUPS if (g, choices[g]) not in with_file)
@@ -184,6 +253,13 @@ def check_known_keys(cfg: DictConfig) -> None:
         where = f" of {group}={OmegaConf.select(cfg, f'{group}.name')}" if OmegaConf.select(cfg, f"{group}.name") else ""
         raise ConfigError(f"{unknown[0]} is not a config key{where}, so it would be ignored (a typo?); the keys "
                           f"there: {', '.join(siblings)}.")
+
+
+def _has_file(group: str, name: str) -> bool:
+    """Whether a file of experiments/conf/ defines every key of this group choice."""
+    if group == "env":
+        return env_file(name) not in (None, ENV_KIND_FILES["function"])
+    return (CONFIG_DIR / group / f"{name}.yaml").is_file()
 
 
 # The config groups of experiments/conf/ a run config picks from, and what one choice is called.

@@ -18,6 +18,7 @@ ALGOS = sorted(p.stem for p in (CONFIG_DIR / "algo").glob("*.yaml"))
 ENVS = sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.yaml"))
 LOGGERS = sorted(p.stem for p in (CONFIG_DIR / "logger").glob("*.yaml"))
 ENV_FOR = {"ddpg": "hopper", "zerostep": "hopper", "onestep": "hopper", "atomic": "two_state"}
+ENV_OF_KIND = {"brax": "brax/inverted_pendulum", "gymnax": "gymnax/Acrobot-v1"}  # files of a kind of env name: one of it
 
 
 def keys_of(tree, prefix=""):
@@ -42,7 +43,8 @@ def config_with(key):
     for cfg in configs():
         if OmegaConf.select(cfg, key, default="<absent>") != "<absent>":
             return cfg
-    return default_config("dqn", next(e for e in ENVS if key in env_keys(e)))
+    file = next(e for e in ENVS if key in env_keys(e))
+    return default_config("dqn", ENV_OF_KIND.get(file, file))
 
 
 @functools.lru_cache(maxsize=None)
