@@ -14,7 +14,8 @@ from possjax import envs
 from possjax import agents
 from possjax import loggers
 from possjax import experiments  # the package of experiments/conf/
-from possjax.agents.base import ConfigError
+from possjax import pairings
+from possjax.agents.base import ConfigError, PairingError
 from possjax.sweep import SWEEP_CONFIG, hydra_override
 
 CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
@@ -130,7 +131,10 @@ def check_config(cfg: DictConfig):
         raise ConfigError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}.")
     algo = agents.get(cfg.algo.name)
     if hasattr(algo, "check"):
-        algo.check(env.spec, agents.algo_dict(cfg))
+        try:
+            algo.check(env.spec, agents.algo_dict(cfg))
+        except PairingError as err:
+            raise ConfigError(f"{err} {pairings.pairs_that_work(cfg.algo.name, env.spec)}") from None
     loggers.check(cfg)
     return env, env_params, algo
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, ConfigError, PairingError, Transition
 
-__all__ = ["Agent", "ConfigError", "Transition", "algo_dict", "complete", "config_class", "get", "names"]
+__all__ = ["Agent", "ConfigError", "PairingError", "Transition", "algo_dict", "complete", "config_class", "get", "names"]
 
 _REGISTRY = {
     "dqn": "possjax.agents.dqn",

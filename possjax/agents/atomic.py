@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from possjax import possibility as poss
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, PairingError, Transition
 from possjax.agents.hyper import hyper
 from possjax.validation import COUNT, FRACTION, POSITIVE, RATE, Choice, Integer, Real
 
@@ -90,11 +90,12 @@ class AtomicState(NamedTuple):
 
 
 def check(spec, cfg) -> None:
-    """Raise ConfigError unless the env is discrete with one-hot observations (ranges: possjax.validation)."""
+    """Raise PairingError unless the env is discrete with one-hot observations (ranges: possjax.validation)."""
     if not spec.discrete:
-        raise ConfigError(f"atomic needs a discrete-action env; {spec.name} is {spec.describe_actions()}")
+        raise PairingError(f"atomic needs a discrete-action env; {spec.name} is {spec.describe_actions()}.")
     if len(spec.obs_shape) != 1 or spec.obs_shape[0] < 1:
-        raise ConfigError(f"atomic needs one-hot observations of shape (num_states,); {spec.name} has {spec.obs_shape}")
+        raise PairingError(f"atomic needs one-hot observations of shape (num_states,); {spec.name} has "
+                           f"{spec.obs_shape}.")
     _check_one_hot(spec)
 
 
@@ -110,7 +111,7 @@ def _check_one_hot(spec) -> None:
     obs = np.asarray(obs)
     one_hot = obs.shape == tuple(spec.obs_shape) and np.all((obs == 0) | (obs == 1)) and obs.sum() == 1
     if not one_hot:
-        raise ConfigError(f"atomic is tabular and needs one-hot observations; {spec.name}'s are not")
+        raise PairingError(f"atomic is tabular and needs one-hot observations; {spec.name}'s are not.")
 
 
 class AtomicParts(NamedTuple):

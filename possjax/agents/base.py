@@ -20,8 +20,9 @@ Every module declares its typed config, `CONFIGS = {name: <frozen dataclass>}`
 `cfg` always has every key of it (the loop completes it from the defaults), and
 its values were checked by those rules (`possjax.validation`), choices included.
 A module may also expose `check(spec, cfg)` raising `ConfigError` for settings it
-cannot run (e.g. a discrete-action algorithm on a continuous env); the loop calls
-it before compiling anything.
+cannot run, `PairingError` where it cannot run on the env at all (e.g. a
+discrete-action algorithm on a continuous env); the loop calls it before compiling
+anything.
 
 Numeric hyperparameters (the fields of the dataclass declared traced: rates,
 discounts, widths, ...) are inputs of the compiled program, not constants baked into it: the
@@ -51,6 +52,11 @@ SET = "<set>"  # in a READ_ONLY_WITH condition: the option has any value but nul
 
 class ConfigError(ValueError):
     """A configuration that cannot run; raised before any compile."""
+
+
+class PairingError(ConfigError):
+    """An algo that cannot run on an env at all (its action space, its observations), whatever the other settings;
+    `possjax.config.check_config` adds the pairs that do run (`possjax.pairings`)."""
 
 
 def check_choice(cfg: dict, key: str, choices, default=None) -> None:

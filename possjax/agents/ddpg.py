@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import optax
 
 from possjax import buffer as replay
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, PairingError, Transition
 from possjax.agents.dqn import adam, td_target
 from possjax.agents.hyper import hyper
 from possjax.networks import ACTIVATIONS, concat, mlp
@@ -110,9 +110,9 @@ class ACState(NamedTuple):
 
 def check(spec, cfg) -> None:
     if spec.discrete:
-        raise ConfigError(
+        raise PairingError(
             f"algo={cfg['name']} needs a continuous action space, but env={spec.name} has a "
-            f"{spec.describe_actions()} action space. Use a discrete-action algo (dqn, pdqn, ensemble)."
+            f"{spec.describe_actions()} action space."
         )
 
 

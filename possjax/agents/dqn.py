@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, PairingError, Transition
 from possjax.agents.hyper import hyper
 from possjax.networks import ACTIVATIONS, mlp
 from possjax.validation import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Real
@@ -54,9 +54,9 @@ class DQNState(NamedTuple):
 
 def check(spec, cfg) -> None:
     if not spec.discrete:
-        raise ConfigError(
+        raise PairingError(
             f"algo={cfg['name']} needs a discrete action space, but env={spec.name} has a "
-            f"{spec.describe_actions()} action space. Use a continuous-action algo (ddpg, zerostep, onestep)."
+            f"{spec.describe_actions()} action space."
         )
 
 
