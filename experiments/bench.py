@@ -59,7 +59,7 @@ def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[s
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("pairs", nargs="+", metavar="ENV:ALGO")
+    parser.add_argument("pairs", nargs="+", metavar="ENV:ALGO", help="e.g. cartpole:dqn gymnax/Acrobot-v1:dqn")
     parser.add_argument("--steps", type=int, default=50_000, help="env steps per seed (default 50000)")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--collect", action="store_true", help="also time the loop without updates")
@@ -72,7 +72,7 @@ def main(argv=None) -> None:
     print(f"{'env':<22}{'algo':<12}{'mode':<10}{'seeds':>6}{'steps/seed':>12}{'compile s':>11}{'env-steps/s':>14}"
           f"{'updates add':>13}")
     for pair in args.pairs:
-        env, _, algo = pair.partition(":")
+        env, _, algo = pair.rpartition(":")  # the env may hold a colon itself (package.module:function)
         s = bench(env, algo, args.steps, args.seeds, args.override)
         extra = ""
         if args.collect:

@@ -1,4 +1,4 @@
-"""Throughput of a registered env: jit(vmap) random-action rollouts via lax.scan.
+"""Throughput of an env (registered, gymnax/<id>, brax/<name>, ...): jit(vmap) random-action rollouts via lax.scan.
 
     python -m experiments.bench_env lunar_lander --num-envs 256 3 --steps 1000 \
         --gymnasium LunarLander-v3
@@ -76,7 +76,7 @@ def bench_gymnasium(env_id: str, seconds: float = 5.0, seed: int = 0) -> float:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("env", help=f"registered env, one of: {', '.join(envs.names())}")
+    parser.add_argument("env", help=f"registered env, one of: {', '.join(envs.names())}; or {envs.other_forms()}")
     parser.add_argument("--num-envs", type=int, nargs="+", default=[256, 3])
     parser.add_argument("--steps", type=int, default=1000, help="scan length per rollout")
     parser.add_argument("--gymnasium", default=None, help="also time this Gymnasium env id (one env, Python loop)")
