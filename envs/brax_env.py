@@ -11,10 +11,17 @@ and the auto-reset itself and keeps truncation apart from termination:
   which without `EpisodeWrapper` never holds the time limit;
 - time limit: 1000 steps, brax's own training default (`brax.envs.create`'s
   `episode_length`);
-- actions: `action_size` components in [-1, 1], the range brax's envs are written for
-  (their actuators' control ranges, and brax's own agents squash to it);
+- actions: `action_size` components in [-1, 1], the range brax's own agents act in
+  (they squash with tanh, and brax does not rescale to the actuators): an actuator
+  with a wider control range (inverted_pendulum's ±3) is driven within ±1, one with a
+  narrower range is clamped to it by the physics;
 - observations: `state.obs` as one float32 vector (every leaf of a dict observation
   flattened);
+- env state: the leaves of brax's `State` that hold data. MJX's `Data` has zero-size
+  fields (`act`, `plugin_state`, ... of a model without them), and the training loop's
+  compiled chunk hands zero-size arrays back replicated rather than split by seed, so
+  the next chunk would refuse them; they are left out of the state and made again (as
+  zeros of their shape) where brax needs the whole `State`;
 - `backend`: brax's physics pipeline, one of `BACKENDS`. The default is "mjx", not
   brax's own "generalized": brax 0.14's generalized, positional and spring pipelines
   check `MjModel.geom_solmix` when they start, a field MuJoCo 4 removed, so with
@@ -56,22 +63,36 @@ class BraxEnv(Environment):
             self.xla_options = {"xla_cpu_experimental_ynn_fusion_type": ""}
         size = int(self.brax_env.action_size)
         try:
-            obs = jax.eval_shape(lambda key: self.reset_env(key, None)[0], jax.random.PRNGKey(0))
+            state = jax.eval_shape(self.brax_env.reset, jax.random.PRNGKey(0))
         except AttributeError as err:  # brax's pipelines read MjModel fields newer MuJoCos dropped
             import mujoco
 
             raise ValueError(f"brax/{name} with env.backend={backend} cannot start on MuJoCo {mujoco.__version__} "
                              f"({err}); env.backend=mjx runs on it.") from None
+        leaves, self._state_tree = jax.tree.flatten(state)
+        self._empty_leaves = {i: leaf for i, leaf in enumerate(leaves) if leaf.size == 0}
+        obs = jax.eval_shape(flat_observation, state.obs)
         self.spec = EnvSpec(name=PREFIX + name, obs_shape=obs.shape, max_episode_steps=MAX_EPISODE_STEPS,
                             action_low=(-1.0,) * size, action_high=(1.0,) * size)
 
+    def _pack(self, state) -> tuple:
+        """brax's State as the tuple of its leaves that hold data (see the module docstring)."""
+        return tuple(leaf for i, leaf in enumerate(jax.tree.leaves(state)) if i not in self._empty_leaves)
+
+    def _unpack(self, packed: tuple):
+        filled = iter(packed)
+        leaves = [jnp.zeros(self._empty_leaves[i].shape, self._empty_leaves[i].dtype) if i in self._empty_leaves
+                  else next(filled) for i in range(self._state_tree.num_leaves)]
+        return jax.tree.unflatten(self._state_tree, leaves)
+
     def reset_env(self, key, params):
         state = self.brax_env.reset(key)
-        return flat_observation(state.obs), state
+        return flat_observation(state.obs), self._pack(state)
 
     def step_env(self, key, env_state, action, params):
-        state = self.brax_env.step(env_state, jnp.asarray(action, jnp.float32))
-        return flat_observation(state.obs), state, jnp.asarray(state.reward, jnp.float32), state.done > 0.5
+        state = self.brax_env.step(self._unpack(env_state), jnp.asarray(action, jnp.float32))
+        return (flat_observation(state.obs), self._pack(state), jnp.asarray(state.reward, jnp.float32),
+                state.done > 0.5)
 
 
 def make_brax(name: str, backend: str = DEFAULT_BACKEND, **env_kwargs) -> BraxEnv:

@@ -16,6 +16,8 @@ def test_inverted_pendulum_steps_as_brax_does():
     assert ours.spec.obs_shape == (4,) and ours.spec.max_episode_steps == 1000
     assert (ours.spec.action_low, ours.spec.action_high) == ((-1.0,), (1.0,))
     theirs = ours.brax_env  # the bare env, none of brax's training wrappers
+    state = jax.eval_shape(ours.reset, jax.random.PRNGKey(0))[1]
+    assert all(leaf.size for leaf in jax.tree.leaves(state)), "no zero-size leaves (MJX's empty fields) in the state"
 
     def both(key):
         k_reset, k_run = jax.random.split(key)
