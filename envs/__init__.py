@@ -28,7 +28,7 @@ from typing import Any, Callable
 from possjax.envs.core import EnvSpec, Environment, ObservationNoise, TimeLimitState
 
 __all__ = ["EnvSpec", "Environment", "ObservationNoise", "TimeLimitState", "make", "options", "register", "names",
-           "kind", "family", "NO_TIME_LIMIT"]
+           "kind", "family", "other_forms", "FAMILIES", "NO_TIME_LIMIT"]
 
 # name -> "module:function" or a callable (`register`): the factory, called with the env's options, returns an Environment.
 _REGISTRY: dict[str, str | Callable[..., Environment]] = {
@@ -73,7 +73,7 @@ def names() -> list[str]:
 
 
 def family(name: str) -> str | None:
-    """"gymnax" for "gymnax/<id>", "brax" for "brax/<name>" (`FAMILIES`), None for any other name."""
+    """The family (`FAMILIES`) of a "gymnax/<id>" or "brax/<name>" name: "gymnax" or "brax"; None for any other."""
     prefix, slash, _ = name.partition("/")
     return prefix if slash and prefix in FAMILIES else None
 

@@ -50,8 +50,8 @@ def main() -> None:
     """The CLI: a bad command line (an unknown group choice or key, a launcher whose plugin is not installed,
     anything Hydra cannot compose) is refused in one line with exit code 2; `sweep.algo.KEY=[...]` becomes
     `++sweep.algo.KEY=[...]` (config.yaml's `sweep` node is empty, and Hydra adds a key there only with `++`),
-    and `env=gymnax/<id>` (or brax/<name>, package.module:function) `env=gymnax env.name=gymnax/<id>` (Hydra's env
-    group needs a file per choice: `possjax.config.expand_env_choice`); then Hydra runs `run`."""
+    and `env=gymnax/<id>` becomes `env=gymnax env.name=gymnax/<id>` (so do brax/<name> and package.module:function:
+    Hydra's env group needs a file per choice, `possjax.config.expand_env_choice`); then Hydra runs `run`."""
     from possjax.config import expand_env_choice
     from possjax.sweep import hydra_override
 
