@@ -12,7 +12,7 @@ at runtime with `gymnax.register` included), no code per env:
 - actions: `Discrete(n)` gives `num_actions = n`; `Box` gives `action_low/high`
   (its bounds broadcast to its shape), the agent's flat action reshaped back to it.
 
-Termination. Up to 0.0.x gymnax's `step_env` returned one `done` whose `is_terminal`
+Termination. Up to 0.0.9 gymnax's `step_env` returned one `done` whose `is_terminal`
 included `state.time >= params.max_steps_in_episode`, so a truncated episode read as
 terminated and could not be bootstrapped. gymnax 1.0 split them: `step_env` returns
 `terminated` without the time limit ("Time limits must not be folded into
@@ -21,7 +21,9 @@ max_steps_in_episode`), applied only by `step`. So the `terminated` of `step_env
 already is "done and not time limit" and is passed on as it is; the time limit comes
 back from the core's own counter against the same `max_steps_in_episode`. An older
 gymnax, whose `step_env` has the same signature but the merged `done`, is refused
-(it has no `is_truncated`). Where both happen on one step (DeepSea's last row is
+(it has no `is_truncated`). Checked on every id of gymnax 1.1 but MNISTBandit-bsuite
+(it downloads MNIST): over random rollouts of twice the limit, `step_env`'s `terminated`
+is the same with `max_steps_in_episode` lifted to 2**30. Where both happen on one step (DeepSea's last row is
 reached in exactly `max_steps_in_episode` steps) gymnax flags both and the core keeps
 termination (no bootstrap), as for every possjax env.
 
