@@ -50,7 +50,7 @@ import optax
 
 from possjax import buffer as replay
 from possjax import optim
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent, PairingError, Transition
 from possjax.agents.dqn import td_target
 from possjax.agents.hyper import hyper
 from possjax.networks import ACTIVATIONS, concat, mlp
@@ -112,9 +112,9 @@ class ACState(NamedTuple):
 
 def check(spec, cfg) -> None:
     if spec.discrete:
-        raise ConfigError(
+        raise PairingError(
             f"algo={cfg['name']} needs a continuous action space, but env={spec.name} has a "
-            f"{spec.describe_actions()} action space. Use a discrete-action algo (dqn, pdqn, ensemble)."
+            f"{spec.describe_actions()} action space."
         )
 
 
