@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 from possjax.envs.core import EnvSpec, Environment, ObservationNoise, TimeLimitState
 
-__all__ = ["EnvSpec", "Environment", "ObservationNoise", "TimeLimitState", "make", "options", "register", "names",
+__all__ = ["EnvSpec", "Environment", "ObservationNoise", "TimeLimitState", "make", "options", "register", "registrations", "names",
            "kind", "family", "other_forms", "FAMILIES", "NO_TIME_LIMIT"]
 
 # name -> "module:function" or a callable (`register`): the factory, called with the env's options, returns an Environment.
@@ -52,6 +52,8 @@ FAMILIES: dict[str, str] = {
     "brax": "possjax.envs.brax_env:make_brax",
 }
 
+_REGISTRATIONS: dict[str, int] = {}  # name -> how often `register` was called with it
+
 # time_limit=0: no time limit. Episodes then end only by termination; the step counter
 # (int32) would need 68 years of 1 kHz stepping to reach this.
 NO_TIME_LIMIT = 2**31 - 1
@@ -66,6 +68,13 @@ def register(name: str, factory: str | Callable[..., Environment]) -> None:
         raise ValueError(f"register({name!r}, ...): the factory must be a callable or a 'package.module:function' "
                          f"string, got {factory!r}.")
     _REGISTRY[name] = factory
+    _REGISTRATIONS[name] = _REGISTRATIONS.get(name, 0) + 1
+
+
+def registrations(name: str) -> int:
+    """How often `name` was registered in this process (0: never): a compiled program of the env remembers the
+    count it was built under, so registering a new factory under an old name is never served the old program."""
+    return _REGISTRATIONS.get(name, 0)
 
 
 def names() -> list[str]:

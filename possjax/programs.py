@@ -269,7 +269,7 @@ def program_key(cfg: DictConfig, lanes: int) -> str:
     """What the compiled programs depend on: not the numeric hyperparameters' values (they are inputs)."""
     keep = {k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("env", "algo")}
     keep["algo"] = sweep.program_part(keep["algo"])
-    keep.update(lanes=lanes, eval_episodes=cfg.eval_episodes)
+    keep.update(lanes=lanes, eval_episodes=cfg.eval_episodes, env_registrations=envs.registrations(cfg.env.name))
     return json.dumps(keep, sort_keys=True)
 
 

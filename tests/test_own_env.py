@@ -64,11 +64,15 @@ def test_a_registered_env_trains(corridor_module):
     envs.register("corridor", corridor_module.make_env)
     try:
         result = train(jax.random.PRNGKey(0), compose_config(["env=corridor", *SMALL]), progress=False)
+        # a new factory under the same name is trained, not the program compiled for the old one
+        envs.register("corridor", lambda: corridor_module.make_env(length=1))
+        shorter = train(jax.random.PRNGKey(0), compose_config(["env=corridor", *SMALL]), progress=False)
     finally:
         envs._REGISTRY.pop("corridor")
     assert result.summary["env"] == "corridor"
     lengths = result.episodes["episode_length"]
     assert lengths.max() <= 16 and (lengths[-20:] < 16).sum() >= 18, "it learnt to walk to the end (ε-greedy)"
+    assert shorter.episodes["episode_length"].max() <= 4 < lengths.max()
 
 
 def test_module_function_trains_from_the_cli(corridor_module, tmp_path):
