@@ -100,6 +100,16 @@ class Environment:
         """RGB frame (H, W, 3) uint8 of one (unbatched) state; optional per env."""
         raise NotImplementedError(f"{self.spec.name} has no renderer")
 
+    @property
+    def has_renderer(self) -> bool:
+        return type(self).render is not Environment.render
+
+    def render_frames(self, states: TimeLimitState, params: Any = None) -> list[np.ndarray]:
+        """The frames of a recorded sequence of states (every leaf with a leading time axis), one `render`
+        each; an env whose renderer is costly to set up overrides this to set it up once."""
+        count = len(jax.tree.leaves(states)[0])
+        return [self.render(jax.tree.map(lambda x: x[t], states), params) for t in range(count)]
+
 
 class ObservationNoise(Environment):
     """Wraps an env so every observation it returns is corrupted by N(0, std²).
@@ -133,3 +143,10 @@ class ObservationNoise(Environment):
 
     def render(self, state, params=None):
         return self.env.render(state, params)
+
+    @property
+    def has_renderer(self) -> bool:
+        return self.env.has_renderer
+
+    def render_frames(self, states, params=None):
+        return self.env.render_frames(states, params)

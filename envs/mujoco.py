@@ -207,14 +207,22 @@ class MujocoEnv(Environment):
     def render(self, state, params=None, width: int = 480, height: int = 480, camera: str = "track"):
         """RGB uint8 (height, width, 3) frame via mujoco.Renderer (needs an OpenGL
         backend: set MUJOCO_GL=egl or osmesa when headless)."""
-        s = state.env_state if isinstance(state, TimeLimitState) else state
+        one = jax.tree.map(lambda x: np.asarray(x)[None], state)
+        return self.render_frames(one, params, width, height, camera)[0]
+
+    def render_frames(self, states, params=None, width: int = 480, height: int = 480, camera: str = "track"):
+        """Frames of a sequence of states (a leading time axis) with one mujoco.Renderer: setting one up takes
+        about 0.4 s, far longer than a frame."""
+        s = states.env_state if isinstance(states, TimeLimitState) else states
         data = mujoco.MjData(self.mj_model)
-        data.qpos[:] = np.asarray(s.qpos, np.float64)
-        data.qvel[:] = np.asarray(s.qvel, np.float64)
-        mujoco.mj_forward(self.mj_model, data)
+        frames = []
         with mujoco.Renderer(self.mj_model, height=height, width=width) as renderer:
-            renderer.update_scene(data, camera=camera)
-            return renderer.render().copy()
+            for qpos, qvel in zip(np.asarray(s.qpos, np.float64), np.asarray(s.qvel, np.float64)):
+                data.qpos[:], data.qvel[:] = qpos, qvel
+                mujoco.mj_forward(self.mj_model, data)
+                renderer.update_scene(data, camera=camera)
+                frames.append(renderer.render().copy())
+        return frames
 
 
 class Hopper(MujocoEnv):
