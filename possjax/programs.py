@@ -188,30 +188,45 @@ class Loop:
         finite = finite.at[last].set(finite[last] & all_finite(runner.agent))
         return runner, episodes, metrics, finite
 
+    def eval_keys(self, eval_key, step):
+        """The keys of the `eval_episodes` greedy episodes of the evaluation at env step `step`."""
+        return jax.random.split(jax.random.fold_in(eval_key, step), self.eval_episodes)
+
     def evaluate_seed(self, agent_state, eval_key, step, hp):
         """`eval_episodes` greedy episodes: their returns."""
-        agent, env, env_params = self.agent_of(hp), self.env, self.env_params
+        agent = self.agent_of(hp)
 
         def episode(key):
-            k_reset, key = jax.random.split(key)
-            obs, env_state = env.reset(k_reset, env_params)
+            return greedy_episode(self.env, self.env_params, lambda obs, k: agent.act(agent_state, obs, k, False),
+                                  key)[0]
 
-            def body(carry, _):
-                obs, env_state, key, total, running = carry
-                key, k_act, k_env = jax.random.split(key, 3)
-                action = agent.act(agent_state, obs, k_act, False)
-                obs, env_state, reward, terminated, truncated, _ = env.step(k_env, env_state, action, env_params)
-                total = total + jnp.where(running, reward, 0.0)
-                return (obs, env_state, key, total, running & ~(terminated | truncated)), None
-
-            carry = (obs, env_state, key, jnp.float32(0), jnp.bool_(True))
-            carry, _ = jax.lax.scan(body, carry, None, length=min(env.spec.max_episode_steps, MAX_EVAL_STEPS))
-            return carry[3]
-
-        keys = jax.random.split(jax.random.fold_in(eval_key, step), self.eval_episodes)
         # One episode after the other: vmap would re-batch every loop of the env (MJX's are many) each
         # time the program is traced, seconds of every run's start-up, and on CPU it does not run faster.
-        return jax.lax.map(episode, keys)
+        return jax.lax.map(episode, self.eval_keys(eval_key, step))
+
+
+def greedy_episode(env, env_params, act: Callable, key, record: bool = False):
+    """One greedy episode from `key` as evaluation plays it, `act(obs, key) -> action`: its (return, length).
+
+    With `record`, also the env state before every step and whether the episode was still running then: the
+    frames of a video are `states[running]`. The episode is cut at `MAX_EVAL_STEPS`.
+    """
+    k_reset, key = jax.random.split(key)
+    obs, env_state = env.reset(k_reset, env_params)
+
+    def body(carry, _):
+        obs, env_state, key, total, length, running = carry
+        key, k_act, k_env = jax.random.split(key, 3)
+        action = act(obs, k_act)
+        next_obs, next_state, reward, terminated, truncated, _ = env.step(k_env, env_state, action, env_params)
+        total = total + jnp.where(running, reward, 0.0)
+        length = length + running.astype(jnp.int32)
+        carry = (next_obs, next_state, key, total, length, running & ~(terminated | truncated))
+        return carry, (env_state, running) if record else None
+
+    carry = (obs, env_state, key, jnp.float32(0), jnp.int32(0), jnp.bool_(True))
+    carry, recorded = jax.lax.scan(body, carry, None, length=min(env.spec.max_episode_steps, MAX_EVAL_STEPS))
+    return (carry[3], carry[4], *recorded) if record else (carry[3], carry[4])
 
 
 def per_lane(fn: Callable, in_specs: tuple, lanes: int, mesh: Mesh, compiler_options) -> Callable:
