@@ -3,6 +3,8 @@
     import jax, possjax
     cfg = possjax.compose_config(["env=cartpole", "algo=dqn", "total_steps=50000"])
     result = possjax.train(jax.random.key(cfg.seed), cfg, run_dir="outputs/my_run")
+    policy = possjax.load_policy("outputs/my_run", seed=0)      # policy(obs) -> greedy action
+    possjax.export_policy("outputs/my_run", "my_run.policy")    # runs with jax alone
 """
 
 from possjax.devices import DEFAULT_CPU_DEVICES, prepare_cpu
@@ -37,7 +39,10 @@ _map_checkout_folders()
 
 from possjax.agents.base import ConfigError  # noqa: E402
 from possjax.config import compose_config  # noqa: E402
+from possjax.policy import Policy, load_policy  # noqa: E402
+from possjax.policy_export import export_policy  # noqa: E402
 from possjax.preemption import Preempted  # noqa: E402
 from possjax.train import TrainingDiverged, TrainResult, train, train_sweep  # noqa: E402
 
-__all__ = ["ConfigError", "Preempted", "TrainResult", "TrainingDiverged", "compose_config", "train", "train_sweep"]
+__all__ = ["ConfigError", "Policy", "Preempted", "TrainResult", "TrainingDiverged", "compose_config", "export_policy",
+           "load_policy", "train", "train_sweep"]

@@ -164,11 +164,13 @@ def damage(path: Path) -> str | None:
     return None
 
 
-def latest(run_dir: str | Path) -> tuple[int, Path]:
-    """The newest intact checkpoint; warns for each newer damaged one skipped on the way."""
+def latest(run_dir: str | Path, what: str | None = None) -> tuple[int, Path]:
+    """The newest intact checkpoint; warns for each newer damaged one skipped on the way. `what` names the run in
+    errors (default: as the `resume=` target)."""
+    what = what or f"resume={run_dir}"
     found = completed(run_dir)
     if not found:
-        raise ConfigError(f"resume={run_dir}: the run has no completed checkpoint in {checkpoint_dir(run_dir)}.")
+        raise ConfigError(f"{what}: the run has no completed checkpoint in {checkpoint_dir(run_dir)}.")
     skipped = []
     for step, path in reversed(found):
         problem = damage(path)
@@ -179,7 +181,7 @@ def latest(run_dir: str | Path) -> tuple[int, Path]:
             return step, path
         skipped.append((path, problem))
     details = "; ".join(f"{p.name}: {why}" for p, why in skipped)
-    raise ConfigError(f"resume={run_dir}: every checkpoint of the run is damaged ({details}).")
+    raise ConfigError(f"{what}: every checkpoint of the run is damaged ({details}).")
 
 
 def discard_after(run_dir: str | Path, step: int) -> None:
