@@ -71,7 +71,7 @@ def labels(runs: list[Path]) -> list[str]:
     variant when a baseline without them (dqn beside ensembles) is compared.
     """
     flats = [_flat(OmegaConf.load(r / "config.yaml")) for r in runs]
-    ignore = {"resume", "total_steps", "eval_every", "checkpoint_every", "log_every", "keep_checkpoints",
+    ignore = {"resume", "total_steps", "eval_every", "eval_video", "checkpoint_every", "log_every", "keep_checkpoints",
               "compile_cache", "env.name", "algo.name"}
     keys = sorted(set().union(*flats) - ignore)
     varying = [k for k in keys if len({str(f[k]) for f in flats if k in f}) > 1]

@@ -13,6 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 from possjax import envs
 from possjax import agents
 from possjax import loggers
+from possjax import videos
 from possjax import experiments  # the package of experiments/conf/
 from possjax.agents.base import ConfigError
 from possjax.sweep import SWEEP_CONFIG, hydra_override
@@ -20,10 +21,10 @@ from possjax.sweep import SWEEP_CONFIG, hydra_override
 CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
 PROTOCOLS = ("paper", "thesis_code")  # experiments/conf/protocol/
 
-# Keys a resumed run may change; everything else must match the run it continues. (`logger` is where the metrics
-# also go, not what is computed: a resumed run may pick another.)
+# Keys a resumed run may change; everything else must match the run it continues. (`logger` and `eval_video` are
+# where the metrics also go and what is shown of them, not what is computed: a resumed run may pick others.)
 RESUMABLE_KEYS = {"total_steps", "total_episodes", "log_every", "eval_every", "eval_episodes", "checkpoint_every", "keep_checkpoints", "resume",
-                  "compile_cache", "logger"}
+                  "compile_cache", "logger", "eval_video"}
 
 
 def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
@@ -64,6 +65,7 @@ def check_config(cfg: DictConfig):
     if hasattr(algo, "check"):
         algo.check(env.spec, agents.algo_dict(cfg))
     loggers.check(cfg)
+    videos.check(cfg, env)
     return env, env_params, algo
 
 

@@ -59,7 +59,7 @@ def make(cfg: DictConfig, run_dir: Path):
 class TensorBoard:
     """Event files under RUN_DIR/tensorboard/: one TensorBoard run per seed (seed_<i>/, so each chart overlays the
     seeds) with tags train/episode_return, train/episode_length, eval/mean_return and update/<metric>, against the
-    env step per seed; the run's env-steps/s (all seeds together) in tensorboard/ itself, as perf/env_steps_per_second."""
+    env step per seed (and with eval_video=true the evaluation's video, eval/video, an image summary of a GIF); the run's env-steps/s (all seeds together) in tensorboard/ itself, as perf/env_steps_per_second."""
 
     def __init__(self, run_dir: Path, num_seeds: int):
         from tensorboardX import FileWriter
@@ -81,6 +81,12 @@ class TensorBoard:
     def scalar(self, name: str, value: float, step: int) -> None:
         self.run.add_summary(self.Summary(value=[self.Summary.Value(tag=name, simple_value=value)]), step)
 
+    def video(self, name: str, video, path: Path, seed: int, step: int) -> None:
+        # The record SummaryWriter.add_video writes: an image summary holding the encoded GIF (add_video encodes
+        # its frames with moviepy, which possjax does not need; the GIF is made already).
+        image = self.Summary.Image(height=video.height, width=video.width, colorspace=3, encoded_image_string=video.gif)
+        self.seeds[seed].add_summary(self.Summary(value=[self.Summary.Value(tag=name, image=image)]), step)
+
     def summary(self, summary: dict) -> None:
         pass  # the summary's numbers are the last points of the curves
 
@@ -96,7 +102,8 @@ class TensorBoard:
 class WandB:
     """One W&B run per possjax run, its files in RUN_DIR/wandb/, the resolved config as its config, summary.json as its
     summary. Each seed is its own series, `<table>/<metric>/seed_<i>`, against the x-axis `env_step` (env steps per
-    seed): eval/mean_return and update/<metric> row by row; perf/env_steps_per_second (all seeds) after every chunk.
+    seed): eval/mean_return and update/<metric> row by row; perf/env_steps_per_second (all seeds) after every chunk;
+    with eval_video=true the evaluation's GIF as a wandb.Video, eval/video/seed_<i>.
 
     Episodes are many and a W&B row is dear: one per episode took 2.4 s of this process's CPU and 1.3 s of W&B's for
     the 4,477 episodes of a 100k-step StochasticCartPole run that trains in 17 s. So they go as per-seed means over
@@ -137,6 +144,11 @@ class WandB:
     def scalar(self, name: str, value: float, step: int) -> None:
         self._log_episodes(upto=step)  # the windows that are complete by now
         self.run.log({"env_step": step, name: value})
+
+    def video(self, name: str, video, path: Path, seed: int, step: int) -> None:
+        import wandb
+
+        self.run.log({"env_step": step, f"{name}/seed_{seed}": wandb.Video(str(path), format="gif")})
 
     def _log_episodes(self, upto: float) -> None:
         for end in sorted(e for e in self.episodes if e <= upto):

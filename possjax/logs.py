@@ -6,6 +6,7 @@ Files in a run directory:
   eval.csv      one row per seed and evaluation: step, seed, mean_return
   updates.csv   one row per seed and chunk: step, seed, the agent's metrics averaged over the chunk
   summary.json  final mean return per seed, env-steps/s, compile seconds
+  videos/       with eval_video=true: step_<N>.gif, seed 0's first greedy episode of each evaluation
 
 With `logger=tensorboard` or `logger=wandb` the same rows also go to that logger (`possjax.loggers`).
 """
@@ -22,6 +23,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from possjax import loggers
+from possjax import videos
 from possjax.agents.base import ConfigError
 from possjax.rundir import RunDir
 from possjax.sweep import SWEEP_CONFIG, SWEEP_SUMMARY
@@ -134,6 +136,14 @@ class RunLog:
     def evals(self, step: int, returns: np.ndarray) -> None:
         self._record(self.eval_table, [{"step": step, "seed": s, "mean_return": float(np.mean(r))}
                                        for s, r in enumerate(np.asarray(returns))])
+
+    def video(self, step: int, video, seed: int = 0) -> None:
+        """An evaluation episode's GIF (`possjax.videos`) to videos/step_<step>.gif, and to the logger."""
+        path = videos.path_of(self.dir, step)
+        path.parent.mkdir(exist_ok=True)
+        path.write_bytes(video.gif)
+        if self.logger is not None:
+            self.logger.video("eval/video", video, path, seed, step)
 
     def carry_over(self, history: dict[str, list[dict]]) -> None:
         """Start this run's tables with an earlier run's rows (see `read_history`), and hand them to the logger."""
@@ -273,6 +283,11 @@ class SweepLog:
     def evals(self, step: int, returns: np.ndarray) -> None:
         for i, log in enumerate(self.logs):
             log.evals(step, self._part(returns, i))
+
+    def videos(self, step: int, recorded: list) -> None:
+        """One video per variant, of its seed 0."""
+        for log, video in zip(self.logs, recorded):
+            log.video(step, video)
 
     def carry_over(self, histories: list[dict]) -> None:
         for log, history in zip(self.logs, histories):

@@ -204,6 +204,12 @@ class Loop:
         # time the program is traced, seconds of every run's start-up, and on CPU it does not run faster.
         return jax.lax.map(episode, self.eval_keys(eval_key, step))
 
+    def record_seed(self, agent_state, eval_key, step, hp):
+        """The first greedy episode of the evaluation at `step`, recorded (`greedy_episode`'s record): a video's."""
+        agent = self.agent_of(hp)
+        return greedy_episode(self.env, self.env_params, lambda obs, k: agent.act(agent_state, obs, k, False),
+                              self.eval_keys(eval_key, step)[0], record=True)
+
 
 def greedy_episode(env, env_params, act: Callable, key, record: bool = False):
     """One greedy episode from `key` as evaluation plays it, `act(obs, key) -> action`: its (return, length).
@@ -247,7 +253,8 @@ def per_lane(fn: Callable, in_specs: tuple, lanes: int, mesh: Mesh, compiler_opt
 class Programs:
     """The programs of one config on `lanes` lanes: `init` (keys[lanes], hp) -> Runner; `chunk(max_blocks)`
     (Runner, hp, learn, num_blocks) -> (Runner, episodes, metrics, finite); `evaluate` (agent_state, eval_key,
-    step, hp) -> returns[lanes, eval_episodes]. Every traced function takes the lanes' hyperparameter inputs `hp`
+    step, hp) -> returns[lanes, eval_episodes]; `record` (one lane's agent_state, eval_key, step, hp) -> its first
+    evaluation episode recorded (`greedy_episode`). Every traced function takes the lanes' hyperparameter inputs `hp`
     (`possjax.sweep.inputs`, a leading lane axis). Jitted when built; `compiled` compiles each once."""
 
     def __init__(self, cfg: DictConfig, lanes: int):
@@ -256,6 +263,7 @@ class Programs:
         self._lanes, self._mesh = lanes, seed_mesh(lanes)
         self.init = self._per_lane(self.loop.init_seed, (P("seed"), P("seed")))
         self.evaluate = self._per_lane(self.loop.evaluate_seed, (P("seed"), P("seed"), P(), P("seed")))
+        self.record = jax.jit(self.loop.record_seed, compiler_options=self.env.xla_options)  # one lane: a video's
         self._chunks: dict[int, Callable] = {}
         self._compiled: dict[tuple, Any] = {}
 

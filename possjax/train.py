@@ -27,6 +27,7 @@ from possjax import checkpoint
 from possjax import sweep
 from possjax.agents.base import ConfigError
 from possjax import memory
+from possjax import videos
 from possjax.programs import MAX_EVAL_STEPS, PROGRAMS, ProgramCache, Programs, Runner  # noqa: F401  (re-exported)
 from possjax.config import (check_config, check_known_keys, check_record, check_resumable, differing_keys, experiment,
                             experiment_digest, load_saved_config)
@@ -130,7 +131,7 @@ def train(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | None = N
     `key` seeds the run: `jax.random.key(seed)` or `jax.random.PRNGKey(seed)` (the same numbers), or None:
     the key of `cfg.seed` (`seed_key`). It is ignored when `cfg.resume` continues an earlier run, whose keys are
     in its checkpoint. With `run_dir`, the run writes config.yaml, metrics.csv, eval.csv, updates.csv,
-    summary.json and checkpoints/ there; without it nothing touches the disk. Everything is checked before
+    summary.json and checkpoints/ there (and videos/ with `cfg.eval_video`); without it nothing touches the disk. Everything is checked before
     `run_dir` is claimed (created and locked). A `run_dir` holding an unfinished run of the same config (a
     requeued job's) is continued in place from its latest checkpoint. SIGTERM, SIGUSR1 and SIGUSR2 stop a run
     with a `run_dir` after a checkpoint (`possjax.preemption`): `Preempted` is raised.
@@ -210,6 +211,8 @@ class Training:
         self.budget = Budget.of(self.cfg)
         self.timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
         self.chunk = None
+        self.recorder = (videos.Recorder(programs, len(cfgs), self.cfg.num_seeds, self.compiled)
+                         if videos.enabled(self.cfg) else None)
 
     def compiled(self, name, lower):
         """A program compiled once per process (its compile seconds counted in this run's)."""
@@ -285,6 +288,8 @@ class Training:
                     log.updates(step, jax.device_get(metrics))
                 if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
                     log.evals(step, self.evaluate(runner, step))
+                    if self.recorder is not None and run_dir is not None:  # reads the state, changes nothing
+                        log.videos(step, self.recorder(runner, self.hp, step))
                 # A stop signal read here is saved for; one that comes later stops after this chunk's save if it
                 # came during it, else after the next chunk.
                 stopping, saved = stops.pending, False

@@ -119,6 +119,7 @@ RULES = {
     "log_every": POSITIVE,
     "eval_every": COUNT,  # 0: never evaluate
     "eval_episodes": POSITIVE,
+    "eval_video": Flag(),  # a GIF of seed 0's first evaluation episode at each evaluation (possjax.videos)
     "checkpoint_every": COUNT,  # 0: only at the end
     "keep_checkpoints": POSITIVE,
     "resume": Text(nullable=True),

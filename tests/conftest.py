@@ -24,12 +24,13 @@ SMALL_CARTPOLE_DQN = ["env=cartpole", "algo=dqn", "log_every=1000", "eval_every=
 
 @pytest.fixture(scope="session")
 def cartpole_dqn_runs(tmp_path_factory):
-    """Runs of one small CartPole DQN (3 seeds, 15000 steps, evaluated and checkpointed every 5000; the last two
-    checkpoints kept): {"plain": dir}. Its greedy seeds balance 500, 132 and 342 steps at the end."""
+    """Two runs of one small CartPole DQN (3 seeds, 15000 steps, evaluated and checkpointed every 5000; the last
+    two checkpoints kept), the second with eval_video=true and logger=tensorboard: {"plain": dir, "video": dir}.
+    Its greedy seeds balance 500, 132 and 342 steps at the end."""
     from possjax import compose_config, train
 
     root = tmp_path_factory.mktemp("cartpole_dqn")
-    runs = {"plain": []}
+    runs = {"plain": [], "video": ["eval_video=true", "logger=tensorboard"]}
     for name, extra in runs.items():
         train(jax.random.PRNGKey(7), compose_config(SMALL_CARTPOLE_DQN + extra), root / name, progress=False)
     return {name: root / name for name in runs}

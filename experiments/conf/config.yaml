@@ -17,6 +17,7 @@ total_episodes: null  # per seed, the thesis's budget unit: run until every seed
 log_every: 5000       # env steps per compiled chunk: progress, metrics and NaN checks happen between chunks
 eval_every: 25000     # env steps between greedy evaluations (0: never)
 eval_episodes: 5      # greedy episodes per seed at each evaluation
+eval_video: false     # true: at each evaluation, seed 0's first greedy episode as a GIF in videos/ (and to the logger)
 checkpoint_every: 50000  # env steps between checkpoints (0: only at the end)
 keep_checkpoints: 2   # how many of the latest checkpoints stay on disk
 resume: null          # path of an earlier run directory to continue
