@@ -8,7 +8,7 @@
     actions = policy.call(np.zeros((16, 4), np.float32))   # [B, *obs_shape] -> B actions
 
 The artefact is `load_policy`'s `act` on a batch of any size (a symbolic batch dimension), the network's
-weights inside it as constants, lowered for CPU and CUDA. `<path>.json` says what it takes and gives
+weights inside it as constants, lowered for CPU and CUDA (run so far on CPU only). `<path>.json` says what it takes and gives
 (observation shape and dtype, action space), and where it comes from (env, algo, seed, env step of the
 checkpoint, the SHA-256 of the run's config as its checkpoint's meta.json records it, possjax's and JAX's
 versions).

@@ -177,5 +177,6 @@ def test_wheel_holds_possjax_only_and_trains_outside_the_checkout(tmp_path):
     out = _run([venv / "bin" / "possjax-run", *tiny], work, env)
     assert "cartpole/dqn" in out and (run_dir / "summary.json").is_file()
     assert "env-steps/s" in _run([venv / "bin" / "possjax-table", run_dir], work, env)
+    assert "possjax cartpole: return" in _run([venv / "bin" / "possjax-eval", run_dir, "--episodes", "2"], work, env)
     composed = _run([python, "-m", "possjax.experiments.run", "--cfg", "job", "env=hopper", "algo=onestep"], work, env)
     assert "name: hopper" in composed and "name: onestep" in composed
