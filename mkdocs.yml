@@ -64,6 +64,7 @@ nav:
   - Guides:
       - Command line and config: guides/cli.md
       - Python API: guides/python-api.md
+      - Keep and run a trained policy: guides/policies.md
       - Sweeps: guides/sweeps.md
       - Resume and its guarantees: guides/resume.md
       - Loggers: guides/loggers.md
