@@ -1,7 +1,6 @@
 """possjax.cpu_linalg: the unrolled small Cholesky and triangular solves against LAPACK (numpy / scipy)."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg

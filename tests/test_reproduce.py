@@ -1,7 +1,6 @@
 """Episode budgets, the claims evaluator (hand-made results with known verdicts) and one small figure end to end."""
 
 import json
-import re
 import shutil
 import subprocess
 import sys

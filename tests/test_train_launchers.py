@@ -13,7 +13,6 @@ import sys
 from pathlib import Path
 
 import jax
-import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
