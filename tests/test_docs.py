@@ -172,3 +172,19 @@ def test_the_site_builds_strict(tmp_path):
     problems = [line for line in build.stderr.splitlines() if line.startswith(("WARNING", "ERROR"))]
     assert build.returncode == 0, "mkdocs build --strict failed:\n" + "\n".join(problems or [build.stderr[-3000:]])
     assert (tmp_path / "site" / "reference" / "training" / "index.html").is_file()
+
+
+def test_the_readme_python_example_runs(tmp_path, monkeypatch):
+    """The front page's Python example, as written but for a tiny budget and a temporary run directory."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    (example,) = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
+    assert '"total_steps=50000"' in example and '"outputs/my_run"' in example
+    small = example.replace('"total_steps=50000"', '"total_steps=1500", "num_seeds=2", "algo.learning_starts=500", '
+                            '"algo.hidden=16", "eval_every=0"')
+    monkeypatch.chdir(tmp_path)
+    printed = io.StringIO()
+    monkeypatch.setattr(sys, "stdout", printed)
+    exec(compile(small, "README.md", "exec"), {})
+    monkeypatch.undo()
+    assert (tmp_path / "outputs" / "my_run" / "summary.json").is_file()
+    assert len(ast.literal_eval(printed.getvalue().strip())) == 2  # one number per seed
