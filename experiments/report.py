@@ -1,9 +1,10 @@
 """The reproduction's summary: `python -m experiments.report [out=reproduce] [to=reports]`.
 
 Copies every figure folder that `experiments.reproduce` wrote under `out` (figure, table, claims; the 3-seed
-folders and the `_<N>seeds` ones) to `to`, and writes `to/summary.md`: one row per thesis claim and figure, with its
-verdict from the folder with the most seeds, the budget it was judged at (a fraction of the thesis's is marked),
-and the verdict on the thesis's 3 seeds beside it.
+folders and the `_<N>seeds` ones) to `to`, and writes `to/summary.md` from every figure folder `to` then holds,
+those of earlier reproductions too: one row per thesis claim and figure, with its verdict from the folder with the
+most seeds, the budget it was judged at (a fraction of the thesis's is marked), and the verdict on the thesis's 3
+seeds beside it.
 """
 
 from __future__ import annotations
@@ -86,7 +87,8 @@ def main(argv: list[str]) -> None:
                     shutil.copy2(folder / item, target / item)
             for png in folder.glob("*.png"):
                 shutil.copy2(png, target / png.name)
-    (to / "summary.md").write_text("# Each thesis claim and its verdict\n\n" + summary(out))
+    # every figure folder `to` holds, also those copied there by earlier reproductions
+    (to / "summary.md").write_text("# Each thesis claim and its verdict\n\n" + summary(to))
     print(f"{to / 'summary.md'} written")
 
 

@@ -180,9 +180,12 @@ def test_the_report_summary_lists_each_claim_with_its_verdict(small_out, tmp_pat
     from possjax.experiments import report
 
     out, folder = small_out
+    shutil.copytree(folder, tmp_path / "figB2_10seeds")  # a figure an earlier reproduction left in `to`
     report.main([f"out={out}", f"to={tmp_path}"])
     (result,) = json.loads((folder / "claims.json").read_text())
-    row = next(line for line in (tmp_path / "summary.md").read_text().splitlines() if "atomic_policy" in line)
+    lines = (tmp_path / "summary.md").read_text().splitlines()
+    assert any("| figB2 |" in line and "(10)" in line for line in lines), "the earlier figure keeps its rows"
+    row = next(line for line in lines if "atomic_policy" in line and "| figB5 |" in line)
     assert f"**{result['verdict']}** (3)" in row and "two_state 10 (1% of the thesis's)" in row
     assert (tmp_path / "figB5" / "figB5.png").is_file() and (tmp_path / "figB5" / "claims.md").is_file()
     with pytest.raises(SystemExit, match="unknown argument"):
