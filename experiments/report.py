@@ -2,9 +2,9 @@
 
 Copies every figure folder that `experiments.reproduce` wrote under `out` (figure, table, claims; the 3-seed
 folders and the `_<N>seeds` ones) to `to`, and writes `to/summary.md` from every figure folder `to` then holds,
-those of earlier reproductions too: one row per thesis claim and figure, with its verdict from the folder with the
-most seeds, the budget it was judged at (a fraction of the thesis's is marked), and the verdict on the thesis's 3
-seeds beside it.
+those of earlier reproductions too: one row per thesis claim and figure, with its verdict from the largest seed set
+that ran the claim (a smaller set may cover more of its envs), the budget it was judged at (a fraction of the
+thesis's is marked), and the verdict on the thesis's 3 seeds beside it.
 """
 
 from __future__ import annotations
@@ -59,13 +59,18 @@ def summary(out: Path) -> str:
     rows = ["| claim | thesis (section) | figure | judged in | budget, episodes per seed | verdict (seeds) "
             "| on the thesis's 3 seeds |", "|---|---|---|---|---|---|---|"]
     for name, by_seeds in figure_folders(out).items():
-        most = max(by_seeds)
+        results = {n: json.loads((folder / "claims.json").read_text()) for n, folder in by_seeds.items()}
         three = verdicts(by_seeds[thesis.SEEDS]) if thesis.SEEDS in by_seeds else {}
-        for r in json.loads((by_seeds[most] / "claims.json").read_text()):
-            c, cid = r["claim"], r["claim"]["id"]
-            other = three.get(cid, "–") if most != thesis.SEEDS else "(the same)"
-            rows.append(f"| [{cid}]({by_seeds[most].name}/claims.md#{cid}) | “{c['quote']}” ({c['section']}) | "
-                        f"{name} | {judged_in(r)} | {budget_text(by_seeds[most])} | **{r['verdict']}** ({most}) "
+        for claim_id in [r["claim"]["id"] for r in results[max(by_seeds)]]:
+            # the verdict of the largest seed set that ran the claim (a smaller set may hold more of its envs)
+            ran = [n for n in sorted(by_seeds, reverse=True)
+                   if any(r["claim"]["id"] == claim_id and r["verdict"] != "not run" for r in results[n])]
+            most = ran[0] if ran else max(by_seeds)
+            r = next(r for r in results[most] if r["claim"]["id"] == claim_id)
+            c = r["claim"]
+            other = three.get(claim_id, "–") if most != thesis.SEEDS else "(the same)"
+            rows.append(f"| [{claim_id}]({by_seeds[most].name}/claims.md#{claim_id}) | “{c['quote']}” ({c['section']}) "
+                        f"| {name} | {judged_in(r)} | {budget_text(by_seeds[most])} | **{r['verdict']}** ({most}) "
                         f"| {other} |")
     return "\n".join(rows) + "\n"
 
