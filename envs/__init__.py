@@ -20,15 +20,17 @@ Three more kinds of name need no registration:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import importlib
+import os
 from typing import Any, Callable
 
 from possjax.envs.core import EnvSpec, Environment, ObservationNoise, TimeLimitState
 
 __all__ = ["EnvSpec", "Environment", "ObservationNoise", "TimeLimitState", "make", "options", "register", "registrations", "names",
-           "kind", "family", "other_forms", "FAMILIES", "NO_TIME_LIMIT"]
+           "built", "kind", "family", "other_forms", "FAMILIES", "NO_TIME_LIMIT"]
 
 # name -> "module:function" or a callable (`register`): the factory, called with the env's options, returns an Environment.
 _REGISTRY: dict[str, str | Callable[..., Environment]] = {
@@ -162,3 +164,29 @@ def make(name: str, time_limit: int | None = None, **options) -> tuple[Environme
 def options(env_cfg) -> dict:
     """The `make` keyword arguments of an `env` config (a mapping): every key but `name`."""
     return {k: v for k, v in dict(env_cfg).items() if k != "name"}
+
+
+def built(names) -> dict[str, Environment]:
+    """Each env of `names` that builds with its default options, by name; one that cannot (e.g. a factory
+    registered in code that needs arguments) is left out. What a library prints on the C side while building
+    (MuJoCo's XML compiler on half_cheetah.xml) is silenced: this serves listings in error messages."""
+    found = {}
+    with _quiet_stderr():
+        for name in names:
+            try:
+                found[name] = make(name)[0]
+            except Exception:  # noqa: BLE001 - an env that cannot be built is not listed
+                continue
+    return found
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    saved = os.dup(2)
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)

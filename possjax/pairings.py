@@ -11,9 +11,6 @@ is built here: building one takes seconds).
 
 from __future__ import annotations
 
-import contextlib
-import os
-
 from possjax import agents
 from possjax import envs
 from possjax.agents.base import PairingError
@@ -36,37 +33,11 @@ def runs(algo: str, spec: envs.EnvSpec) -> bool:
     return True
 
 
-@contextlib.contextmanager
-def _quiet_stderr():
-    """Building an env can print its library's warnings on the C side (MuJoCo's XML compiler on half_cheetah.xml):
-    nothing a refusal is about."""
-    saved = os.dup(2)
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 2)
-        try:
-            yield
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-
-
-def _specs(names) -> dict[str, envs.EnvSpec]:
-    """The specs of the envs that build (an env registered in code may fail to: it is left out)."""
-    specs = {}
-    with _quiet_stderr():
-        for name in names:
-            try:
-                specs[name] = envs.make(name)[0].spec
-            except Exception:  # noqa: BLE001 - an env that cannot be built is no pair that works
-                continue
-    return specs
-
-
 def pairs_that_work(algo: str, spec: envs.EnvSpec) -> str:
     """The algos that run on the env of `spec`, and the envs `algo` runs on, as sentences for a refusal."""
     algos = [a for a in agents.names() if runs(a, spec)]
     here = f"On env={spec.name} these algos run: {', '.join(algos)}." if algos else f"No algo runs on env={spec.name}."
-    specs = _specs([*envs.names(), *EXAMPLES])
+    specs = {name: env.spec for name, env in envs.built([*envs.names(), *EXAMPLES]).items()}
     where = [name for name, s in specs.items() if runs(algo, s)]
     if not where:
         return f"{here} algo={algo} runs on none of the registered envs."

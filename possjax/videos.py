@@ -45,7 +45,7 @@ def check(cfg: DictConfig, env) -> None:
 
 def rendering_envs() -> list[str]:
     """The registered envs that have a renderer."""
-    return [name for name in envs.names() if envs.make(name)[0].has_renderer]
+    return [name for name, env in envs.built(envs.names()).items() if env.has_renderer]
 
 
 def path_of(run_dir, step: int) -> Path:
