@@ -39,11 +39,6 @@ def budget_text(folder: Path) -> str:
     return ", ".join(parts)
 
 
-def verdicts(folder: Path) -> dict[str, str]:
-    """Claim id -> verdict in a figure folder's claims.json."""
-    return {r["claim"]["id"]: r["verdict"] for r in json.loads((folder / "claims.json").read_text())}
-
-
 def judged_in(result: dict) -> str:
     """The claim's envs that its verdict covers, and those not run (yet)."""
     declared = result["claim"]["envs"]
@@ -59,16 +54,18 @@ def summary(out: Path) -> str:
     rows = ["| claim | thesis (section) | figure | judged in | budget, episodes per seed | verdict (seeds) "
             "| on the thesis's 3 seeds |", "|---|---|---|---|---|---|---|"]
     for name, by_seeds in figure_folders(out).items():
-        results = {n: json.loads((folder / "claims.json").read_text()) for n, folder in by_seeds.items()}
-        three = verdicts(by_seeds[thesis.SEEDS]) if thesis.SEEDS in by_seeds else {}
-        for claim_id in [r["claim"]["id"] for r in results[max(by_seeds)]]:
+        # per seed count, claim id -> its result in that folder's claims.json
+        results = {n: {r["claim"]["id"]: r for r in json.loads((folder / "claims.json").read_text())}
+                   for n, folder in by_seeds.items()}
+        three = results.get(thesis.SEEDS, {})
+        for claim_id in results[max(by_seeds)]:
             # the verdict of the largest seed set that ran the claim (a smaller set may hold more of its envs)
             ran = [n for n in sorted(by_seeds, reverse=True)
-                   if any(r["claim"]["id"] == claim_id and r["verdict"] != "not run" for r in results[n])]
+                   if claim_id in results[n] and results[n][claim_id]["verdict"] != "not run"]
             most = ran[0] if ran else max(by_seeds)
-            r = next(r for r in results[most] if r["claim"]["id"] == claim_id)
+            r = results[most][claim_id]
             c = r["claim"]
-            other = three.get(claim_id, "–") if most != thesis.SEEDS else "(the same)"
+            other = "(the same)" if most == thesis.SEEDS else three.get(claim_id, {}).get("verdict", "–")
             rows.append(f"| [{claim_id}]({by_seeds[most].name}/claims.md#{claim_id}) | “{c['quote']}” ({c['section']}) "
                         f"| {name} | {judged_in(r)} | {budget_text(by_seeds[most])} | **{r['verdict']}** ({most}) "
                         f"| {other} |")

@@ -189,7 +189,8 @@ def test_the_report_summary_lists_each_claim_with_its_verdict(small_out, tmp_pat
     shutil.copytree(folder, larger)
     unrun = [{**r, "verdict": "not run", "parts": []} for r in json.loads((folder / "claims.json").read_text())]
     (larger / "claims.json").write_text(json.dumps(unrun))
-    assert "**not run** (10)" not in report.summary(tmp_path) and "(the same)" in report.summary(tmp_path)
+    text = report.summary(tmp_path)
+    assert "**not run** (10)" not in text and "(the same)" in text
     row = next(line for line in lines if "atomic_policy" in line and "| figB5 |" in line)
     assert f"**{result['verdict']}** (3)" in row and "two_state 10 (1% of the thesis's)" in row
     assert (tmp_path / "figB5" / "figB5.png").is_file() and (tmp_path / "figB5" / "claims.md").is_file()
