@@ -4,7 +4,8 @@ Copies every figure folder that `experiments.reproduce` wrote under `out` (figur
 folders and the `_<N>seeds` ones) to `to`, and writes `to/summary.md` from every figure folder `to` then holds,
 those of earlier reproductions too: one row per thesis claim and figure, with its verdict from the largest seed set
 that ran the claim (a smaller set may cover more of its envs), the budget it was judged at (a fraction of the
-thesis's is marked), and the verdict on the thesis's 3 seeds beside it.
+thesis's is marked), and the verdict on the thesis's 3 seeds beside it. The beyond-the-thesis figures are copied
+and left out of the summary: their claims are possjax's hypotheses, not the thesis's.
 """
 
 from __future__ import annotations
@@ -52,9 +53,13 @@ def judged_in(result: dict) -> str:
 
 
 def summary(out: Path) -> str:
+    from possjax.experiments.reproduce import FIGURES
+
     rows = ["| claim | thesis (section) | figure | judged in | budget, episodes per seed | verdict (seeds) "
             "| on the thesis's 3 seeds |", "|---|---|---|---|---|---|---|"]
     for name, by_seeds in figure_folders(out).items():
+        if FIGURES[name].beyond:  # its claims are possjax's hypotheses, not the thesis's
+            continue
         # per seed count, claim id -> its result in that folder's claims.json
         results = {n: {r["claim"]["id"]: r for r in json.loads((folder / "claims.json").read_text())}
                    for n, folder in by_seeds.items()}

@@ -69,6 +69,7 @@ class Figure:
     envs: tuple[str, ...]
     curves: tuple[Curve, ...]
     metrics: tuple[str, ...] = ()  # updates.csv metrics drawn in a second row (per env)
+    beyond: bool = False  # an idea beyond the thesis against its thesis parents: not a claim of the thesis
 
     def episodes(self, env: str, scale: float) -> int:
         return max(1, math.ceil(thesis.episodes(env) * scale))
@@ -119,14 +120,15 @@ FIGURES = {f.name: f for f in (
     # Beyond the thesis: its Chapter 8 ideas against their thesis parents (the same labels reuse the same runs).
     Figure("beyond_uncertainty", "Beyond the thesis: an ensemble of mean-variance networks and count-scaled variance",
            ("stochastic_cartpole",), (MEV, ensemble("conservative", "ema", "mev"), MV_ENSEMBLE, MEV_COUNT,
-                                      Curve("mv-ens count", ("algo=mv_ensemble", "algo.variance_scaling=count")))),
+                                      Curve("mv-ens count", ("algo=mv_ensemble", "algo.variance_scaling=count"))),
+           beyond=True),
     Figure("beyond_mev", "Beyond the thesis: ranking actions by the true maximum expected value", ("lunar_lander",),
            (MEV, *(Curve(f"MV-PDQN {rule}", ("algo=pdqn", f"algo.action_selection={rule}"))
-                   for rule in ("mev_sup", "mev_sup_relative")))),
+                   for rule in ("mev_sup", "mev_sup_relative"))), beyond=True),
     Figure("beyond_resample", "Beyond the thesis: resampling impossible ensemble members", ("cartpole",),
            (ensemble("conservative", "ema", "mev"),
             Curve("ens conservative ema mev resample", (*ensemble("conservative", "ema", "mev").overrides,
-                                                          "algo.resample_below=0.01")))),
+                                                          "algo.resample_below=0.01"))), beyond=True),
 )}
 
 
