@@ -183,9 +183,14 @@ def episodes_recorded(run: Path, num_seeds: int, upto_step: float = math.inf) ->
 
 
 def is_complete(run: Path, episodes: int) -> bool:
-    """A run whose metrics (up to its latest checkpoint) hold `episodes` episodes of every seed."""
+    """A run whose metrics hold `episodes` episodes of every seed: all of them for a run that finished (it wrote
+    summary.json; its checkpoints may be gone, as in an archive of its logs), else those up to its latest
+    checkpoint (a resume drops the rows after it)."""
     from possjax import checkpoint
 
+    if (run / "summary.json").is_file():
+        num_seeds = int(json.loads((run / "summary.json").read_text())["num_seeds"])
+        return bool(np.all(episodes_recorded(run, num_seeds) >= episodes))
     found = checkpoint.completed(run)
     if not found:
         return False
@@ -204,16 +209,21 @@ def ensure_run(out: Path, env: str, curve: Curve, episodes: int, log=print, prot
 
     done = complete_run(out, env, curve, episodes, seeds, protocol)
     if done is not None:
-        if not (done.parent / "wall.json").is_file():  # killed after its budget's checkpoint: its time up to there
+        if not (done.parent / "wall.json").is_file() and checkpoint.completed(done):  # killed after its budget's
+            # checkpoint: its time up to there
             _add_wall(done.parent, _killed_seconds(done))
         return done
     base = run_base(out, env, curve, protocol, seeds)
     previous = attempts(base)
-    if previous and not checkpoint.completed(previous[-1]):  # killed before its first checkpoint: nothing to keep
-        shutil.rmtree(previous[-1])
+    finished = bool(previous) and (previous[-1] / "summary.json").is_file()
+    if previous and not finished and not checkpoint.completed(previous[-1]):
+        shutil.rmtree(previous[-1])  # killed before its first checkpoint (or its checkpoints are gone): nothing to keep
         previous = previous[:-1]
     new = base / f"attempt_{int(previous[-1].name.split('_')[1]) + 1 if previous else 1}"
-    if previous:
+    resumable = bool(previous) and bool(checkpoint.completed(previous[-1]))
+    if previous and not resumable:  # a finished run of a smaller budget kept without its checkpoints: start afresh
+        log(f"[{env} / {curve.label}] {previous[-1]} holds fewer episodes and no checkpoint to resume from")
+    if resumable:
         if not (previous[-1] / "summary.json").is_file():  # killed: count its time up to the checkpoint it left
             _add_wall(base, _killed_seconds(previous[-1]))
         cfg = compose_config([f"resume={previous[-1]}", f"total_episodes={episodes}", *extra])

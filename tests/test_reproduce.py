@@ -120,6 +120,25 @@ def test_small_figure_end_to_end(small_out):
     assert json.loads((base / "wall.json").read_text())["seconds"] > 0
 
 
+def test_finished_runs_kept_without_their_checkpoints_are_reused(small_out, tmp_path):
+    """The run logs kept in git (reports/runs/, checkpoints left out) serve a figure on a machine that never ran
+    them: nothing is trained, the figure is the same; a longer budget starts a new attempt and keeps the old one."""
+    out, folder = small_out
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("checkpoints"))
+    assert not list(copy.rglob("checkpoints"))
+    again = reproduce.reproduce("figB5", scale=0.01, out=copy, log=lambda m: None if "written" in m else pytest.fail(m))
+    assert (again / "table.csv").read_text() == (folder / "table.csv").read_text()
+    curve = reproduce.FIGURES["figB5"].curves[0]
+    base = reproduce.run_base(copy, "two_state", curve)
+    kept = reproduce.attempts(base)
+    said = []
+    longer = reproduce.ensure_run(copy, "two_state", curve, 300, log=said.append)
+    assert reproduce.attempts(base) == [*kept, longer] and (kept[-1] / "metrics.csv").is_file()
+    assert "no checkpoint to resume from" in said[0] and "starting" in said[1]
+    assert [len(r) for r in reproduce.load_run_data(longer, "two_state", curve.label, 300).returns] == [300, 300, 300]
+
+
 def test_a_run_with_more_seeds_holds_the_smaller_runs_seeds_bit_for_bit(small_out):
     """seeds=4 starts its own run; its first three seeds are the 3-seed run's (the same keys, one device each), so
     the 3-seed figure may take them from either, and a finished larger run serves a smaller request."""
