@@ -48,6 +48,11 @@ plugins:
             separate_signature: true
             merge_init_into_class: true
 
+# The run logs of the reproduction (reports/runs/) are data, not pages; a run still going there changes its files
+# while the site is built.
+exclude_docs: |
+  /reports/runs/
+
 not_in_nav: |
   /reports/summary.md
   /reports/*/*.md

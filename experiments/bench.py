@@ -61,9 +61,10 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("pairs", nargs="+", metavar="ENV:ALGO", help="e.g. cartpole:dqn gymnax/Acrobot-v1:dqn")
     parser.add_argument("--steps", type=int, default=50_000, help="env steps per seed (default 50000)")
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seeds", type=int, default=3, help="seeds trained together (on CPU one device each; default 3)")
     parser.add_argument("--collect", action="store_true", help="also time the loop without updates")
-    parser.add_argument("-o", "--override", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("-o", "--override", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config override for every pair, e.g. -o algo.size=5 (repeatable)")
     args = parser.parse_args(argv)
 
     from possjax.devices import prepare_cpu

@@ -77,10 +77,12 @@ def bench_gymnasium(env_id: str, seconds: float = 5.0, seed: int = 0) -> float:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("env", help=f"registered env, one of: {', '.join(envs.names())}; or {envs.other_forms()}")
-    parser.add_argument("--num-envs", type=int, nargs="+", default=[256, 3])
+    parser.add_argument("--num-envs", type=int, nargs="+", default=[256, 3],
+                        help="numbers of vmapped copies, each timed in turn (default 256 3)")
     parser.add_argument("--steps", type=int, default=1000, help="scan length per rollout")
     parser.add_argument("--gymnasium", default=None, help="also time this Gymnasium env id (one env, Python loop)")
-    parser.add_argument("--gym-seconds", type=float, default=5.0)
+    parser.add_argument("--gym-seconds", type=float, default=5.0,
+                        help="seconds the Gymnasium env is timed for, at the start and again at the end (default 5)")
     args = parser.parse_args(argv)
 
     print(f"env {args.env}, {args.steps} steps per rollout, backend {jax.default_backend()}")

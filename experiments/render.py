@@ -12,11 +12,11 @@ from pathlib import Path
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run_dir")
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run directory with a checkpoint (its latest intact one is played)")
     parser.add_argument("--seed", type=int, default=0, help="which seed's policy to play")
-    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--episodes", type=int, default=1, help="greedy episodes in the GIF, one after another (default 1)")
     parser.add_argument("--max-steps", type=int, default=None, help="cut each episode after this many steps")
-    parser.add_argument("--fps", type=int, default=30)
+    parser.add_argument("--fps", type=int, default=30, help="frames per second of the GIF (default 30)")
     parser.add_argument("--out", help="GIF path (default RUN_DIR/policy_seed<seed>.gif)")
     args = parser.parse_args(argv)
 

@@ -20,8 +20,8 @@ from possjax.experiments.plot import find_runs, labels, read_csv
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="+")
-    parser.add_argument("--markdown", action="store_true")
+    parser.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories (or folders of runs: each run in them)")
+    parser.add_argument("--markdown", action="store_true", help="print a Markdown table instead of aligned text")
     parser.add_argument("--last", type=int, help="episodes in each seed's final mean (default: the summary's 20)")
     parser.add_argument("--episodes", type=int, help="count only each seed's first N episodes")
     args = parser.parse_args(argv)

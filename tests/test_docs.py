@@ -172,6 +172,8 @@ def test_the_site_builds_strict(tmp_path):
     problems = [line for line in build.stderr.splitlines() if line.startswith(("WARNING", "ERROR"))]
     assert build.returncode == 0, "mkdocs build --strict failed:\n" + "\n".join(problems or [build.stderr[-3000:]])
     assert (tmp_path / "site" / "reference" / "training" / "index.html").is_file()
+    unformatted = [line for line in build.stderr.splitlines() if "requires either Black or Ruff" in line]
+    assert not unformatted, f"the docs extra installs ruff, which formats the signatures: {unformatted[0]}"
 
 
 def test_the_readme_python_example_runs(tmp_path, monkeypatch):
@@ -188,3 +190,131 @@ def test_the_readme_python_example_runs(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert (tmp_path / "outputs" / "my_run" / "summary.json").is_file()
     assert len(ast.literal_eval(printed.getvalue().strip())) == 2  # one number per seed
+
+
+# --- What a newcomer meets when following the pages -----------------------------------------------------------
+
+FENCE = re.compile(r"^(```|~~~)")
+
+
+def outside_code(path: Path) -> list[tuple[int, str]]:
+    """(line, text) of a Markdown file's lines outside its fenced code blocks."""
+    lines, fenced = [], False
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if FENCE.match(line.strip()):
+            fenced = not fenced
+        elif not fenced:
+            lines.append((number, line))
+    return lines
+
+
+def test_every_table_has_a_header_row():
+    """A Markdown table renders only under a header row and its |---| line (else it is a paragraph of pipes)."""
+    headless = []
+    for path in markdown_files():
+        previous = ""
+        lines = outside_code(path)
+        for index, (number, line) in enumerate(lines):
+            starts = line.lstrip().startswith("|") and not previous.lstrip().startswith("|")
+            if starts:
+                following = lines[index + 1][1] if index + 1 < len(lines) else ""
+                if not re.match(r"\s*\|(\s*:?-+:?\s*\|)+\s*$", following):
+                    headless.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()[:80]}")
+            previous = line
+    assert not headless, "tables without a header row and |---| line:\n" + "\n".join(headless)
+
+
+REPO_PATH = re.compile(r"(?<![\w./:-])((?:[\w-]+/)+[\w.-]+\.py)\b")
+
+
+def test_the_python_files_the_pages_name_exist():
+    """Every `folder/file.py` named in README.md and the pages is a file of the checkout (as named from its root:
+    `envs/...`, `experiments/...`, not the installed `possjax/envs/...`)."""
+    missing = []
+    for path in markdown_files():
+        for number, line in outside_code(path):
+            for found in REPO_PATH.findall(line):
+                if not (ROOT / found).is_file():
+                    missing.append(f"{path.relative_to(ROOT)}:{number}: {found}")
+    assert not missing, "paths that are not in the checkout:\n" + "\n".join(missing)
+
+
+def test_the_path_rule_catches_what_it_means():
+    assert REPO_PATH.findall("written on observations (`possjax/envs/termination.py`; Hopper") == [
+        "possjax/envs/termination.py"]
+    assert REPO_PATH.findall("by `experiments/launchers.py`) and tests/test_docs.py") == [
+        "experiments/launchers.py", "tests/test_docs.py"]
+    assert not REPO_PATH.findall("https://example.org/a/b.py, my_envs.py, possjax.envs.core")
+
+
+def test_a_page_shows_the_figures_it_names():
+    """A page that names a PNG lying beside it (`onestep.png`) shows it as an image."""
+    hidden = []
+    for path in markdown_files():
+        text = path.read_text(encoding="utf-8")
+        for name in sorted(set(re.findall(r"`([\w.-]+\.png)`", text))):
+            if (path.parent / name).is_file() and not re.search(rf"!\[[^\]]*\]\({re.escape(name)}\)", text):
+                hidden.append(f"{path.relative_to(ROOT)}: {name}")
+    assert not hidden, "figures named but not shown (add ![what](name.png)):\n" + "\n".join(hidden)
+
+
+def pyproject() -> dict:
+    tomllib = pytest.importorskip("tomllib")
+    return tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+
+
+def test_the_docs_name_every_installed_command_and_its_module():
+    """docs/index.md lists every command `pip install` makes, and the API reference documents each one's module."""
+    scripts = pyproject()["project"]["scripts"]
+    install = (ROOT / "docs" / "index.md").read_text(encoding="utf-8")
+    reference = (ROOT / "docs" / "reference" / "experiments.md").read_text(encoding="utf-8")
+    unlisted = [name for name in scripts if f"`{name}`" not in install]
+    assert not unlisted, f"docs/index.md's list of installed commands lacks {unlisted}"
+    modules = [target.split(":")[0].removeprefix("possjax.") for target in scripts.values()]
+    undocumented = [m for m in modules if not re.search(rf"^::: {re.escape(m)}$", reference, flags=re.M)]
+    assert not undocumented, f"docs/reference/experiments.md documents no {undocumented}"
+
+
+# The installed commands with an argparse parser (possjax-run's options are Hydra's): each option says what it
+# does in --help.
+ARGPARSE_COMMANDS = ("plot", "table", "render", "bench", "bench_env")
+
+
+@pytest.mark.parametrize("name", ARGPARSE_COMMANDS)
+def test_every_option_of_a_command_has_help(name, monkeypatch):
+    import argparse
+
+    module = importlib.import_module(f"possjax.experiments.{name}")
+
+    class Built(Exception):
+        pass
+
+    def capture(parser, *args, **kwargs):
+        raise Built(parser)
+
+    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", capture)
+    with pytest.raises(Built) as built:
+        module.main([])
+    parser = built.value.args[0]
+    silent = [action.option_strings[-1] if action.option_strings else action.dest for action in parser._actions
+              if not isinstance(action, argparse._HelpAction) and not action.help]
+    assert not silent, f"possjax-{name.replace('_', '-')}: options without help text: {silent}"
+
+
+def test_the_docs_extra_formats_signatures():
+    """mkdocstrings formats the reference's signatures with black or ruff (else it says so and leaves them raw)."""
+    docs = pyproject()["project"]["optional-dependencies"]["docs"]
+    assert any(re.match(r"(black|ruff)\b", requirement) for requirement in docs), docs
+
+
+def test_the_notebook_is_introduced_and_installable():
+    """The README points a newcomer at the notebook and says how to run it, and that command's extra installs it."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "notebooks/thesis_figures.ipynb" in readme
+    command = re.search(r'pip install -e "\.\[(\w+)\]"`? and\s+`(jupyter nbconvert [^`]+)`', readme)
+    assert command, "the README says how to run the notebook: pip install -e \".[EXTRA]\" and jupyter nbconvert ..."
+    extra, nbconvert = command.groups()
+    requirements = pyproject()["project"]["optional-dependencies"].get(extra, [])
+    assert any(r.startswith("nbconvert") for r in requirements), f"the {extra} extra does not install nbconvert"
+    assert any(r.startswith("ipykernel") for r in requirements), f"the {extra} extra installs no kernel"
+    assert (ROOT / nbconvert.split()[-1]).is_file()
