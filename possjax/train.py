@@ -33,7 +33,7 @@ from possjax.config import (check_config, check_known_keys, check_record, check_
                             experiment_digest, load_saved_config)
 from possjax.devices import check_devices, prepare_cpu, seed_mesh
 from possjax.logs import SweepLog, read_history
-from possjax.preemption import stop_signals
+from possjax.preemption import guarded, stop_signals
 from possjax.rundir import holds_run
 from possjax.sweep import Variant
 from possjax.validation import check_values
@@ -134,13 +134,15 @@ def train(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | None = N
     summary.json and checkpoints/ there (and videos/ with `cfg.eval_video`); without it nothing touches the disk. Everything is checked before
     `run_dir` is claimed (created and locked). A `run_dir` holding an unfinished run of the same config (a
     requeued job's) is continued in place from its latest checkpoint. SIGTERM, SIGUSR1 and SIGUSR2 stop a run
-    with a `run_dir` after a checkpoint (`possjax.preemption`): `Preempted` is raised.
+    with a `run_dir` after a checkpoint (`possjax.preemption`): `Preempted` is raised (before the training loop
+    at once, with nothing saved).
     """
     key, cfg = _as_key(key), _as_config(cfg)
     if cfg.get("sweep"):
         raise ConfigError("cfg.sweep is set: a sweep trains several variants, so run it with possjax.train_sweep "
                           "(one TrainResult per variant).")
-    return _train(key, [Variant("", {}, cfg)], run_dir, progress)[0]
+    with guarded(enabled=run_dir is not None):  # a stop signal before the loop: Preempted, nothing saved
+        return _train(key, [Variant("", {}, cfg)], run_dir, progress)[0]
 
 
 def train_sweep(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | None = None,
@@ -155,7 +157,8 @@ def train_sweep(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | No
     alone), and `run_dir` holds sweep.yaml (what `resume=run_dir` continues: the whole sweep) and sweep.json.
     """
     key, cfg = _as_key(key), _as_config(cfg)
-    return _train(key, sweep.variants(cfg), run_dir, progress, sweep_cfg=cfg)
+    with guarded(enabled=run_dir is not None):
+        return _train(key, sweep.variants(cfg), run_dir, progress, sweep_cfg=cfg)
 
 
 def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: DictConfig | None = None,
@@ -169,6 +172,7 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
     own = None if run_dir is None else unfinished_run(run_dir, variants, sweep_cfg)
     start = _start_point(variants, own, sweep_cfg)
     training = Training(cfgs, variants, cache.get(cfg, lanes), lanes)  # traced lazily: compiled below
+    start = start._replace(histories=_without_unscheduled_last_eval(start, cfg, training.schedule.steps_per_block))
     runner = training.first_runner(key, start)
     log = SweepLog(run_dir, variants, sweep_cfg, continuing=own is not None)  # claims run_dir (refuses one in use)
     try:
@@ -243,13 +247,18 @@ class Training:
         return runner
 
     def next_steps(self, step: int) -> int:
-        """Env steps of the chunk that starts at `step`: a full chunk, the rest of the warm-up, or the budget's rest."""
-        schedule = self.schedule
+        """Env steps of the chunk that starts at `step`: a full chunk, the rest of the warm-up, or the budget's rest,
+        cut to end at the next multiple of `eval_every` and of `checkpoint_every` (the first block end at or past
+        it), so evaluations and checkpoints happen at those steps. The chunk program takes its length as an input:
+        a cut chunk is the same program, and the steps it runs are the same steps."""
+        schedule, block = self.schedule, self.schedule.steps_per_block
         learn = step >= schedule.warmup_steps
         steps = schedule.chunk_steps if learn else min(schedule.chunk_steps, schedule.warmup_steps - step)
         if not self.budget.episodes:
-            steps = min(steps, math.ceil((self.cfg.total_steps - step) / schedule.steps_per_block)
-                        * schedule.steps_per_block)
+            steps = min(steps, math.ceil((self.cfg.total_steps - step) / block) * block)
+        for every in (self.cfg.eval_every, self.cfg.checkpoint_every):
+            if every:
+                steps = min(steps, math.ceil(((step // every + 1) * every - step) / block) * block)
         return steps
 
     def run_chunk(self, runner, learn: bool, num_blocks: int):
@@ -286,7 +295,8 @@ class Training:
                 log.episodes(start_step, episodes)
                 if learn:
                     log.updates(step, jax.device_get(metrics))
-                if cfg.eval_every and step // cfg.eval_every > start_step // cfg.eval_every:
+                if cfg.eval_every and (step // cfg.eval_every > start_step // cfg.eval_every
+                                       or budget.finished(step, counts)):  # and always at the end
                     log.evals(step, self.evaluate(runner, step))
                     if self.recorder is not None and run_dir is not None:  # reads the state, changes nothing
                         log.videos(step, self.recorder(runner, self.hp, step))
@@ -424,6 +434,17 @@ def _start_point(variants: list[Variant], own: list[Path] | None, sweep_cfg: Dic
             raise ConfigError(f"resume={origin} already finished {budget.episodes} episodes per seed; "
                               "raise total_episodes to train on.")
     return StartPoint(step, paths, histories)
+
+
+def _without_unscheduled_last_eval(start: StartPoint, cfg: DictConfig, block: int) -> list[dict]:
+    """The carried-over histories without an evaluation at the start step that this run's schedule would not have
+    made: a finished run evaluates its last step, and a run that trains on past it does not, so a longer run
+    resumed from a shorter one keeps the uninterrupted run's eval.csv."""
+    every, step = cfg.eval_every, start.step
+    if not every or step // every > (step - block) // every:  # no schedule, or an evaluation was due there
+        return start.histories
+    return [{**h, "eval.csv": [r for r in h["eval.csv"] if r["step"] != step]} if "eval.csv" in h else h
+            for h in start.histories]
 
 
 def _resume_point(run_dirs: list[str]) -> tuple[int, list[Path]]:

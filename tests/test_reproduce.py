@@ -128,7 +128,7 @@ def test_finished_runs_kept_without_their_checkpoints_are_reused(small_out, tmp_
     shutil.copytree(out, copy, ignore=shutil.ignore_patterns("checkpoints"))
     assert not list(copy.rglob("checkpoints"))
     again = reproduce.reproduce("figB5", scale=0.01, out=copy, log=lambda m: None if "written" in m else pytest.fail(m))
-    assert (again / "table.csv").read_text() == (folder / "table.csv").read_text()
+    assert (again / "claims.json").read_text() == (folder / "claims.json").read_text()
     curve = reproduce.FIGURES["figB5"].curves[0]
     base = reproduce.run_base(copy, "two_state", curve)
     kept = reproduce.attempts(base)

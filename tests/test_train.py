@@ -73,6 +73,24 @@ def test_outputs_of_a_run(full_run):
     assert ep["step"].max() <= 6000 and np.all(np.diff(ep["step"]) >= 0)
 
 
+def test_evaluations_and_checkpoints_at_their_multiples_and_a_last_evaluation(tmp_path):
+    """Chunks of 1000 steps; an evaluation every 2500 and a checkpoint every 3500 env steps happen at those
+    multiples (the chunk is cut there, not at the first chunk end past them), the end is evaluated, and the cuts
+    change no step of training: the same episodes as a run that never evaluates or checkpoints."""
+    aligned = train(jax.random.PRNGKey(5), small("total_steps=11000", "eval_every=2500", "checkpoint_every=3500",
+                                                  "keep_checkpoints=5"), tmp_path / "aligned", progress=False)
+    assert sorted(set(aligned.evals["step"].tolist())) == [2500, 5000, 7500, 10000, 11000]
+    assert [s for s, _ in checkpoint.completed(tmp_path / "aligned")] == [3500, 7000, 10500, 11000]
+    plain = train(jax.random.PRNGKey(5), small("total_steps=11000", "eval_every=0",
+                                                "checkpoint_every=0"), progress=False)
+    for s in range(3):
+        np.testing.assert_array_equal(aligned.returns(s), plain.returns(s))
+    short = train(jax.random.PRNGKey(5), small("total_steps=1500", "eval_every=25000", "checkpoint_every=0"),
+                  tmp_path / "short", progress=False)
+    assert (tmp_path / "short" / "eval.csv").is_file() and len(short.summary["final_eval_return"]) == 3
+    assert sorted(set(short.evals["step"].tolist())) == [1500]
+
+
 def test_warm_up_learning_and_a_short_last_chunk_run_one_compiled_program():
     """Warm-up (no updates), full chunks and the shorter last chunk are one program: learning and the block
     count are its inputs (each MJX compile takes tens of seconds)."""
