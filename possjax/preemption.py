@@ -12,6 +12,14 @@ signals only set a flag: the compiled chunk under way finishes (a chunk is
 - otherwise `train` raises `Preempted`, and the CLI exits with `PREEMPTED_EXIT_CODE`
   after one line that names the checkpoint.
 
+Before the training loop (imports, config checks, the state's set-up, the first
+compile, which takes minutes for MJX programs) and after it there is nothing to
+checkpoint: from the moment the CLI starts (or `train`, with a run directory), a
+stop signal there stops the process at once (`StopGuard`), with one line and
+`PREEMPTED_EXIT_CODE` (from Python, `train` raises `Preempted` with no checkpoint).
+What is on disk then is what a kill at that moment leaves, which the same command
+started again takes up (`possjax.rundir`: the lock dies with the process).
+
 Started again into the same run directory with the same config (what a requeued
 job does), the run continues from that checkpoint by itself (`possjax.train`).
 SIGINT (Ctrl-C) keeps Python's meaning, KeyboardInterrupt; a signal the process
@@ -21,22 +29,35 @@ ignores stays ignored.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import threading
 from pathlib import Path
+from typing import Callable
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2)
 # EX_TEMPFAIL of sysexits.h, "try again later": a requeue wrapper tells it apart from an error (1), a refused
 # config (2) and Ctrl-C (130).
 PREEMPTED_EXIT_CODE = 75
+# How long the main thread may take to run a signal's Python handler. Python runs handlers between bytecodes,
+# so a main thread that takes longer is inside one long C call (XLA compiling): the process is stopped from the
+# watching thread instead, which is as safe as a kill at that moment and far sooner than the compile's end.
+GRACE_SECONDS = 2.0
+# When a stop signal outside the training loop came, as the line it gets says it.
+BEFORE = "before training began, with nothing to save"
+AFTER = "after training (its last checkpoint written), before the run had written all its results"
 
 
 class Preempted(Exception):
-    """A stop signal ended the run after a checkpoint of `step` was written (`checkpoints`, one per variant)."""
+    """A stop signal ended the run after a checkpoint of `step` was written (`checkpoints`, one per variant).
+    Before (or after) the training loop there is none: `step` is None and `checkpoints` empty."""
 
-    def __init__(self, signal_name: str, step: int, checkpoints: list[Path]):
+    def __init__(self, signal_name: str, step: int | None, checkpoints: list[Path], when: str = ""):
         self.signal_name, self.step, self.checkpoints = signal_name, step, checkpoints
+        if not checkpoints:
+            super().__init__(f"stopped by {signal_name} {when or BEFORE}")
+            return
         where = checkpoints[0] if len(checkpoints) == 1 else ", ".join(map(str, checkpoints))
         super().__init__(f"stopped by {signal_name} at env step {step}; checkpoint written: {where}")
 
@@ -46,7 +67,8 @@ class StopSignals:
 
     def __init__(self):
         self.received: int | None = None
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, object] = {}  # the handler a signal is handed to
+        self._restore: dict[int, object] = {}  # the handler put back at the end
 
     @property
     def pending(self) -> bool:
@@ -60,13 +82,15 @@ class StopSignals:
             previous = signal.getsignal(sig)
             if previous is signal.SIG_IGN:
                 continue  # the process was told to ignore it (e.g. nohup-like launchers)
-            self._previous[sig] = previous
+            self._restore[sig] = previous
+            # under a StopGuard, the handler the signal had before the guard
+            self._previous[sig] = _GUARD.original(sig) if _GUARD is not None and _GUARD.holds(previous) else previous
             signal.signal(sig, self._note)
 
     def restore(self) -> None:
-        for sig, previous in self._previous.items():
+        for sig, previous in self._restore.items():
             signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
-        self._previous = {}
+        self._previous, self._restore = {}, {}
 
     def handle(self, step: int, checkpoints: list[Path]) -> None:
         """After the checkpoint of `step`: hand the signal to the handler it had before, or raise Preempted."""
@@ -95,3 +119,133 @@ def stop_signals(enabled: bool = True):
         yield stops
     finally:
         stops.restore()
+    if _GUARD is not None:
+        _GUARD.trained = True  # the loop ended: a stop signal now comes after it
+
+
+class StopGuard:
+    """The stop signals outside the training loop: one line on stderr, then
+
+    - with `exit_code` (a command line's guard): the process exits with it (SystemExit from the handler, so
+      `finally` blocks run and the run directory's lock is given back);
+    - without (`train`'s own, from Python): `train` raises `Preempted` with no checkpoint.
+
+    A signal that had a Python handler before (submitit's) is handed to it instead. While the main thread is
+    inside one long C call, which defers every Python handler until it returns, a thread woken by the signal
+    (`signal.set_wakeup_fd`) writes the line and ends the process with `os._exit` after `GRACE_SECONDS`.
+    `advice` is added to the line (what to do next); `cleanups` run before the process ends.
+    """
+
+    def __init__(self, exit_code: int | None = None, advice: str = "", originals: dict | None = None):
+        self.exit_code, self.advice, self.trained = exit_code, advice, False
+        self.cleanups: list[Callable[[], None]] = []
+        self._originals: dict[int, object] = {}
+        self._given = dict(originals or {})  # handlers that were there before an earlier stand-in (experiments.run)
+        self._arrived = self._handled = 0
+        self._wakeup: tuple[int, int] | None = None
+
+    def holds(self, handler) -> bool:
+        return handler == self._handler
+
+    def original(self, sig: int):
+        return self._originals.get(sig)
+
+    def stopped(self, signum: int) -> Preempted:
+        return Preempted(signal.Signals(signum).name, None, [], when=AFTER if self.trained else BEFORE)
+
+    def line(self, signum: int) -> str:
+        return f"{self.stopped(signum)}{self.advice}"
+
+    def install(self) -> None:
+        for sig in STOP_SIGNALS:
+            previous = self._given.get(sig, signal.getsignal(sig))
+            if previous is signal.SIG_IGN or signal.getsignal(sig) is signal.SIG_IGN:
+                continue
+            self._originals[sig] = previous
+            signal.signal(sig, self._handler)
+        read, write = os.pipe()
+        os.set_blocking(write, False)
+        previous = signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+        if previous != -1:  # another's (an asyncio loop's): left to it, and no watching thread
+            signal.set_wakeup_fd(previous)
+            os.close(read)
+            os.close(write)
+            return
+        self._wakeup = read, write
+        threading.Thread(target=self._watch, args=(read,), name="possjax-stop-signals", daemon=True).start()
+
+    def uninstall(self) -> None:
+        for sig, previous in self._originals.items():
+            if self.holds(signal.getsignal(sig)):
+                signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
+        self._originals = {}
+        if self._wakeup is not None:
+            signal.set_wakeup_fd(-1)
+            os.close(self._wakeup[1])  # the watching thread reads the end of the pipe and returns
+            self._wakeup = None
+
+    def _handler(self, signum, frame) -> None:
+        self._handled += 1
+        previous = self._originals.get(signum)
+        if callable(previous):  # e.g. submitit's: requeue the job (it exits), or ignore the signal
+            print(f"{signal.Signals(signum).name} {'after' if self.trained else 'before'} training: handing the "
+                  f"signal to {getattr(previous, '__qualname__', previous)}", file=sys.stderr, flush=True)
+            previous(signum, frame)
+            return
+        if self.exit_code is None:
+            raise self.stopped(signum)
+        print(self.line(signum), file=sys.stderr, flush=True)
+        self._clean_up()
+        raise SystemExit(self.exit_code)
+
+    def _watch(self, read: int) -> None:
+        try:
+            while True:
+                data = os.read(read, 64)
+                if not data:
+                    return
+                for signum in data:
+                    if signum in STOP_SIGNALS and self.holds(signal.getsignal(signum)) \
+                            and not callable(self._originals.get(signum)):
+                        self._arrived += 1
+                        self._stop_if_stuck(signum)
+        finally:
+            os.close(read)
+
+    def _stop_if_stuck(self, signum: int) -> None:
+        deadline = GRACE_SECONDS
+        while self._handled < self._arrived and deadline > 0:
+            threading.Event().wait(0.05)
+            deadline -= 0.05
+        if self._handled < self._arrived and self.holds(signal.getsignal(signum)):
+            print(self.line(signum), file=sys.stderr, flush=True)
+            self._clean_up()
+            os._exit(self.exit_code if self.exit_code is not None else PREEMPTED_EXIT_CODE)
+
+    def _clean_up(self) -> None:
+        for cleanup in self.cleanups:
+            try:
+                cleanup()
+            except Exception:  # noqa: BLE001 - the process is stopping: nothing more to do about it
+                pass
+
+
+_GUARD: StopGuard | None = None  # the process's, while one is installed
+
+
+@contextlib.contextmanager
+def guarded(exit_code: int | None = None, advice: str = "", originals: dict | None = None,
+            enabled: bool = True):
+    """A StopGuard for the block (in the main thread only), or the one already installed (a command line's,
+    which `train` inside it keeps)."""
+    global _GUARD
+    if _GUARD is not None or not enabled or threading.current_thread() is not threading.main_thread():
+        yield _GUARD
+        return
+    guard = _GUARD = StopGuard(exit_code, advice, originals)
+    guard.install()
+    try:
+        yield guard
+    finally:
+        guard.uninstall()
+        _GUARD = None
