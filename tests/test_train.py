@@ -260,3 +260,20 @@ def test_plot_labels_name_what_differs(tmp_path):
     # A sweep's options still name its variants beside a baseline that lacks them.
     assert labels([ddpg, onestep, quantile]) == [
         "hopper/ddpg", "hopper/onestep state_model=gaussian", "hopper/onestep state_model=quantile"]
+
+
+def test_cli_help_lists_the_choices_a_user_picks():
+    """--help names every algo and env file of experiments/conf and the env forms that have no file, and none of
+    the internal groups (the env group's factory/gymnax/brax files, protocol_algo, protocol_env)."""
+    root = Path(__file__).parent.parent
+    out = subprocess.run([sys.executable, "-m", "experiments.run", "--help"], capture_output=True, text=True, cwd=root)
+    assert out.returncode == 0, out.stderr
+    words = set(out.stdout.replace(",", " ").split())
+    named = set(out.stdout.split("== Choices ==")[1].split("env=gymnax/<id>")[0].replace(",", " ").split())
+    internal = {"factory", "gymnax", "brax"}
+    for group in ("algo", "env"):
+        for path in (root / "experiments" / "conf" / group).glob("*.yaml"):
+            assert (path.stem in named) != (path.stem in internal), (group, path.stem)
+    for form in ("env=gymnax/<id>", "env=brax/<name>", "env=package.module:function", "resume=RUN_DIR"):
+        assert form in words, form
+    assert "protocol_algo" not in out.stdout and "protocol_env" not in out.stdout and "factory" not in words
