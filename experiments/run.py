@@ -13,14 +13,32 @@ one job per run, through Hydra's basic launcher or
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from hydra.experimental.callback import Callback
-from omegaconf import DictConfig
 
-from possjax.experiments import launchers
+def _stopped_while_importing(signum, _frame) -> None:
+    print(f"stopped by {signal.Signals(signum).name} before training began, with nothing to save; "
+          f"{_AGAIN}", file=sys.stderr, flush=True)
+    os._exit(75)  # possjax.preemption.PREEMPTED_EXIT_CODE (not importable yet), as its StopGuard exits
+
+
+# A cluster may stop a job while it imports (seconds): the stop signals are held from the first line on, by this
+# stand-in until `main` hands them to possjax.preemption (with the handlers that were there before it).
+_AGAIN = "the same command (as a requeued job is) starts the run again."
+_BEFORE_US: dict = {}
+if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "possjax-run":
+    for _sig in (signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
+        if signal.getsignal(_sig) is not signal.SIG_IGN:
+            _BEFORE_US[_sig] = signal.signal(_sig, _stopped_while_importing)
+
+import hydra  # noqa: E402
+from hydra.core.hydra_config import HydraConfig  # noqa: E402
+from hydra.experimental.callback import Callback  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from possjax import preemption  # noqa: E402
+from possjax.experiments import launchers  # noqa: E402
 
 launchers.register()  # before Hydra composes: possjax's launcher defaults (experiments/launcher_defaults/)
 
@@ -39,8 +57,11 @@ class OutputDirCheck(Callback):
         existing = os.path.abspath(path)
         while not os.path.exists(existing):
             existing = os.path.dirname(existing)
+        if not os.path.isdir(existing):
+            where = "is" if existing == os.path.abspath(path) else f"is below {existing}, which is"
+            _exit(2, f"error: cannot make the run directory {path}: it {where} a file, not a folder.")
         if not os.access(existing, os.W_OK):
-            _exit(1, f"error: cannot write the run directory {path}: {existing} is not writable (or read-only).")
+            _exit(2, f"error: cannot write the run directory {path}: {existing} is not writable (or read-only).")
 
 
 INFO_FLAGS = {"-h", "--help", "--hydra-help", "--version", "-sc", "--shell-completion", "--info", "-i"}
@@ -55,11 +76,18 @@ def main() -> None:
     from possjax.config import expand_env_choice
     from possjax.sweep import hydra_override
 
-    problem = launchers.missing_plugin(sys.argv[1:]) or command_line_problem(sys.argv[1:])
-    if problem:
-        _exit(2, f"error: {problem}")
-    sys.argv = [sys.argv[0], *map(hydra_override, expand_env_choice(sys.argv[1:]))]
-    run()
+    with stops_outside_the_loop():
+        problem = launchers.missing_plugin(sys.argv[1:]) or command_line_problem(sys.argv[1:])
+        if problem:
+            _exit(2, f"error: {problem}")
+        sys.argv = [sys.argv[0], *map(hydra_override, expand_env_choice(sys.argv[1:]))]
+        run()
+
+
+def stops_outside_the_loop():
+    """The command's stop signals outside the training loop (`possjax.preemption.StopGuard`): one line, then exit
+    75 (a guard already installed, `main`'s, is kept)."""
+    return preemption.guarded(preemption.PREEMPTED_EXIT_CODE, advice=f"; {_AGAIN}", originals=_BEFORE_US)
 
 
 def command_line_problem(argv: list[str]) -> str | None:
@@ -146,20 +174,22 @@ def run(cfg: DictConfig) -> None:
     cli.quiet_libraries()
     warnings.formatwarning = lambda message, *_: f"warning: {message}\n"
 
-    from possjax import ConfigError, Preempted, TrainingDiverged, compose_config, train, train_sweep
+    from possjax import ConfigError, Preempted, TrainingDiverged
     from possjax.preemption import PREEMPTED_EXIT_CODE
 
     cli.use_compile_cache(cfg.get("compile_cache"))
     run_dir = HydraConfig.get().runtime.output_dir
     try:
-        if cfg.resume:  # the saved run's config, num_seeds included, before JAX sizes its devices
-            cfg = compose_config(list(HydraConfig.get().overrides.task))
-        # key None: PRNGKey(cfg.seed), made after the devices are set up
-        results = train_sweep(None, cfg, run_dir=run_dir) if cfg.get("sweep") else [train(None, cfg, run_dir=run_dir)]
+        with stops_outside_the_loop() as guard:  # a job's process of --multirun has no `main`
+            if guard is not None:  # Hydra made the directory: a stop before the run claims it leaves nothing
+                guard.cleanups.append(lambda: _remove_if_empty(run_dir))
+            results = _train(cfg, run_dir)
     except (ConfigError, TrainingDiverged) as err:
         _remove_if_empty(run_dir)  # Hydra made it; a refused run leaves nothing behind
         _exit(2, f"error: {err}")
     except Preempted as err:
+        if not err.checkpoints:  # `train`'s own guard (outside the loop)
+            _exit(PREEMPTED_EXIT_CODE, f"{err}; {_AGAIN}")
         where = err.checkpoints[0] if len(err.checkpoints) == 1 else f"the checkpoints of step {err.step}"
         _exit(PREEMPTED_EXIT_CODE, f"stopped by {err.signal_name} at env step {err.step}, after writing {where}. "
               f"Started again into {run_dir} with the same config (as a requeued job is), the run continues from "
@@ -167,6 +197,7 @@ def run(cfg: DictConfig) -> None:
     except KeyboardInterrupt:
         _exit(130, f"interrupted. {_what_survived(cfg, run_dir)}")
     except OSError as err:
+        _remove_if_empty(run_dir)
         what = err.strerror or str(err)
         what += f": {err.filename}" if err.filename and str(err.filename) not in what else ""
         _exit(1, f"error: the run could not write its files ({what}). {_what_survived(cfg, run_dir)}")
@@ -176,6 +207,15 @@ def run(cfg: DictConfig) -> None:
         print(f"{s['env']}/{s['algo']}{' ' + variant if variant else ''}: mean return of the last 20 episodes per "
               f"seed: {returns}; {s['env_steps_per_second']:,.0f} env-steps/s after {s['compile_seconds']:.1f} s of "
               f"compile. Run directory: {run_dir}")
+
+
+def _train(cfg: DictConfig, run_dir: str) -> list:
+    from possjax import compose_config, train, train_sweep
+
+    if cfg.resume:  # the saved run's config, num_seeds included, before JAX sizes its devices
+        cfg = compose_config(list(HydraConfig.get().overrides.task))
+    # key None: PRNGKey(cfg.seed), made after the devices are set up
+    return train_sweep(None, cfg, run_dir=run_dir) if cfg.get("sweep") else [train(None, cfg, run_dir=run_dir)]
 
 
 def _what_survived(cfg: DictConfig, run_dir: str) -> str:

@@ -8,6 +8,7 @@ was lost, and a requeued job did not continue by itself.
 
 import filecmp
 import importlib.util
+import json
 import os
 import signal
 import subprocess
@@ -137,3 +138,91 @@ def test_submitit_job_preempted_is_requeued_and_continues(uninterrupted, tmp_pat
     logs = "".join(p.read_text() for p in sorted((sweep_dir / ".submitit").rglob("*_log.*")))  # .err and .out
     assert "SIGUSR2 at env step" in logs and "Requeued job" in logs, logs[-3000:]
     assert_same_run(run_dir, *uninterrupted)
+
+
+# ------------------------------------------------ a stop signal before the training loop (nothing to checkpoint)
+
+TINY = ["env=cartpole", "algo=dqn", "num_seeds=1", "total_steps=2000", "log_every=1000", "eval_every=0",
+        "checkpoint_every=0", "algo.learning_starts=500"]
+# The CLI with a hook that sends a stop signal at one point before the loop: "compile", 0.1 s into XLA's first
+# compile (with a grace of 0.2 s the stuck main thread is stopped from the watching thread), or "claimed", once
+# the run directory is claimed (.lock and config.yaml written) and the loop has not begun.
+HOOKED = """
+import os, signal, sys, threading
+where, marker = sys.argv.pop(1), sys.argv.pop(1)
+import jax.stages
+from possjax import logs, preemption
+preemption.GRACE_SECONDS = 0.2
+if where == "compile":
+    compile = jax.stages.Lowered.compile
+    def compile_interrupted(self, *args, **kwargs):
+        threading.Timer(0.1, os.kill, (os.getpid(), signal.SIGUSR1)).start()
+        compiled = compile(self, *args, **kwargs)
+        open(marker, "w").close()  # the compile ran to its end and the process went on
+        return compiled
+    jax.stages.Lowered.compile = compile_interrupted
+else:
+    def claimed(self, histories):
+        os.kill(os.getpid(), signal.SIGUSR2)
+        open(marker, "w").close()
+    logs.SweepLog.carry_over = claimed
+from possjax.experiments.run import main
+main()
+"""
+
+
+def caught_signals(pid: int) -> int:
+    """The process's mask of signals with a handler (/proc/PID/status, SigCgt)."""
+    with open(f"/proc/{pid}/status") as f:
+        return int(next(line for line in f if line.startswith("SigCgt:")).split()[1], 16)
+
+
+def test_a_stop_signal_before_the_loop_is_one_line_and_exit_75_and_the_same_command_starts_again(tmp_path):
+    """From the CLI's first lines to the loop: imports, the first compile, and a claimed run directory. Before,
+    each exited 143, 138 or 140 with no message (the handlers came with the loop)."""
+    run_dir, marker = tmp_path / "run", tmp_path / "went_on"
+    # a compile cache of the test's own: the interrupted compile writes nothing, the last two share one
+    args = [*TINY, f"compile_cache={tmp_path / 'xla'}", f"hydra.run.dir={run_dir}"]
+    again = "the same command (as a requeued job is) starts the run again."
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+    proc = start(args)  # importing: the CLI's first lines hold the signals
+    deadline = time.time() + 30
+    while not caught_signals(proc.pid) & (1 << (signal.SIGTERM - 1)) and time.time() < deadline:
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == PREEMPTED_EXIT_CODE, err
+    assert err.splitlines() == [f"stopped by SIGTERM before training began, with nothing to save; {again}"]
+    assert not run_dir.exists()
+
+    for where, name in (("compile", "SIGUSR1"), ("claimed", "SIGUSR2")):
+        out = subprocess.run([sys.executable, "-c", HOOKED, where, str(marker), *args], cwd=ROOT, env=env,
+                             capture_output=True, text=True, timeout=300)
+        assert out.returncode == PREEMPTED_EXIT_CODE, (where, out.stderr)
+        assert messages(out.stderr) == [f"stopped by {name} before training began, with nothing to save; {again}"]
+        assert not marker.exists(), where  # stopped there, not after the compile or the claim
+        if where == "compile":
+            assert not run_dir.exists()  # Hydra's empty directory is not left behind
+        else:
+            assert (run_dir / ".lock").exists() and (run_dir / "config.yaml").exists()
+
+    proc = start(args)  # the same command: the stopped run's directory does not stand in its way
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert json.loads((run_dir / "summary.json").read_text())["env_steps_per_seed"] == 2000
+
+
+def test_train_raises_preempted_with_nothing_saved_before_the_loop(tmp_path, monkeypatch):
+    """From Python, a stop signal before the loop is `Preempted` with no checkpoint; the same call continues."""
+    from possjax import Preempted, logs
+
+    cfg = compose_config(RUN[:-2] + ["total_steps=2000", "checkpoint_every=1000"])
+    carry_over = logs.SweepLog.carry_over
+    monkeypatch.setattr(logs.SweepLog, "carry_over", lambda self, h: os.kill(os.getpid(), signal.SIGTERM))
+    with pytest.raises(Preempted, match="^stopped by SIGTERM before training began, with nothing to save$") as err:
+        train(None, cfg, tmp_path / "run", progress=False)
+    assert err.value.step is None and err.value.checkpoints == []
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are given back
+    monkeypatch.setattr(logs.SweepLog, "carry_over", carry_over)
+    assert train(None, cfg, tmp_path / "run", progress=False).summary["env_steps_per_seed"] == 2000
