@@ -20,6 +20,7 @@ import os
 import shutil
 import signal
 import threading
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,11 @@ class CheckpointWriteError(OSError):
 
 class CheckpointWarning(UserWarning):
     """A damaged checkpoint was skipped in favour of an older intact one."""
+
+
+class CheckpointGone(ConfigError):
+    """The checkpoint was removed while it was read: the run writing it rotated it away (`keep_checkpoints`).
+    It is not damaged; the next newest one is read instead (`possjax.load_policy`)."""
 
 
 def checkpoint_dir(run_dir: str | Path) -> Path:
@@ -142,6 +148,16 @@ def completed(run_dir: str | Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
+def gone(path: Path, wait: float = 1.0) -> bool:
+    """Whether the checkpoint `path` is no longer there, or is being removed (its meta.json or directory goes
+    within `wait` seconds: `save` rotates old checkpoints away with rmtree, a matter of milliseconds)."""
+    for _ in range(int(wait / 0.05) + 1):
+        if not (path / META).is_file():
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def damage(path: Path) -> str | None:
     """What is wrong with a completed checkpoint's files, or None if they are as saved.
 
@@ -165,8 +181,9 @@ def damage(path: Path) -> str | None:
 
 
 def latest(run_dir: str | Path, what: str | None = None) -> tuple[int, Path]:
-    """The newest intact checkpoint; warns for each newer damaged one skipped on the way. `what` names the run in
-    errors (default: as the `resume=` target)."""
+    """The newest intact checkpoint; warns for each newer damaged one skipped on the way (one removed while it
+    was checked, as a run that is writing the directory rotates them away, is skipped without a word). `what`
+    names the run in errors (default: as the `resume=` target)."""
     what = what or f"resume={run_dir}"
     found = completed(run_dir)
     if not found:
@@ -174,6 +191,8 @@ def latest(run_dir: str | Path, what: str | None = None) -> tuple[int, Path]:
     skipped = []
     for step, path in reversed(found):
         problem = damage(path)
+        if problem is not None and gone(path):
+            continue
         if problem is None:
             for bad, why in skipped:
                 warnings.warn(f"checkpoint {bad} is damaged ({why}); using the older intact checkpoint {path}.",
@@ -203,11 +222,16 @@ def restore(path: Path, template: Any) -> Any:
     """Load a checkpoint into the structure of `template` (arrays or ShapeDtypeStructs), checking shapes and dtypes."""
     leaves, treedef = jax.tree.flatten(template)
     try:
-        meta = read_meta(path) or {}
+        meta = read_meta(path)
         loaded = ocp.PyTreeCheckpointer().restore(path.resolve() / "state")
     except Exception as err:  # noqa: BLE001 - any failure to read means the checkpoint is unusable
+        if gone(path):
+            raise CheckpointGone(f"Checkpoint {path} was removed while it was read (the run writing it keeps only "
+                                 "its latest checkpoints).") from None
         raise ConfigError(f"Checkpoint {path} is corrupt or unreadable: {type(err).__name__}: {err}") from None
-    if meta.get("num_leaves") != len(leaves) or len(loaded) != len(leaves):
+    if meta is None and gone(path):
+        raise CheckpointGone(f"Checkpoint {path} was removed while it was read.")
+    if (meta or {}).get("num_leaves") != len(leaves) or len(loaded) != len(leaves):
         raise ConfigError(f"Checkpoint {path} holds {len(loaded)} arrays but this config's state has {len(leaves)}.")
     restored = []
     for i, like in enumerate(leaves):

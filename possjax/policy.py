@@ -6,7 +6,8 @@
 
 The state is the run's latest intact checkpoint, found and verified as `resume=` finds it
 (`possjax.checkpoint.latest`: a damaged newer checkpoint is skipped with a warning that names it and the one
-used instead), and checked against the run's config.yaml as resume checks it. The action is the agent's own
+used instead), and checked against the run's config.yaml as resume checks it. A run that is still training may
+remove a checkpoint (`keep_checkpoints`) between its choice and its reading: the newest one then is read. The action is the agent's own
 greedy action, `agent.act(state, obs, key, explore=False)`, the one its evaluations (eval.csv) measure:
 DQN's argmax Q, PDQN's action rule (mev, logvar, ...), the ensembles' (maximum expected value or weighted
 vote), the actor of DDPG and of the model-based agents. No agent's greedy action draws on its key
@@ -31,6 +32,7 @@ from possjax.programs import Loop
 from possjax.train import seed_key, seed_keys
 
 ACT_KEY = 0  # the key every greedy action gets (none uses it)
+READ_ATTEMPTS = 10  # checkpoints a live run may rotate away under one load before it gives up
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,14 +70,22 @@ def load_policy(run_dir: str | Path, seed: int = 0) -> Policy:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < cfg.num_seeds:
         raise ConfigError(f"seed={seed!r} is not a seed of {run_dir}: the run has {cfg.num_seeds} seeds "
                           f"(0 to {cfg.num_seeds - 1}).")
-    step, path = checkpoint.latest(run_dir, what=f"run directory {run_dir}")
-    meta = checkpoint.read_meta(path) or {}
-    check_record(cfg, meta, path)
     loop = Loop.of(cfg)
     inputs = sweep.inputs(agents.algo_dict(cfg))  # the values the training program took as its inputs
     lanes = {k: np.repeat(v[None], cfg.num_seeds) for k, v in inputs.items()}
     template = jax.eval_shape(jax.vmap(loop.init_seed), seed_keys(seed_key(0), cfg.num_seeds), lanes)
-    agent_state = jax.tree.map(lambda x: jnp.asarray(x[seed]), checkpoint.restore(path, template).agent)
+    for attempt in range(READ_ATTEMPTS):
+        step, path = checkpoint.latest(run_dir, what=f"run directory {run_dir}")
+        meta = checkpoint.read_meta(path) or {}
+        check_record(cfg, meta, path)
+        try:
+            restored = checkpoint.restore(path, template)
+            break
+        except checkpoint.CheckpointGone:
+            if attempt == READ_ATTEMPTS - 1:
+                raise
+            # a run training in the directory rotated it away (keep_checkpoints) after it was chosen: the newest now
+    agent_state = jax.tree.map(lambda x: jnp.asarray(x[seed]), restored.agent)
     agent = loop.agent_of(inputs)
     obs_dtype = np.dtype(jax.eval_shape(loop.env.reset, jax.random.PRNGKey(0), loop.env_params)[0].dtype)
     key = jax.random.PRNGKey(ACT_KEY)

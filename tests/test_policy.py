@@ -150,6 +150,40 @@ def run_without_possjax(code: str, *args, cwd):
     return out.stdout
 
 
+def test_a_checkpoint_rotated_away_while_it_is_read_is_not_called_corrupt(cartpole_dqn_runs, tmp_path, monkeypatch):
+    """A run that trains on removes its older checkpoints (keep_checkpoints). One removed after load_policy chose
+    it was reported "corrupt or unreadable: FileNotFoundError" (while it was read) or "damaged" (while it was
+    hashed); now the newest one that is there is read, without a word."""
+    import orbax.checkpoint as ocp
+
+    from possjax import checkpoint
+
+    run = tmp_path / "live"
+    shutil.copytree(cartpole_dqn_runs["plain"], run)
+    newest, older = run / "checkpoints" / "step_0000015000", run / "checkpoints" / "step_0000010000"
+    restore, digests = ocp.PyTreeCheckpointer.restore, checkpoint._digests
+
+    def rotated_while_read(self, directory, *args, **kwargs):
+        if directory.parent == newest.resolve():  # chosen, and then removed by the run, mid-read
+            shutil.rmtree(newest)
+        return restore(self, directory, *args, **kwargs)
+
+    def rotated_while_hashed(state_dir):
+        if state_dir.parent == newest:
+            shutil.rmtree(newest)
+        return digests(state_dir)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning of a damaged checkpoint
+        monkeypatch.setattr(ocp.PyTreeCheckpointer, "restore", rotated_while_read)
+        assert possjax.load_policy(run).step == 10000
+        monkeypatch.setattr(ocp.PyTreeCheckpointer, "restore", restore)
+        shutil.copytree(cartpole_dqn_runs["plain"] / "checkpoints" / newest.name, newest)
+        monkeypatch.setattr(checkpoint, "_digests", rotated_while_hashed)
+        assert possjax.load_policy(run).step == 10000
+    assert older.is_dir() and not newest.exists()
+
+
 def test_exported_policy_runs_with_jax_alone(cartpole_dqn_runs, tmp_path):
     run = cartpole_dqn_runs["plain"]
     artefact, description = possjax.export_policy(run, tmp_path / "cartpole.policy", seed=1)
