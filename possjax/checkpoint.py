@@ -17,8 +17,10 @@ import errno
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
+import sys
 import threading
 import time
 import warnings
@@ -61,6 +63,7 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int) -> P
     path = checkpoint_dir(run_dir) / f"step_{step:010d}"
     leaves = {f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(jax.device_get(state)))}
     _check_space(run_dir, path, sum(x.nbytes for x in leaves.values()))
+    _quiet_closed_loops()
     with _ctrl_c_after_the_save():
         try:
             ocp.PyTreeCheckpointer().save(path.resolve() / "state", leaves, force=True)
@@ -70,11 +73,39 @@ def save(run_dir: str | Path, step: int, state: Any, meta: dict, keep: int) -> P
             shutil.rmtree(path, ignore_errors=True)
             if isinstance(err, OSError) or not isinstance(err, Exception):
                 raise
-            # orbax reports a failed write (e.g. a full disk) as a ValueError from its storage layer
-            raise CheckpointWriteError(f"could not write checkpoint {path}: {str(err).splitlines()[0][:300]}") from err
+            raise _write_error(path, err) from err
     for _, old in completed(run_dir)[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
     return path
+
+
+def _write_error(path: Path, err: Exception) -> CheckpointWriteError:
+    """orbax's report of a failed write (a ValueError from its storage layer, naming its temporary files) as the
+    OS error it carries, e.g. "No space left on device while writing checkpoint PATH"; else its first line."""
+    text = str(err)
+    code = re.search(r"os_error_code='?(\d+)", text)
+    number = int(code.group(1)) if code else next(
+        (n for n in (errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EROFS) if os.strerror(n) in text), None)
+    if number is not None:
+        return CheckpointWriteError(number, f"{os.strerror(number)} while writing checkpoint {path}", str(path))
+    return CheckpointWriteError(f"could not write checkpoint {path}: {text.splitlines()[0] if text else type(err).__name__}")
+
+
+def _quiet_closed_loops() -> None:
+    """Drop the "RuntimeError: Event loop is closed" that orbax's writer threads leave after a failed save (one
+    traceback per write still under way, through `sys.unraisablehook`, during the save and after it), so the one
+    line about the failure stays the only one. Every other unraisable exception goes to the hook there was."""
+    previous = sys.unraisablehook
+    if getattr(previous, "possjax_closed_loops", False):
+        return
+
+    def hook(unraisable):
+        if isinstance(unraisable.exc_value, RuntimeError) and str(unraisable.exc_value) == "Event loop is closed":
+            return
+        previous(unraisable)
+
+    hook.possjax_closed_loops = True
+    sys.unraisablehook = hook
 
 
 @contextlib.contextmanager

@@ -444,12 +444,57 @@ def test_full_disk_during_a_checkpoint(mount, tmp_path):
     assert resumed.summary["env_steps_per_seed"] == step + 1000
 
 
+# A disk that fills while orbax writes (after the check for room: another writer took it), as the CLI meets it
+# (its libraries quieted): 40 leaves, so several of orbax's writes are under way when the first one fails.
+FILLS_UP = """
+import sys, time, numpy as np
+from possjax import checkpoint
+from possjax.experiments import cli
+cli.quiet_libraries()
+checkpoint._check_space = lambda *args: None
+state = [np.random.default_rng(i).random(20000, np.float32) for i in range(40)]  # incompressible
+for step in (1000, 2000, 3000):
+    try:
+        checkpoint.save(sys.argv[1], step, state, {}, keep=2)
+    except OSError as err:
+        print(err.strerror)
+time.sleep(0.5)  # orbax's writes still under way end after the save has failed
+"""
+
+
+def test_a_disk_that_fills_during_a_save_gives_one_line_with_the_whole_path(mount):
+    """Before: the error's path was cut at 300 characters, mid-word, and tracebacks of "RuntimeError: Event loop
+    is closed" from orbax's threads followed it (tens to hundreds of lines)."""
+    disk = mount("tmpfs", "400k")
+    out = subprocess.run([sys.executable, "-c", FILLS_UP, str(disk / "run")], capture_output=True, text=True,
+                         cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert out.returncode == 0 and out.stderr == "", out.stderr[-3000:]
+    checkpoints = disk / "run" / "checkpoints"
+    assert out.stdout.splitlines() == [f"No space left on device while writing checkpoint {checkpoints / f'step_{n:010d}'}"
+                                       for n in (1000, 2000, 3000)]
+    assert checkpoint.completed(disk / "run") == []  # no partial checkpoint passes for a complete one
+
+
 def test_read_only_output_folder(mount):
     folder = mount("ro")
     out = cli(*SMALL, "total_steps=2000", f"hydra.run.dir={folder / 'run'}")
-    assert out.returncode == 1
+    assert out.returncode == 2  # a refused command line, as docs/guides/cli.md says (it was 1)
     assert messages(out.stderr) == [f"error: cannot write the run directory {folder / 'run'}: {folder} is not "
                                     "writable (or read-only)."]
+
+
+@pytest.mark.parametrize("below", ["", "/x/y"])
+def test_an_output_folder_at_or_below_a_file_is_one_line(tmp_path, capsys, below):
+    """Hydra's 6-line traceback with exit code 1 before."""
+    from possjax.experiments.run import OutputDirCheck
+
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(SystemExit) as stop:
+        OutputDirCheck._check(f"{tmp_path / 'afile'}{below}")
+    where = "is" if not below else f"is below {tmp_path / 'afile'}, which is"
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == (f"error: cannot make the run directory {tmp_path / 'afile'}{below}: it "
+                                       f"{where} a file, not a folder.\n")
 
 
 def test_ctrl_c_during_a_save_completes_it_and_says_which_checkpoint_is_intact(tmp_path):
