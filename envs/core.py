@@ -32,10 +32,21 @@ class EnvSpec:
     num_actions: int | None = None  # discrete action count, None if continuous
     action_low: tuple[float, ...] | None = None  # continuous bounds, None if discrete
     action_high: tuple[float, ...] | None = None
+    # The observations' dtype as the env returns them and the buffer stores them: bool for 0/1 grids (MinAtar),
+    # int32 for a one-hot index; networks read them as float32.
+    obs_dtype: str = "float32"
+    # Set when the observation stands for a one-hot vector of this length: it is then the index of the 1 (an int32
+    # of shape ()), or -1 where the vector is all zeros; the first layer of a network reads that weight row.
+    one_hot_size: int | None = None
 
     @property
     def discrete(self) -> bool:
         return self.num_actions is not None
+
+    @property
+    def obs_size(self) -> int:
+        """The length of the feature vector an observation stands for (what a first layer's fan-in is)."""
+        return self.one_hot_size if self.one_hot_size is not None else int(np.prod(self.obs_shape, dtype=np.int64))
 
     @property
     def action_dim(self) -> int:
@@ -116,6 +127,11 @@ def flat_observation(obs) -> jax.Array:
     from an adapted env's images, grids or dicts."""
     leaves = [jnp.ravel(leaf).astype(jnp.float32) for leaf in jax.tree.leaves(obs)]
     return leaves[0] if len(leaves) == 1 else jnp.concatenate(leaves)
+
+
+def one_hot_index(vector: jax.Array) -> jax.Array:
+    """The index of the 1 of a one-hot vector, -1 if it is all zeros (int32, shape ())."""
+    return jnp.where(jnp.any(vector != 0), jnp.argmax(vector), -1).astype(jnp.int32)
 
 
 class ObservationNoise(Environment):

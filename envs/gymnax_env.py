@@ -7,8 +7,15 @@ at runtime with `gymnax.register` included), no code per env:
   the time limit (gymnax's `step` does both); possjax's core (`envs.core`) does them,
   with `max_episode_steps` = the params' `max_steps_in_episode`, so the episode
   length is gymnax's and truncation is told apart from termination;
-- observations: every leaf flattened into one 1-D float32 vector (MinAtar's
-  (10, 10, C) booleans, DeepSea's grid, ...), the shape read off a traced reset;
+- observations: every leaf flattened into one 1-D vector, the shape read off a traced
+  reset. gymnax returns 0/1 grids as float32 (its MinAtar games build them as booleans,
+  then cast), and its spaces only bound them to [0, 1]; the ids in `BINARY` are such
+  grids and are given as bool (spec.obs_dtype): the replay buffer stores them as bits,
+  a network reads them as float32. An env whose observation is a one-hot grid (DeepSea,
+  `ONE_HOT`) gives the index of its 1 instead, declared as `spec.one_hot_size`: its
+  buffer holds one int32 per observation, and a network's first layer reads one weight
+  row (`possjax.networks`), not a product with the whole grid. tests/test_observations.py
+  checks both tables on random rollouts;
 - actions: `Discrete(n)` gives `num_actions = n`; `Box` gives `action_low/high`
   (its bounds broadcast to its shape), the agent's flat action reshaped back to it.
 
@@ -43,9 +50,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from possjax.envs.core import EnvSpec, Environment, flat_observation
+from possjax.envs.core import EnvSpec, Environment, flat_observation, one_hot_index
 
 PREFIX = "gymnax/"
+# gymnax ids whose observation is a one-hot grid (all zeros once the episode has ended), given as its index.
+ONE_HOT = {"DeepSea-bsuite": "the agent's cell of the size × size grid"}
+# gymnax ids whose observations hold only 0 and 1, given as bool.
+BINARY = {"Asterix-MinAtar", "Breakout-MinAtar", "Freeway-MinAtar", "Seaquest-MinAtar", "SpaceInvaders-MinAtar",
+          "Catch-bsuite"}
 
 
 class GymnaxEnv(Environment):
@@ -75,24 +87,34 @@ class GymnaxEnv(Environment):
             raise ValueError(f"gymnax/{env_id} has a {type(space).__name__} action space; possjax takes Discrete "
                              "and Box action spaces.")
         self._action_dtype = space.dtype
+        self._one_hot, self._binary = env_id in ONE_HOT, env_id in BINARY
+        grid = jax.eval_shape(lambda key: flat_observation(self.gymnax_env.reset_env(key, self._params)[0]),
+                              jax.random.PRNGKey(0))
         obs = jax.eval_shape(lambda key: self.reset_env(key, self._params)[0], jax.random.PRNGKey(0))
-        self.spec = EnvSpec(name=PREFIX + env_id, obs_shape=obs.shape,
+        self.spec = EnvSpec(name=PREFIX + env_id, obs_shape=obs.shape, obs_dtype=obs.dtype.name,
+                            one_hot_size=grid.shape[0] if self._one_hot else None,
                             max_episode_steps=int(self._params.max_steps_in_episode), **actions)
 
     @property
     def default_params(self):
         return self._params
 
+    def observation(self, obs) -> jax.Array:
+        flat = flat_observation(obs)
+        if self._one_hot:
+            return one_hot_index(flat)
+        return flat.astype(jnp.bool_) if self._binary else flat
+
     def reset_env(self, key, params):
         obs, state = self.gymnax_env.reset_env(key, params)
-        return flat_observation(obs), state
+        return self.observation(obs), state
 
     def step_env(self, key, env_state, action, params):
         if self._action_shape is not None:
             action = jnp.reshape(action, self._action_shape)
         action = jnp.asarray(action, self._action_dtype)
         obs, state, reward, terminated, _ = self.gymnax_env.step_env(key, env_state, action, params)
-        return flat_observation(obs), state, jnp.reshape(reward, ()).astype(jnp.float32), terminated
+        return self.observation(obs), state, jnp.reshape(reward, ()).astype(jnp.float32), terminated
 
 
 def make_gymnax(env_id: str, **env_kwargs) -> GymnaxEnv:

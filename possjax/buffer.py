@@ -6,41 +6,67 @@ Our own rather than flashbax: it is ~30 lines, stores exactly our `Transition`
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import math
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from possjax.agents.base import Transition
 
 
-class ReplayBuffer(NamedTuple):
+@struct.dataclass
+class ReplayBuffer:
     data: Transition  # every leaf has a leading axis of length `capacity`
     position: jax.Array  # int32: where the next transition goes
     size: jax.Array  # int32: how many slots hold data
+    # Per leaf of `data` (tree order): its last axis's length where the leaf is a bool array stored as packed bits
+    # (uint8, 8 cells a byte: MinAtar's 0/1 grids take 1/32 of their float32 size), else 0. Static: not a leaf.
+    packed: tuple[int, ...] = struct.field(pytree_node=False, default=())
 
 
 def init(example: Transition, capacity: int) -> ReplayBuffer:
-    """An empty buffer for transitions shaped like `example`."""
-    data = jax.tree.map(lambda x: jnp.zeros((capacity, *jnp.shape(x)), jnp.asarray(x).dtype), example)
-    return ReplayBuffer(data, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+    """An empty buffer for transitions shaped like `example`; bool arrays (not scalars) are stored as bits."""
+    leaves, tree = jax.tree.flatten(example)
+    packed = tuple(_bits(x) for x in leaves)
+    stores = [jnp.zeros((capacity, *jnp.shape(x)[:-1], math.ceil(n / 8)), jnp.uint8) if n
+              else jnp.zeros((capacity, *jnp.shape(x)), jnp.asarray(x).dtype) for x, n in zip(leaves, packed)]
+    return ReplayBuffer(jax.tree.unflatten(tree, stores), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
+                        packed if any(packed) else ())
+
+
+def _bits(x) -> int:
+    x = jnp.asarray(x)
+    return x.shape[-1] if x.dtype == jnp.bool_ and x.ndim >= 1 else 0
 
 
 def add(buffer: ReplayBuffer, transition: Transition) -> ReplayBuffer:
     """Write one transition, overwriting the oldest once full."""
     capacity = jax.tree.leaves(buffer.data)[0].shape[0]
+    leaves, tree = jax.tree.flatten(transition)
+    if buffer.packed:
+        leaves = [jnp.packbits(x, axis=-1) if n else x for x, n in zip(leaves, buffer.packed)]
     data = jax.tree.map(
         lambda store, x: jax.lax.dynamic_update_index_in_dim(store, jnp.asarray(x, store.dtype), buffer.position, 0),
         buffer.data,
-        transition,
+        jax.tree.unflatten(tree, leaves),
     )
-    return ReplayBuffer(data, (buffer.position + 1) % capacity, jnp.minimum(buffer.size + 1, capacity))
+    return buffer.replace(data=data, position=(buffer.position + 1) % capacity,
+                          size=jnp.minimum(buffer.size + 1, capacity))
+
+
+def gather(buffer: ReplayBuffer, index: jax.Array) -> Transition:
+    """The transitions in slots `index` (any shape), bit-packed leaves unpacked to bool."""
+    stores, tree = jax.tree.flatten(buffer.data)
+    packed = buffer.packed or (0,) * len(stores)
+    return jax.tree.unflatten(tree, [jnp.unpackbits(store[index], axis=-1, count=n).astype(jnp.bool_) if n
+                                     else store[index] for store, n in zip(stores, packed)])
 
 
 def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Transition:
     """`batch_size` transitions drawn uniformly, with replacement, from the filled slots."""
     index = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
-    return jax.tree.map(lambda store: store[index], buffer.data)
+    return gather(buffer, index)
 
 
 def capacity(buffer: ReplayBuffer) -> int:

@@ -55,6 +55,9 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
 # experiments/conf/env/ files that stand for a kind of env name, not for one env: each holds the keys of every env
 # of its kind, and `env.name` says which (`expand_env_choice`).
 ENV_KIND_FILES = {"gymnax": "gymnax", "brax": "brax", "function": "factory", "registered": "factory"}
+# Kinds whose further keys are the constructor's keyword arguments (`env.size=10` for gymnax/DeepSea-bsuite):
+# `envs.make` refuses one the constructor does not take, naming the env.
+OPEN_ENV_FILES = ("gymnax", "factory")
 
 
 def env_file(name: str) -> str | None:
@@ -89,7 +92,7 @@ def expand_env_choice(overrides: Sequence[str]) -> list[str]:
     """
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    out, kinds = [], set(ENV_KIND_FILES.values())
+    out, kinds, open_file = [], set(ENV_KIND_FILES.values()), None
     names_given = any(o.startswith("env.name=") for o in overrides)
     for override in overrides:
         if not override.startswith("env="):
@@ -111,9 +114,13 @@ def expand_env_choice(overrides: Sequence[str]) -> list[str]:
             out.append(override)  # each has its own file
         elif len(set(files)) == 1:
             out += [f"env={files[0]}", f"env.name={override.partition('=')[2]}"]
+            open_file = files[0] if files[0] in OPEN_ENV_FILES else open_file
         else:
             raise ConfigError(f"a sweep over env= takes names of one kind ({', '.join(names)} are of several): run "
                               "one sweep per kind.")
+    if open_file:  # env.KEY=V: a constructor argument, which its kind's file cannot list, is added
+        listed = set(OmegaConf.load(CONFIG_DIR / "env" / f"{open_file}.yaml"))
+        out = [f"+{o}" if o.startswith("env.") and o.partition("=")[0][4:] not in listed else o for o in out]
     return out
 
 
@@ -264,7 +271,7 @@ def check_known_keys(cfg: DictConfig) -> None:
 def _has_file(group: str, name: str) -> bool:
     """Whether a file of experiments/conf/ defines every key of this group choice."""
     if group == "env":
-        return env_file(name) not in (None, ENV_KIND_FILES["function"])
+        return env_file(name) not in (None, *OPEN_ENV_FILES)
     return (CONFIG_DIR / group / f"{name}.yaml").is_file()
 
 

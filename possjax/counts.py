@@ -47,20 +47,26 @@ def table(bits: int, num_actions: int) -> jax.Array:
     return jnp.zeros((2**bits, num_actions), jnp.float32)
 
 
-def bucket(proj: jax.Array, obs: jax.Array) -> jax.Array:
-    """SimHash bucket of each observation [..., obs_dim] -> [...] int32 in [0, 2^bits)."""
-    signs = (obs.reshape(*obs.shape[:-1], -1) @ proj > 0).astype(jnp.int32)
+def bucket(proj: jax.Array, obs: jax.Array, one_hot: bool = False) -> jax.Array:
+    """SimHash bucket of each observation [..., obs_dim] -> [...] int32 in [0, 2^bits). `one_hot`: each observation
+    is a one-hot index [...] (`EnvSpec.one_hot_size`), whose projection is proj's row there (0 for -1)."""
+    if one_hot:
+        index = obs.astype(jnp.int32)
+        projected = jnp.where((index >= 0)[..., None], proj[jnp.clip(index, 0, proj.shape[0] - 1)], 0.0)
+    else:
+        projected = obs.reshape(*obs.shape[:-1], -1).astype(jnp.float32) @ proj
+    signs = (projected > 0).astype(jnp.int32)
     return jnp.sum(signs << jnp.arange(proj.shape[-1], dtype=jnp.int32), axis=-1)
 
 
-def add(counts: jax.Array, proj: jax.Array, obs: jax.Array, action: jax.Array, weight) -> jax.Array:
+def add(counts: jax.Array, proj: jax.Array, obs: jax.Array, action: jax.Array, weight, one_hot: bool = False):
     """counts with `weight` added at each (bucket(obs_b), action_b) of a batch (duplicates add up)."""
-    return counts.at[bucket(proj, obs), action.astype(jnp.int32)].add(weight)
+    return counts.at[bucket(proj, obs, one_hot), action.astype(jnp.int32)].add(weight)
 
 
-def lookup(counts: jax.Array, proj: jax.Array, obs: jax.Array, action: jax.Array) -> jax.Array:
+def lookup(counts: jax.Array, proj: jax.Array, obs: jax.Array, action: jax.Array, one_hot: bool = False):
     """N̂(s_b, a_b) for a batch."""
-    return counts[bucket(proj, obs), action.astype(jnp.int32)]
+    return counts[bucket(proj, obs, one_hot), action.astype(jnp.int32)]
 
 
 def variance_scale(n) -> jax.Array:
@@ -77,10 +83,10 @@ def batch_scaler(spec, cfg):
     if cfg["variance_scaling"] == "none":
         return None
     bits, weight = int(cfg["count_bits"]), float(cfg["train_every"]) / float(cfg["batch_size"])
-    proj = projection(int(np.prod(spec.obs_shape)), bits)
+    proj, one_hot = projection(spec.obs_size, bits), spec.one_hot_size is not None
 
     def step(counts, obs, action):
-        counts = add(counts, proj, obs, action, weight)
-        return counts, variance_scale(lookup(counts, proj, obs, action))
+        counts = add(counts, proj, obs, action, weight, one_hot)
+        return counts, variance_scale(lookup(counts, proj, obs, action, one_hot))
 
     return table(bits, spec.num_actions), step

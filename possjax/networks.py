@@ -54,26 +54,57 @@ def _dot_general(x, w, dimension_numbers, precision=None, preferred_element_type
 ACTIVATIONS = {"relu": nn.relu, "sigmoid": nn.sigmoid}
 
 
+class OneHotDense(nn.Module):
+    """nn.Dense on a one-hot vector of length `size`, given as the index of its 1 (-1: the all-zero vector).
+
+    The output is the kernel's row at the index plus the bias, which is what the dense product gives (the other
+    terms are products with 0), and the kernel's gradient touches that row alone. Its parameters are a Dense's of
+    fan-in `size`, named and initialised as one, so both layers start from the same numbers under the same key.
+    """
+
+    features: int
+    size: int
+
+    @nn.compact
+    def __call__(self, index: jnp.ndarray) -> jnp.ndarray:
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (self.size, self.features), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        index = jnp.asarray(index).astype(jnp.int32)
+        row = jnp.take(kernel, jnp.clip(index, 0, self.size - 1), axis=0)
+        return jnp.where((index >= 0)[..., None], row, 0.0) + bias
+
+
 class MLP(nn.Module):
-    """`layers` hidden layers of width `hidden` (`activation`: relu or sigmoid), then a linear head of `out` units."""
+    """`layers` hidden layers of width `hidden` (`activation`: relu or sigmoid), then a linear head of `out` units.
+
+    Inputs of any dtype are read as float32 (a bool grid is a 0/1 vector); with `one_hot_size` the input is a
+    one-hot index (`envs.EnvSpec.one_hot_size`) and the first layer a `OneHotDense`. The layers carry the names
+    flax would give them (Dense_0, Dense_1, ...), so the parameters do not depend on which first layer it is."""
 
     hidden: int
     layers: int
     out: int
     activation: str = "relu"
+    one_hot_size: int | None = None
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
         act = ACTIVATIONS[self.activation]
-        for _ in range(self.layers):
-            x = act(nn.Dense(self.hidden, dot_general=_dot_general)(x))
-        return nn.Dense(self.out, dot_general=_dot_general)(x)
+        widths = [self.hidden] * self.layers + [self.out]
+        for i, width in enumerate(widths):
+            if i == 0 and self.one_hot_size is not None:
+                x = OneHotDense(width, self.one_hot_size, name="Dense_0")(x)
+            else:
+                x = nn.Dense(width, dot_general=_dot_general, name=f"Dense_{i}")(jnp.asarray(x, jnp.float32))
+            if i < self.layers:
+                x = act(x)
+        return x
 
 
-def mlp(cfg: dict, out: int) -> MLP:
-    """The MLP an algo config asks for (`hidden`, `layers`, `activation`)."""
+def mlp(cfg: dict, out: int, one_hot_size: int | None = None) -> MLP:
+    """The MLP an algo config asks for (`hidden`, `layers`, `activation`); `one_hot_size`: the env spec's."""
     return MLP(hidden=int(cfg["hidden"]), layers=int(cfg["layers"]), out=out,
-               activation=cfg["activation"])
+               activation=cfg["activation"], one_hot_size=one_hot_size)
 
 
 def concat(*xs: Sequence[jnp.ndarray]) -> jnp.ndarray:

@@ -62,6 +62,12 @@ def both_rollouts(env_id: str, time_limit: int | None):
 def test_the_adapter_steps_as_gymnax_does(env_id, time_limit, ends):
     (first_ours, first_theirs), out = both_rollouts(env_id, time_limit)
     obs_o, obs_t, final_o, final_t, r_o, r_t, term_o, term_t, trunc_o, trunc_t = out
+    if env_id == "DeepSea-bsuite":  # one-hot grids: possjax gives the index of the 1, -1 for the all-zero grid
+        def index(grid):
+            return np.where(grid.any(axis=-1), grid.argmax(axis=-1), -1)
+
+        first_theirs, obs_t, final_t = index(first_theirs), index(obs_t), index(final_t)
+        assert (final_t == -1).any() and obs_o.dtype == np.int32
     np.testing.assert_array_equal(first_ours, first_theirs)
     np.testing.assert_array_equal(obs_o, obs_t)  # after every reset too: the next episode's first observation
     np.testing.assert_array_equal(final_o, final_t)
@@ -77,10 +83,12 @@ def test_the_adapter_steps_as_gymnax_does(env_id, time_limit, ends):
 def test_specs_come_from_gymnax_spaces_and_params():
     acrobot, _ = envs.make("gymnax/Acrobot-v1")
     assert (acrobot.spec.num_actions, acrobot.spec.obs_shape, acrobot.spec.max_episode_steps) == (3, (6,), 500)
-    breakout, _ = envs.make("gymnax/Breakout-MinAtar")  # (10, 10, 4) booleans, flattened
-    assert breakout.spec.obs_shape == (400,) and breakout.spec.discrete
+    breakout, _ = envs.make("gymnax/Breakout-MinAtar")  # (10, 10, 4) booleans, flattened, kept bool
+    assert breakout.spec.obs_shape == (400,) and breakout.spec.discrete and breakout.spec.obs_dtype == "bool"
     obs, _ = breakout.reset(jax.random.PRNGKey(0))
-    assert obs.dtype == jnp.float32 and obs.shape == (400,)
+    assert obs.dtype == jnp.bool_ and obs.shape == (400,) and breakout.spec.one_hot_size is None
+    sea, _ = envs.make("gymnax/DeepSea-bsuite", size=5)
+    assert (sea.spec.obs_shape, sea.spec.obs_dtype, sea.spec.one_hot_size, sea.spec.obs_size) == ((), "int32", 25, 25)
     car, _ = envs.make("gymnax/MountainCarContinuous-v0")
     assert (car.spec.action_low, car.spec.action_high, car.spec.max_episode_steps) == ((-1.0,), (1.0,), 999)
     pendulum, _ = envs.make("gymnax/Pendulum-v1", time_limit=0)

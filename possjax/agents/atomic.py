@@ -94,6 +94,8 @@ def check(spec, cfg) -> None:
     """Raise PairingError unless the env is discrete with one-hot observations (ranges: possjax.validation)."""
     if not spec.discrete:
         raise PairingError(f"atomic needs a discrete-action env; {spec.name} is {spec.describe_actions()}.")
+    if spec.one_hot_size is not None:  # the env gives the state's index itself
+        return
     if len(spec.obs_shape) != 1 or spec.obs_shape[0] < 1:
         raise PairingError(f"atomic needs one-hot observations of shape (num_states,); {spec.name} has "
                            f"{spec.obs_shape}.")
@@ -129,9 +131,17 @@ def make(spec, cfg) -> Agent:
     return build(spec, cfg).agent
 
 
+def state_index(obs) -> jax.Array:
+    """The state of a one-hot observation: the index of its 1 (argmax), or the index itself where the env gives
+    it (`EnvSpec.one_hot_size`; -1, the all-zero vector, is state 0 as argmax reads it)."""
+    if jnp.issubdtype(jnp.asarray(obs).dtype, jnp.integer):
+        return jnp.clip(obs, 0).astype(jnp.int32)
+    return jnp.argmax(obs)
+
+
 def epsilon_greedy_act(atoms, num_actions, state: AtomicState, obs, key, explore=False):
     """The max-expected-value action in the one-hot state `obs`; with `explore`, a uniform one with probability ε."""
-    s = jnp.argmax(obs)
+    s = state_index(obs)
     greedy = jnp.argmax(poss.atomic_mev(atoms, state.p[s])).astype(jnp.int32)
     if not explore:
         return greedy
@@ -142,7 +152,7 @@ def epsilon_greedy_act(atoms, num_actions, state: AtomicState, obs, key, explore
 
 def learn_transition(atoms, gamma, aggregate, p, tr: Transition, sigma, alpha, counts=None):
     """The atomic Bellman update of π(s, a) from one transition (Section 3.1): (new table, its largest change)."""
-    s, s_next = jnp.argmax(tr.obs), jnp.argmax(tr.next_obs)
+    s, s_next = state_index(tr.obs), state_index(tr.next_obs)
     a = jnp.asarray(tr.action, jnp.int32).reshape(())
     if counts is not None:  # the width for this pair from its visits so far (σ itself on the first)
         sigma = count_scaled_sigma(sigma, counts[s, a])
@@ -155,7 +165,7 @@ def learn_transition(atoms, gamma, aggregate, p, tr: Transition, sigma, alpha, c
 
 def build(spec, cfg) -> AtomicParts:
     """Agent functions closed over the static config (atoms, γ); σ, α, ε come from the state."""
-    num_states, num_actions, n = spec.obs_shape[0], spec.num_actions, int(cfg["atoms"])
+    num_states, num_actions, n = spec.obs_size, spec.num_actions, int(cfg["atoms"])
     atoms = poss.uniform_atoms(cfg["v_min"], cfg["v_max"], n)
     gamma = cfg["gamma"]
     aggregate = cfg["aggregate"]
@@ -189,7 +199,7 @@ def build(spec, cfg) -> AtomicParts:
             def body(carry, tr):
                 p, counts = carry
                 p, delta = learn_one(p, tr, state.sigma, state.alpha, counts)
-                s, a = jnp.argmax(tr.obs), jnp.asarray(tr.action, jnp.int32).reshape(())
+                s, a = state_index(tr.obs), jnp.asarray(tr.action, jnp.int32).reshape(())
                 return (p, counts.at[s, a].add(1.0)), delta
 
             (p, counts), deltas = jax.lax.scan(body, (state.p, state.counts), batch)

@@ -182,7 +182,7 @@ def actor_ascent_step(policy, q, actor_opt, state: ACState, obs):
 def diagnostics(policy, q, target_value, mid, half, gamma, max_episode_steps, state: ACState, buffer, key, window):
     """The module docstring's diagnostics on recent replayed pairs: the critic beside the observed return."""
     index = replay.recent_indices(buffer, key, DIAGNOSTIC_SAMPLES, window)
-    batch = jax.tree.map(lambda x: x[index], buffer.data)
+    batch = replay.gather(buffer, index)
     returns, steps, last = replay.observed_returns(buffer, index, gamma, max_episode_steps)
     complete = buffer.data.terminated[last]
     tail = jnp.where(complete, 0.0, gamma ** steps * target_value(state, buffer.data.next_obs[last]))

@@ -74,7 +74,7 @@ def td_target(reward, terminated, next_value, gamma):
 
 
 def make(spec, cfg) -> Agent:
-    net = mlp(cfg, spec.num_actions)
+    net = mlp(cfg, spec.num_actions, spec.one_hot_size)
     optimiser = optim.adam(cfg)
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
 

@@ -323,7 +323,7 @@ def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
 
 
 def make(spec, cfg) -> Agent:
-    net = mlp(cfg, spec.num_actions)
+    net = mlp(cfg, spec.num_actions, spec.one_hot_size)
     optimiser = optim.adam(cfg)
     size = int(cfg["size"])
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]

@@ -168,7 +168,7 @@ def action_scores(mu, p, rule: str, kappa: float):
 
 def make(spec, cfg) -> Agent:
     num_actions = spec.num_actions
-    net = mlp(cfg, 2 * num_actions)
+    net = mlp(cfg, 2 * num_actions, spec.one_hot_size)
     optimiser_init, optimiser_update = ensemble.member_optimiser(optim.adam(cfg), cfg)
     size = int(cfg["size"])
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]

@@ -163,7 +163,7 @@ def mv_target(next_mu, next_log_var, reward, terminated, gamma: float, var_floor
 
 def make(spec, cfg) -> Agent:
     num_actions = spec.num_actions
-    net = mlp(cfg, 2 * num_actions)
+    net = mlp(cfg, 2 * num_actions, spec.one_hot_size)
     optimiser = optim.adam(cfg)
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
     rule, beta, var_floor = cfg["action_selection"], cfg["beta"], cfg["var_floor"]
