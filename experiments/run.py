@@ -113,6 +113,10 @@ def command_line_problem(argv: list[str]) -> str | None:
         return None  # argparse has printed its usage line and exits itself below, in Hydra
     except Exception as err:  # noqa: BLE001 - Hydra's override grammar: a parse error
         return _one_line(err)
+    if not arguments.multirun:
+        several = next((o for o in overrides if o.is_sweep_override()), None)
+        if several is not None:
+            return _not_a_multirun(several, arguments.overrides)
     first = []
     for override in overrides:
         values = list(override.sweep_string_iterator()) if override.is_sweep_override() else [
@@ -150,6 +154,19 @@ def command_line_problem(argv: list[str]) -> str | None:
                 pass
         return _one_line(err)
     return None
+
+
+def _not_a_multirun(override, typed: list[str]) -> str:
+    """A list of values (`KEY=a,b`, `range(...)`) without --multirun, which Hydra refuses as "ambiguous": what to
+    type instead, for a sweep in one program (`algo.*` keys) and for separate runs."""
+    key = override.key_or_group
+    shown = next((t for t in typed if t.lstrip("+~").split("=", 1)[0] == key), override.input_line or key)
+    value = shown.split("=", 1)[1] if "=" in shown else ",".join(override.sweep_string_iterator())
+    listed = value if "(" not in value else ",".join(override.sweep_string_iterator())
+    swept = key[len("sweep."):] if key.startswith("sweep.algo.") else key if key.startswith("algo.") else None
+    sweep = f"for a sweep in one compiled program, sweep.{swept}=[{listed}]; " if swept else ""
+    runs = f"{swept}={value}" if key.startswith("sweep.") else shown
+    return f"{shown} lists several values, but a run takes one: {sweep}for separate runs, --multirun {runs}."
 
 
 def _unknown_key(err: Exception) -> str | None:

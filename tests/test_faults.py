@@ -240,6 +240,15 @@ DQN_KEYS = ("activation, batch_size, buffer_size, epsilon, gamma, hidden, layers
     (["seed=99999999999999999999"], "seed must be an integer in [0, 2**64), got 99999999999999999999."),
     (["resume=/etc/hostname"], "resume=/etc/hostname is a file, not a run directory (one holding config.yaml and "
                                "checkpoints/)."),
+    # a list of values without --multirun: Hydra's 6-line "Ambiguous value", naming an override not typed
+    (["algo.lr=1e-3,3e-4"], "algo.lr=1e-3,3e-4 lists several values, but a run takes one: for a sweep in one "
+                            "compiled program, sweep.algo.lr=[1e-3,3e-4]; for separate runs, --multirun "
+                            "algo.lr=1e-3,3e-4."),
+    (["sweep.algo.lr=1e-3,3e-4"], "sweep.algo.lr=1e-3,3e-4 lists several values, but a run takes one: for a sweep "
+                                  "in one compiled program, sweep.algo.lr=[1e-3,3e-4]; for separate runs, --multirun "
+                                  "algo.lr=1e-3,3e-4."),
+    (["logger=csv,tensorboard"], "logger=csv,tensorboard lists several values, but a run takes one: for separate "
+                                 "runs, --multirun logger=csv,tensorboard."),
 ])
 def test_command_line_refusals_are_one_line(args, message):
     """What `main` checks before Hydra runs (and prints as `error: <message>`, exit code 2)."""
