@@ -109,16 +109,17 @@ def prepare_cpu(num_seeds: int, strict: bool = True) -> None:
         jax.config.update("jax_num_cpu_devices", int(num_seeds))
         _add_xla_flags(CPU_XLA_FLAGS)
     elif strict and jax.default_backend() == "cpu" and len(jax.devices()) < num_seeds:
-        raise RuntimeError(_too_late(num_seeds, len(jax.devices())))
+        raise RuntimeError(_too_late(num_seeds, len(jax.devices())) + ".")
     unroll_threefry_on_cpu()
     cpu_linalg.install()
 
 
 def _too_late(wanted: int, have: int) -> str:
+    """The fix, for a process where JAX has started: JAX fixes its CPU device count at its first computation
+    (making a key included), so only a new process that asks before that can have more."""
     return (f"JAX started with {have} CPU device{'s' if have > 1 else ''}, and a running JAX cannot add devices: "
-            f"start a new process and call possjax.devices.prepare_cpu({wanted}) (or import possjax, which asks for "
-            f"{DEFAULT_CPU_DEVICES}) before any JAX computation, making the key included; or let train make the key "
-            "(key=None: the config's seed).")
+            f"start a new process and call possjax.devices.prepare_cpu({wanted}) before its first JAX computation "
+            f"(right after import possjax, which asks for {DEFAULT_CPU_DEVICES}; making a key is a JAX computation)")
 
 
 def _add_xla_flags(flags: dict[str, str]) -> None:
@@ -137,7 +138,9 @@ def check_devices(num_seeds: int, what: str | None = None) -> None:
     have = len(jax.devices())
     if jax.default_backend() == "cpu" and have < num_seeds:
         raise ConfigError(f"{what or f'num_seeds={num_seeds}'} needs one CPU device per seed, but "
-                          + _too_late(num_seeds, have))
+                          + _too_late(num_seeds, have) + "; a run of fewer seeds there leaves devices idle, with the "
+                          "same numbers. Or make this run the new process's first JAX work, with key=None (the "
+                          "config's seed): train then asks for the devices itself.")
 
 
 def unroll_threefry_on_cpu() -> None:

@@ -14,6 +14,12 @@ code path; such keys cannot share one program and are refused in a sweep with a
 pointer to `--multirun`. So is a key that the config's code path never reads (β of
 pdqn's logvar rule under action_selection=mev): every variant would be the same run.
 Each algo module declares those keys (`READ_ONLY_WITH`, `possjax.agents.base`).
+
+On CPU every lane has its own XLA device, as every seed of a run has, which is what makes each variant's
+numbers those of its run alone. Spreading the lanes over fewer devices would batch several on one device: a
+program of other fusions and summation orders, with other numbers (`possjax.devices`). So a sweep of more lanes
+than the process has CPU devices is refused with the fix: ask for them before JAX starts
+(`possjax.devices.prepare_cpu(lanes)`), as `train_sweep(None, ...)` does when JAX has not started yet.
 """
 
 from __future__ import annotations

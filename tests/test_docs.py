@@ -18,6 +18,7 @@ the docs extra (`pip install -e ".[docs]"`) is not installed.
 from __future__ import annotations
 
 import ast
+import dataclasses
 import functools
 import importlib.util
 import io
@@ -176,22 +177,6 @@ def test_the_site_builds_strict(tmp_path):
     assert not unformatted, f"the docs extra installs ruff, which formats the signatures: {unformatted[0]}"
 
 
-def test_the_readme_python_example_runs(tmp_path, monkeypatch):
-    """The front page's Python example, as written but for a tiny budget and a temporary run directory."""
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    (example,) = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
-    assert '"total_steps=50000"' in example and '"outputs/my_run"' in example
-    small = example.replace('"total_steps=50000"', '"total_steps=1500", "num_seeds=2", "algo.learning_starts=500", '
-                            '"algo.hidden=16", "eval_every=0"')
-    monkeypatch.chdir(tmp_path)
-    printed = io.StringIO()
-    monkeypatch.setattr(sys, "stdout", printed)
-    exec(compile(small, "README.md", "exec"), {})
-    monkeypatch.undo()
-    assert (tmp_path / "outputs" / "my_run" / "summary.json").is_file()
-    assert len(ast.literal_eval(printed.getvalue().strip())) == 2  # one number per seed
-
-
 # --- What a newcomer meets when following the pages -----------------------------------------------------------
 
 FENCE = re.compile(r"^(```|~~~)")
@@ -318,3 +303,275 @@ def test_the_notebook_is_introduced_and_installable():
     assert any(r.startswith("nbconvert") for r in requirements), f"the {extra} extra does not install nbconvert"
     assert any(r.startswith("ipykernel") for r in requirements), f"the {extra} extra installs no kernel"
     assert (ROOT / nbconvert.split()[-1]).is_file()
+
+
+# --- Every code block of the front pages and the guides runs, at a tiny budget ---------------------------------
+#
+# A block runs as written, in a fresh folder per page (the page's blocks in order, as a reader follows them), with
+# these changes only: every `python -m experiments.run` command, and every `compose_config` call of a Python
+# block, gets TINY_RUN's overrides (then the block's `with` ones) appended, which win over the block's own; a
+# command of another script gets TINY_ARGS; `pip install` (what set up the environment the suite runs in) and
+# `python -m pytest` (this suite) are left out; and placeholders name what the page made (PLACEHOLDERS).
+#
+# A comment on the line before a block's fence says how else to take it, in clauses separated by ";":
+#   <!-- test: skip: REASON -->            not run (its `experiments.run` commands are checked as the CLI checks a
+#                                           command line, where they parse)
+#   <!-- test: not "TEXT": REASON -->       its commands that contain TEXT are checked, not run
+#   <!-- test: with KEY=VALUE ... -->       more overrides for its runs
+#   <!-- test: file NAME -->                the block is a file (a module later blocks import), written as NAME
+#   <!-- test: process -->                  a Python block runs in a new Python process, as a script of its own
+#   <!-- test: first: COMMAND -->           COMMAND runs first (e.g. the run the block reads)
+# Every block of a language other than python and bash must be marked `skip` with its reason, but for one that only
+# shows a file of the repository (`--8<-- "path"`: mkdocs' snippets, which fail the build on a missing file).
+
+DOC_PAGES = ["README.md", "docs/index.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs/guides").glob("*.md"))]
+# The keys that shape the programs are tests/conftest.py's SMALL_CARTPOLE_DQN's, so that in the whole suite a
+# CartPole DQN here is the compiled program the other tests made; the benchmark gets the same ones.
+SHAPES = ["algo.learning_starts=1000", "algo.buffer_size=5000", "algo.batch_size=64", "eval_episodes=2"]
+TINY_RUN = ["total_steps=2000", *SHAPES, "log_every=500", "eval_every=0", "checkpoint_every=0", "compile_cache=null"]
+TINY_ARGS = {"experiments.bench": ["--steps", "2000", *(arg for shape in SHAPES for arg in ("-o", shape))],
+             "experiments.bench_env": ["--steps", "50", "--num-envs", "2", "--gym-seconds", "0.2"]}
+MARKER = re.compile(r"^\s*<!--\s*test:(.*?)-->\s*$")
+CLAUSE_START = r"(?:skip:|not \"|with |file |process\b|first:)"
+FENCE_OPEN = re.compile(r"^(\s*)```(\w*)\s*$")
+RUNNABLE = ("python", "bash")
+SNIPPET = re.compile(r'--8<-- "[^"]+"')
+TIMESTAMPED = re.compile(r"\b(outputs/[\w.:-]+)/\d{4}-\d\d-\d\d_\d\d-\d\d-\d\d-\d+\b")
+
+
+def placeholders(arg: str) -> list[str]:
+    """`multirun/<date-time>` and `outputs/NAME/<a date-time>`: the newest such folder made here; a glob: its
+    matches."""
+    import glob
+
+    def newest(folder: str) -> str:
+        found = sorted(Path(folder).iterdir(), key=lambda p: p.stat().st_mtime) if Path(folder).is_dir() else []
+        assert found, f"{arg}: nothing under {folder}/ (the block needs a run made before it: add a first: clause)"
+        return str(found[-1])
+
+    arg = arg.replace("multirun/<date-time>", newest("multirun")) if "multirun/<date-time>" in arg else arg
+    match = TIMESTAMPED.search(arg)
+    if match:
+        arg = arg.replace(match.group(0), newest(match.group(1)))
+    if any(c in arg for c in "*?"):
+        return sorted(glob.glob(arg)) or [arg]
+    return [arg]
+
+
+@dataclasses.dataclass
+class Block:
+    page: str
+    line: int  # of its opening fence
+    lang: str
+    code: str
+    skip: str | None = None  # the reason it is not run
+    not_run: dict = dataclasses.field(default_factory=dict)  # {TEXT: reason}
+    overrides: list = dataclasses.field(default_factory=list)
+    file: str | None = None
+    process: bool = False
+    first: list = dataclasses.field(default_factory=list)
+
+    @property
+    def where(self) -> str:
+        return f"{self.page}:{self.line}"
+
+
+def parse_marker(block: Block, text: str) -> None:
+    for clause in re.split(rf";\s*(?={CLAUSE_START})", text.strip()):
+        clause = clause.strip()
+        if clause.startswith("skip:"):
+            block.skip = clause.removeprefix("skip:").strip()
+            assert block.skip, f"{block.where}: skip: needs its reason"
+        elif clause.startswith('not "'):
+            text_, _, reason = clause.removeprefix('not "').partition('":')
+            assert reason.strip(), f"{block.where}: not \"{text_}\": needs its reason"
+            block.not_run[text_] = reason.strip()
+        elif clause.startswith("with "):
+            block.overrides += clause.removeprefix("with ").split()
+        elif clause.startswith("file "):
+            block.file = clause.removeprefix("file ").strip()
+        elif clause == "process":
+            block.process = True
+        elif clause.startswith("first:"):
+            block.first.append(clause.removeprefix("first:").strip())
+        else:
+            raise AssertionError(f"{block.where}: unknown clause in the test comment: {clause!r}")
+
+
+def code_blocks(page: str) -> list[Block]:
+    lines = (ROOT / page).read_text(encoding="utf-8").splitlines()
+    found, index = [], 0
+    while index < len(lines):
+        opening = FENCE_OPEN.match(lines[index])
+        if not opening:
+            index += 1
+            continue
+        indent, lang = opening.groups()
+        end = next(i for i in range(index + 1, len(lines)) if lines[i].strip() == "```")
+        body = "\n".join(line[len(indent):] if line.startswith(indent) else line for line in lines[index + 1:end])
+        block = Block(page, index + 1, lang, body + "\n")
+        before = next((lines[i] for i in range(index - 1, -1, -1) if lines[i].strip()), "")
+        marker = MARKER.match(before)
+        if marker:
+            parse_marker(block, marker.group(1))
+        found.append(block)
+        index = end + 1
+    return found
+
+
+def shell_commands(code: str) -> list[list[str]]:
+    """A bash block's commands as argv lists: continuation lines joined, comments dropped, `NAME="..."`
+    assignments expanded where `$NAME` is used, `a && b` two commands, a leading `nice -n N` dropped."""
+    import shlex
+
+    variables, out = {}, []
+    for line in code.replace("\\\n", " ").splitlines():
+        words = shlex.split(line, comments=True)
+        if len(words) == 1 and re.fullmatch(r"[A-Za-z_]\w*=.*", words[0]):
+            name, value = words[0].split("=", 1)
+            variables[name] = shlex.split(value)
+            continue
+        expanded = [part for w in words for part in (variables[w[1:]] if w[:1] == "$" and w[1:] in variables else [w])]
+        command = []
+        for word in [*expanded, "&&"]:
+            if word != "&&":
+                command.append(word)
+                continue
+            if command[:1] == ["nice"]:
+                command = command[3:] if command[1:2] == ["-n"] else command[1:]
+            if command:
+                out.append(command)
+            command = []
+    return out
+
+
+def leaves_out(argv: list[str]) -> bool:
+    return argv[:2] == ["pip", "install"] or argv[:3] == ["python", "-m", "pytest"]
+
+
+def check_command_line(argv: list[str]) -> str | None:
+    """What the CLI would refuse in an `experiments.run` command (None: it composes), or None where it does not
+    parse as one (a synopsis with [options] or <placeholders>)."""
+    from possjax.experiments import launchers
+    from possjax.experiments.run import command_line_problem
+
+    args = argv[3:]
+    if any(a.startswith(("[", "<")) or "|" in a.replace("hydra/launcher", "") for a in args):
+        return None
+    return launchers.missing_plugin(args) or command_line_problem(args)
+
+
+class Reader:
+    """Runs a page's blocks in order in one folder."""
+
+    def __init__(self, folder: Path, monkeypatch):
+        self.folder, self.monkeypatch, self.namespace = folder, monkeypatch, {"__name__": "__main__"}
+
+    def run_block(self, block: Block) -> None:
+        for command in block.first:
+            for argv in shell_commands(command):
+                self.run_command(block, argv, [])
+        if block.file:
+            (self.folder / block.file).write_text(block.code, encoding="utf-8")
+        elif block.lang == "python":
+            self.run_python(block)
+        else:
+            for argv in shell_commands(block.code):
+                if leaves_out(argv):
+                    continue
+                reason = next((r for text, r in block.not_run.items() if text in " ".join(argv)), None)
+                if reason is None:
+                    self.run_command(block, argv, block.overrides)
+                elif argv[:3] == ["python", "-m", "experiments.run"]:
+                    problem = check_command_line(argv)
+                    assert problem is None, f"{block.where}: {' '.join(argv)}\nthe CLI refuses it: {problem}"
+
+    def run_python(self, block: Block) -> None:
+        extra = [*TINY_RUN, *block.overrides]
+        if block.process:
+            script = self.folder / "block.py"
+            script.write_text(f"import possjax\n_compose = possjax.compose_config\n"
+                              f"possjax.compose_config = lambda overrides, *a, **k: _compose([*overrides, *{extra!r}], "
+                              f"*a, **k)\nexec(compile({block.code!r}, {block.where!r}, 'exec'), "
+                              "{'__name__': '__main__'})\n", encoding="utf-8")
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(self.folder)])}
+            out = subprocess.run([sys.executable, str(script)], cwd=self.folder, env=env, capture_output=True,
+                                 text=True, timeout=600)
+            assert out.returncode == 0, f"{block.where} in a new process:\n{out.stderr[-3000:]}"
+            return
+        import possjax
+
+        compose = possjax.compose_config
+        self.monkeypatch.setattr(possjax, "compose_config", lambda overrides, *a, **k: compose([*overrides, *extra],
+                                                                                              *a, **k))
+        try:
+            exec(compile(block.code, block.where, "exec"), self.namespace)
+        finally:
+            self.monkeypatch.setattr(possjax, "compose_config", compose)
+
+    def run_command(self, block: Block, argv: list[str], overrides: list[str]) -> None:
+        assert argv[:2] == ["python", "-m"] and argv[2].startswith("experiments."), (
+            f"{block.where}: {' '.join(argv)}: not a command this test runs; mark the block (<!-- test: skip: ... -->)")
+        module, args = argv[2], [a for arg in argv[3:] for a in placeholders(arg)]
+        shown = " ".join(argv)
+        if module == "experiments.run":
+            from possjax.experiments import run
+
+            self.monkeypatch.setattr(sys, "argv", ["possjax-run", *args, *TINY_RUN, *overrides])
+            try:
+                run.main()
+            except SystemExit as stop:
+                assert stop.code in (0, None), f"{block.where}: {shown} exited {stop.code}"
+        else:
+            script = importlib.import_module(f"possjax.{module}")
+            try:
+                script.main([*args, *TINY_ARGS.get(module, [])])
+            except SystemExit as stop:
+                assert stop.code in (0, None), f"{block.where}: {shown} exited {stop.code}"
+
+
+def test_every_block_is_runnable_or_says_why_not():
+    """A block of another language than python or bash (a citation, an included yaml file) is marked skip with its
+    reason; so is a bash block of commands this test cannot run; and every clause parses."""
+    unmarked = []
+    for page in DOC_PAGES:
+        for block in code_blocks(page):
+            if block.skip is None and block.file is None and block.lang not in RUNNABLE and not SNIPPET.fullmatch(
+                    block.code.strip()):
+                unmarked.append(f"{block.where}: a {block.lang or 'plain'} block")
+            if block.skip is None and block.lang == "bash":
+                for argv in shell_commands(block.code):
+                    if not leaves_out(argv) and not (argv[:2] == ["python", "-m"]
+                                                     and argv[2].startswith("experiments.")):
+                        unmarked.append(f"{block.where}: {' '.join(argv)}")
+            commands = [" ".join(argv) for argv in shell_commands(block.code)] if block.lang == "bash" else []
+            unmarked += [f"{block.where}: not \"{text}\" matches none of its commands" for text in block.not_run
+                         if not any(text in command for command in commands)]
+    assert not unmarked, "blocks this test cannot run, not marked <!-- test: skip: REASON -->:\n" + "\n".join(unmarked)
+
+
+@pytest.mark.parametrize("page", DOC_PAGES)
+def test_the_pages_code_runs_as_written(page, tmp_path, monkeypatch):
+    """Each block of the page runs, at a tiny budget, in the page's order (see the comment above for the rules);
+    each skipped block's `experiments.run` commands at least compose as the CLI composes them."""
+    from possjax import envs
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(envs, "_REGISTRY", dict(envs._REGISTRY))  # a page's envs.register lasts for the page
+    monkeypatch.setattr(envs, "_REGISTRATIONS", dict(envs._REGISTRATIONS))
+    modules = set(sys.modules)
+    reader = Reader(tmp_path, monkeypatch)
+    try:
+        for block in code_blocks(page):
+            if block.skip is None and (block.lang in RUNNABLE or block.file):
+                reader.run_block(block)
+            elif block.lang == "bash":
+                for argv in shell_commands(block.code):
+                    if argv[:3] == ["python", "-m", "experiments.run"]:
+                        problem = check_command_line(argv)
+                        assert problem is None, f"{block.where}: {' '.join(argv)}\nthe CLI refuses it: {problem}"
+    finally:
+        for name in set(sys.modules) - modules:  # the page's own modules (my_envs) go with its folder
+            if getattr(sys.modules[name], "__file__", None) and str(tmp_path) in str(sys.modules[name].__file__):
+                del sys.modules[name]
