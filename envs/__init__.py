@@ -24,7 +24,11 @@ import contextlib
 import dataclasses
 import functools
 import importlib
-import os
+import io
+import re
+import sys
+import urllib.error
+import warnings
 from typing import Any, Callable
 
 from possjax.envs.core import EnvSpec, Environment, ObservationNoise, TimeLimitState
@@ -144,13 +148,21 @@ def make(name: str, time_limit: int | None = None, **options) -> tuple[Environme
     after N steps, 0 removes the limit. Other options are the factory's keyword arguments; one it does
     not take raises ValueError naming the env.
     """
-    factory = _factory(name)
-    try:
-        env = factory(**options)
-    except TypeError as err:
-        if not options:
-            raise
-        raise ValueError(f"env={name} takes no option {', '.join(sorted(options))} ({err}).") from None
+    with quiet_libraries(mujoco=family(name) == "brax"):
+        factory = _factory(name)
+        _quiet_mujoco()  # imported with the env's module: before the factory compiles its XML
+        try:
+            env = factory(**options)
+        except TypeError as err:
+            if not options:
+                raise
+            raise ValueError(f"env={name} takes no option {', '.join(sorted(options))} ({err}).") from None
+        except OSError as err:
+            download = _failed_download(err)
+            if download is None:
+                raise
+            raise ValueError(f"env={name} could not be made: downloading {download} failed "
+                             f"({_reason(err)}); the env needs it once (it is kept on disk).") from None
     if not isinstance(env, Environment):
         raise ValueError(f"env={name}: its factory returned {type(env).__name__}, not a possjax.envs.Environment "
                          "(a subclass of it with `spec`, `reset_env` and `step_env`).")
@@ -168,10 +180,11 @@ def options(env_cfg) -> dict:
 
 def built(names) -> dict[str, Environment]:
     """Each env of `names` that builds with its default options, by name; one that cannot (e.g. a factory
-    registered in code that needs arguments) is left out. What a library prints on the C side while building
-    (MuJoCo's XML compiler on half_cheetah.xml) is silenced: this serves listings in error messages."""
+    registered in code that needs arguments) is left out. This serves listings in error messages, so nothing an
+    env warns while it is built here is shown: it is not the env the user asked for."""
     found = {}
-    with _quiet_stderr():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
         for name in names:
             try:
                 found[name] = make(name)[0]
@@ -180,13 +193,77 @@ def built(names) -> dict[str, Environment]:
     return found
 
 
+# What the libraries behind some envs print or warn on every use, known to be harmless, silenced here and nowhere
+# else (`quiet_libraries`); everything else they print or warn gets through.
+HARMLESS_PRINTS = (
+    "Failed to import warp:",  # mujoco.mjx imports its optional GPU backend (NVIDIA Warp) and prints when it is absent
+    "Failed to import mujoco_warp:",
+)
+HARMLESS_WARNINGS = (
+    # brax's banner, on every model it loads: the pipelines possjax uses are the ones it ships
+    "Brax System, piplines and environments are not actively being maintained",
+    # brax's own use of an MJX field MuJoCo renamed
+    "Accessing `contact` directly from `Data` is deprecated",
+)
+HARMLESS_MUJOCO = (
+    # half_cheetah.xml is Gymnasium's model, which sets its total mass this way: the same masses either way
+    "compiler attribute 'settotalmass' is deprecated",
+)
+
+
 @contextlib.contextmanager
-def _quiet_stderr():
-    saved = os.dup(2)
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 2)
+def quiet_libraries(mujoco: bool = False):
+    """The block without the known-harmless output of the env libraries (`HARMLESS_*`); with `mujoco`, MuJoCo
+    is imported first, so its warnings are handled from its first model on (`_quiet_mujoco`)."""
+    printed = io.StringIO()
+    with warnings.catch_warnings():
+        for message in HARMLESS_WARNINGS:
+            warnings.filterwarnings("ignore", message=re.escape(message))
         try:
-            yield
+            with contextlib.redirect_stdout(printed):
+                _quiet_mujoco(load=mujoco)
+                yield
         finally:
-            os.dup2(saved, 2)
-            os.close(saved)
+            _quiet_mujoco()
+            sys.stdout.write("".join(line for line in printed.getvalue().splitlines(keepends=True)
+                                     if not line.startswith(HARMLESS_PRINTS)))
+
+
+def _quiet_mujoco(load: bool = False) -> None:
+    """MuJoCo's warnings as Python warnings, without the harmless ones, once MuJoCo is imported. Its own handler
+    prints them and appends them to MUJOCO_LOG.TXT in the current folder, whatever the command."""
+    if not load and "mujoco" not in sys.modules:
+        return
+    try:
+        import mujoco
+    except ImportError:
+        return
+    if mujoco.get_mju_user_warning() is None:  # one of the user's own stays
+        mujoco.set_mju_user_warning(_mujoco_warning)
+
+
+def _mujoco_warning(message: str) -> None:
+    if message.startswith(HARMLESS_MUJOCO):
+        return
+    try:
+        warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
+    except Exception:  # noqa: BLE001 - warnings as errors: a C callback cannot raise, so it is printed
+        print(f"MuJoCo warning: {message}", file=sys.stderr)
+
+
+def _failed_download(err: OSError) -> str | None:
+    """The address an env's factory failed to download (the `url` its urllib call had), or None: not a download."""
+    frame = err.__traceback__
+    found = None
+    while frame is not None:
+        url = frame.tb_frame.f_locals.get("url", frame.tb_frame.f_locals.get("fullurl"))
+        url = getattr(url, "full_url", url)  # a urllib Request
+        if isinstance(url, str) and "://" in url:
+            found = url
+        frame = frame.tb_next
+    return found if found is not None or not isinstance(err, urllib.error.URLError) else "a file"
+
+
+def _reason(err: OSError) -> str:
+    reason = getattr(err, "reason", None) or err
+    return getattr(reason, "strerror", None) or str(reason)

@@ -527,3 +527,61 @@ def test_ctrl_c_during_a_save_completes_it_and_says_which_checkpoint_is_intact(t
     assert path == saving  # the save under way when Ctrl-C came was finished, not lost
     assert message == (f"interrupted. The latest intact checkpoint is {path} (step {step}); continue with: "
                        f"python -m experiments.run resume={run_dir}")
+
+
+# ------------------------------------------------------------- what the libraries print, and what they download
+
+
+def test_a_refusal_on_a_brax_env_is_one_line_and_leaves_no_file(tmp_path):
+    """The refusal lists the envs algo=dqn runs on, so it builds every env, half_cheetah's MuJoCo model included.
+    Before, around its one line: "Failed to import warp / mujoco_warp" (MJX, on stdout), brax's banner, and a
+    MUJOCO_LOG.TXT in the current folder (MuJoCo's own warning handler, for half_cheetah.xml's settotalmass)."""
+    out = cli("env=brax/ant", "algo=dqn", cwd=tmp_path)
+    assert out.returncode == 2 and out.stdout == "", out.stdout
+    [line] = out.stderr.splitlines()
+    assert line.startswith("error: algo=dqn needs a discrete action space, but env=brax/ant has a continuous")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_real_mujoco_warning_still_comes_through_and_writes_no_log_file(tmp_path, monkeypatch):
+    import mujoco
+
+    from possjax import envs
+
+    monkeypatch.chdir(tmp_path)
+    envs.make("hopper")  # MuJoCo's warnings handled from the first MuJoCo env on
+    model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size="0.1"/></body>'
+                                           '</worldbody></mujoco>')
+    data = mujoco.MjData(model)
+    data.qpos[0] = np.nan
+    with pytest.warns(RuntimeWarning, match=r"^MuJoCo: Nan, Inf or huge value in QPOS at DOF 0"):
+        mujoco.mj_step(model, data)
+    assert list(tmp_path.iterdir()) == []
+
+
+# The CLI with MNIST's download failing as it does offline (gymnax keeps the files in a folder of the test's own)
+OFFLINE = """
+import socket, sys, urllib.error
+import possjax  # first, as the CLI: JAX starts with one CPU device per seed
+from gymnax.utils import load_mnist
+load_mnist.load_mnist.__defaults__ = (sys.argv.pop(1),)
+def offline(url, *args, **kwargs):
+    raise urllib.error.URLError(socket.gaierror(-2, "Name or service not known"))
+load_mnist.urlretrieve = offline
+from possjax.experiments.run import main
+main()
+"""
+
+
+def test_a_failed_download_is_named_in_one_line_and_leaves_no_directory(tmp_path):
+    """Before: "the run could not write its files (<urlopen error ...>)", exit 1, and an empty run directory."""
+    (tmp_path / "cwd").mkdir()
+    out = subprocess.run([sys.executable, "-c", OFFLINE, str(tmp_path / "mnist"), "env=gymnax/MNISTBandit-bsuite",
+                          "algo=dqn"], capture_output=True, text=True, cwd=tmp_path / "cwd",
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert out.returncode == 2
+    assert messages(out.stderr) == [
+        "error: env=gymnax/MNISTBandit-bsuite could not be made: downloading https://storage.googleapis.com/"
+        "cvdf-datasets/mnist/train-images-idx3-ubyte.gz failed (Name or service not known); the env needs it once "
+        "(it is kept on disk)."]
+    assert list((tmp_path / "cwd").iterdir()) == []
