@@ -452,13 +452,12 @@ def leaves_out(argv: list[str]) -> bool:
 def check_command_line(argv: list[str]) -> str | None:
     """What the CLI would refuse in an `experiments.run` command (None: it composes), or None where it does not
     parse as one (a synopsis with [options] or <placeholders>)."""
-    from possjax.experiments import launchers
     from possjax.experiments.run import command_line_problem
 
     args = argv[3:]
-    if any(a.startswith(("[", "<")) or "|" in a.replace("hydra/launcher", "") for a in args):
+    if any(a.startswith(("[", "<")) or "|" in a for a in args):
         return None
-    return launchers.missing_plugin(args) or command_line_problem(args)
+    return command_line_problem(args)  # a launcher's plugin may be missing here: the launchers extra
 
 
 class Reader:
@@ -575,3 +574,28 @@ def test_the_pages_code_runs_as_written(page, tmp_path, monkeypatch):
         for name in set(sys.modules) - modules:  # the page's own modules (my_envs) go with its folder
             if getattr(sys.modules[name], "__file__", None) and str(tmp_path) in str(sys.modules[name].__file__):
                 del sys.modules[name]
+
+
+def test_the_block_rules_catch_what_they_mean(tmp_path, monkeypatch):
+    assert shell_commands('R="nice -n 10 python -m experiments.run total_steps=9"\n$R env=cartpole  # a comment\n'
+                          'pip install -e . && python -m experiments.plot a \\\n    --x episodes\n') == [
+        ["python", "-m", "experiments.run", "total_steps=9", "env=cartpole"], ["pip", "install", "-e", "."],
+        ["python", "-m", "experiments.plot", "a", "--x", "episodes"]]
+    assert "algo.no_such_key" in check_command_line(["python", "-m", "experiments.run", "algo=dqn",
+                                                     "algo.no_such_key=1"])
+    assert check_command_line(["python", "-m", "experiments.run", "--multirun", "env=cartpole", "algo=dqn,pdqn"]) is None
+    assert check_command_line(["python", "-m", "experiments.run", "[algo.beta=1", "|", "algo.tau=2]"]) is None
+    block = Block("page.md", 1, "bash", "")
+    parse_marker(block, 'with num_seeds=1; not "env=hopper": MuJoCo; first: python -m experiments.run env=cartpole')
+    assert (block.overrides, block.not_run, block.first) == (["num_seeds=1"], {"env=hopper": "MuJoCo"},
+                                                             ["python -m experiments.run env=cartpole"])
+    with pytest.raises(AssertionError, match="needs its reason"):
+        parse_marker(Block("page.md", 1, "bash", ""), "skip:")
+    monkeypatch.chdir(tmp_path)
+    for name in ("2026-01-01_00-00-00-000000", "2026-01-02_00-00-00-000000"):
+        (tmp_path / "outputs" / "cartpole-dqn" / name).mkdir(parents=True)
+        os.utime(tmp_path / "outputs" / "cartpole-dqn" / name, (0, 0) if name.startswith("2026-01-01") else None)
+    assert placeholders("resume=outputs/cartpole-dqn/2026-12-13_10-00-00-000000") == [
+        "resume=outputs/cartpole-dqn/2026-01-02_00-00-00-000000"]
+    with pytest.raises(AssertionError, match="nothing under multirun"):
+        placeholders("multirun/<date-time>")
