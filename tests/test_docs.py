@@ -10,6 +10,11 @@ comments of every .py file under possjax/, envs/ and experiments/. The rules:
 * No file is named that the repository does not hold: the old design notes (`DESIGN`) are named nowhere in
   its tracked text unless a file of that name is in it.
 
+What a newcomer meets: every table has a header row, every `folder/file.py` named is in the checkout, a page shows
+the figures it names, the installed commands and their modules are listed, each command's options have help, and
+every code block of README.md, docs/index.md and docs/guides/ runs at a tiny budget or says why not (the rules:
+above `DOC_PAGES`).
+
 `mkdocs build --strict` fails on a broken link or anchor, a page outside the nav, and a `::: object` or
 `[name][object]` reference to a Python object that no longer exists; it is skipped, with the reason, when
 the docs extra (`pip install -e ".[docs]"`) is not installed.
@@ -559,6 +564,15 @@ def test_the_pages_code_runs_as_written(page, tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(envs, "_REGISTRY", dict(envs._REGISTRY))  # a page's envs.register lasts for the page
     monkeypatch.setattr(envs, "_REGISTRATIONS", dict(envs._REGISTRATIONS))
+    import logging
+    import warnings
+
+    from absl import logging as absl_logging
+
+    # what the CLI sets for its process (experiments.cli.quiet_libraries), put back for the tests after this one
+    monkeypatch.setattr(warnings, "formatwarning", warnings.formatwarning)
+    levels = {name: logging.getLogger(name).level for name in ("", "jax")}
+    verbosity = absl_logging.get_verbosity()
     modules = set(sys.modules)
     reader = Reader(tmp_path, monkeypatch)
     try:
@@ -571,6 +585,9 @@ def test_the_pages_code_runs_as_written(page, tmp_path, monkeypatch):
                         problem = check_command_line(argv)
                         assert problem is None, f"{block.where}: {' '.join(argv)}\nthe CLI refuses it: {problem}"
     finally:
+        for name, level in levels.items():
+            logging.getLogger(name).setLevel(level)
+        absl_logging.set_verbosity(verbosity)
         for name in set(sys.modules) - modules:  # the page's own modules (my_envs) go with its folder
             if getattr(sys.modules[name], "__file__", None) and str(tmp_path) in str(sys.modules[name].__file__):
                 del sys.modules[name]
