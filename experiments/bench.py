@@ -1,4 +1,4 @@
-"""Benchmark: `python -m experiments.bench ENV:ALGO [ENV:ALGO ...] [--steps N] [--seeds S] [--collect] [-o KEY=VALUE ...]`.
+"""Benchmark: `python -m experiments.bench ENV[,KEY=VALUE...]:ALGO [...] [--steps N] [--seeds S] [--collect] [-o KEY=VALUE ...]`.
 
 Trains each (env, algo) pair in memory (no files, no evaluation) and prints its
 compile seconds and env-steps/s: all seeds together, after compile, updates
@@ -6,7 +6,8 @@ included. `--collect` then runs the same compiled program with updates switched 
 (env steps, acting, buffer writes: the cost of the environment alone; the warm-up
 runs this way) and prints how much the updates add on top. Its compile column
 says "same": a run compiles one program for warm-up and learning. `-o` passes
-config overrides to every pair (e.g. `-o algo.size=5`).
+config overrides to every pair (e.g. `-o algo.size=5`); `ENV,KEY=VALUE` sets one env's
+constructor argument (`gymnax/DeepSea-bsuite,size=50:pdqn` is `env.size=50` for that pair).
 
 Compiles are cold: only the CLI (`experiments.run`, its `compile_cache` option)
 switches on XLA's persistent compilation cache, never this command.
@@ -59,7 +60,8 @@ def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[s
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("pairs", nargs="+", metavar="ENV:ALGO", help="e.g. cartpole:dqn gymnax/Acrobot-v1:dqn")
+    parser.add_argument("pairs", nargs="+", metavar="ENV:ALGO",
+                        help="e.g. cartpole:dqn gymnax/Acrobot-v1:dqn gymnax/DeepSea-bsuite,size=30:pdqn")
     parser.add_argument("--steps", type=int, default=50_000, help="env steps per seed (default 50000)")
     parser.add_argument("--seeds", type=int, default=3, help="seeds trained together (on CPU one device each; default 3)")
     parser.add_argument("--collect", action="store_true", help="also time the loop without updates")
@@ -70,19 +72,22 @@ def main(argv=None) -> None:
     from possjax.devices import prepare_cpu
 
     prepare_cpu(args.seeds)
-    print(f"{'env':<22}{'algo':<12}{'mode':<10}{'seeds':>6}{'steps/seed':>12}{'compile s':>11}{'env-steps/s':>14}"
-          f"{'updates add':>13}")
+    width = max(22, *(len(pair.rpartition(":")[0]) + 2 for pair in args.pairs))
+    print(f"{'env':<{width}}{'algo':<12}{'mode':<10}{'seeds':>6}{'steps/seed':>12}{'compile s':>11}"
+          f"{'env-steps/s':>14}{'updates add':>13}")
     for pair in args.pairs:
-        env, _, algo = pair.rpartition(":")  # the env may hold a colon itself (package.module:function)
-        s = bench(env, algo, args.steps, args.seeds, args.override)
+        shown, _, algo = pair.rpartition(":")  # the env may hold a colon itself (package.module:function)
+        env, *options = shown.split(",")
+        overrides = [*args.override, *(f"env.{option}" for option in options)]
+        s = bench(env, algo, args.steps, args.seeds, overrides)
         extra = ""
         if args.collect:
-            collect = bench_collect(env, algo, args.steps, args.seeds, args.override)
+            collect = bench_collect(env, algo, args.steps, args.seeds, overrides)
             extra = f"{collect['env_steps_per_second'] / s['env_steps_per_second'] - 1:>+12.0%}"
-        print(f"{env:<22}{algo:<12}{'train':<10}{args.seeds:>6}{s['env_steps_per_seed']:>12}"
+        print(f"{shown:<{width}}{algo:<12}{'train':<10}{args.seeds:>6}{s['env_steps_per_seed']:>12}"
               f"{s['compile_seconds']:>11.1f}{s['env_steps_per_second']:>14,.0f}{extra}", flush=True)
         if args.collect:
-            print(f"{env:<22}{algo:<12}{'collect':<10}{args.seeds:>6}{args.steps:>12}{'same':>11}"
+            print(f"{shown:<{width}}{algo:<12}{'collect':<10}{args.seeds:>6}{args.steps:>12}{'same':>11}"
                   f"{collect['env_steps_per_second']:>14,.0f}", flush=True)
 
 
