@@ -87,7 +87,9 @@ def main() -> None:
 def stops_outside_the_loop():
     """The command's stop signals outside the training loop (`possjax.preemption.StopGuard`): one line, then exit
     75 (a guard already installed, `main`'s, is kept)."""
-    return preemption.guarded(preemption.PREEMPTED_EXIT_CODE, advice=f"; {_AGAIN}", originals=_BEFORE_US)
+    # the stand-in's record only where it stands in (a job's process has its own handlers, submitit's)
+    before = {sig: handler for sig, handler in _BEFORE_US.items() if signal.getsignal(sig) is _stopped_while_importing}
+    return preemption.guarded(preemption.PREEMPTED_EXIT_CODE, advice=f"; {_AGAIN}", originals=before)
 
 
 def command_line_problem(argv: list[str]) -> str | None:
