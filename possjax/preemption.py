@@ -124,16 +124,18 @@ def stop_signals(enabled: bool = True):
 
 
 class StopGuard:
-    """The stop signals outside the training loop: one line on stderr, then
+    """The stop signals outside the training loop. Each gets one line on stderr, then
 
-    - with `exit_code` (a command line's guard): the process exits with it (SystemExit from the handler, so
-      `finally` blocks run and the run directory's lock is given back);
-    - without (`train`'s own, from Python): `train` raises `Preempted` with no checkpoint.
+    - with `exit_code` (a command line's guard): the process ends with it at once (`os._exit`: an exception
+      raised from a handler can be swallowed, e.g. by a garbage-collector callback, and before the loop a kill
+      loses nothing; the run directory's lock dies with the process);
+    - without (`train`'s own, from Python): `train` raises `Preempted` with no checkpoint; if that does not end
+      `train` within `GRACE_SECONDS` (an `except Exception` on the way took it), the process ends as above.
 
     A signal that had a Python handler before (submitit's) is handed to it instead. While the main thread is
     inside one long C call, which defers every Python handler until it returns, a thread woken by the signal
-    (`signal.set_wakeup_fd`) writes the line and ends the process with `os._exit` after `GRACE_SECONDS`.
-    `advice` is added to the line (what to do next); `cleanups` run before the process ends.
+    (`signal.set_wakeup_fd`) ends the process after `GRACE_SECONDS`. `advice` is added to the line (what to do
+    next); `cleanups` run before the process ends.
     """
 
     def __init__(self, exit_code: int | None = None, advice: str = "", originals: dict | None = None):
@@ -142,6 +144,7 @@ class StopGuard:
         self._originals: dict[int, object] = {}
         self._given = dict(originals or {})  # handlers that were there before an earlier stand-in (experiments.run)
         self._arrived = self._handled = 0
+        self._installed = False
         self._wakeup: tuple[int, int] | None = None
 
     def holds(self, handler) -> bool:
@@ -163,6 +166,7 @@ class StopGuard:
                 continue
             self._originals[sig] = previous
             signal.signal(sig, self._handler)
+        self._installed = True
         read, write = os.pipe()
         os.set_blocking(write, False)
         previous = signal.set_wakeup_fd(write, warn_on_full_buffer=False)
@@ -175,6 +179,7 @@ class StopGuard:
         threading.Thread(target=self._watch, args=(read,), name="possjax-stop-signals", daemon=True).start()
 
     def uninstall(self) -> None:
+        self._installed = False
         for sig, previous in self._originals.items():
             if self.holds(signal.getsignal(sig)):
                 signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
@@ -194,9 +199,7 @@ class StopGuard:
             return
         if self.exit_code is None:
             raise self.stopped(signum)
-        print(self.line(signum), file=sys.stderr, flush=True)
-        self._clean_up()
-        raise SystemExit(self.exit_code)
+        self._stop(signum)
 
     def _watch(self, read: int) -> None:
         try:
@@ -208,26 +211,36 @@ class StopGuard:
                     if signum in STOP_SIGNALS and self.holds(signal.getsignal(signum)) \
                             and not callable(self._originals.get(signum)):
                         self._arrived += 1
-                        self._stop_if_stuck(signum)
+                        # not handled: the main thread is in a C call; handled from Python: train must end
+                        if not _within(GRACE_SECONDS, lambda: self._handled >= self._arrived) or (
+                                not _within(GRACE_SECONDS, lambda: not self._installed)):
+                            self._stop(signum)
         finally:
             os.close(read)
 
-    def _stop_if_stuck(self, signum: int) -> None:
-        deadline = GRACE_SECONDS
-        while self._handled < self._arrived and deadline > 0:
-            threading.Event().wait(0.05)
-            deadline -= 0.05
-        if self._handled < self._arrived and self.holds(signal.getsignal(signum)):
-            print(self.line(signum), file=sys.stderr, flush=True)
-            self._clean_up()
-            os._exit(self.exit_code if self.exit_code is not None else PREEMPTED_EXIT_CODE)
-
-    def _clean_up(self) -> None:
+    def _stop(self, signum: int) -> None:
+        if not self._installed:
+            return
+        print(self.line(signum), file=sys.stderr, flush=True)
         for cleanup in self.cleanups:
             try:
                 cleanup()
             except Exception:  # noqa: BLE001 - the process is stopping: nothing more to do about it
                 pass
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(self.exit_code if self.exit_code is not None else PREEMPTED_EXIT_CODE)
+
+
+def _within(seconds: float, condition: Callable[[], bool]) -> bool:
+    """Whether `condition` holds within `seconds` (polled)."""
+    wait = threading.Event()
+    for _ in range(int(seconds / 0.02) + 1):
+        if condition():
+            return True
+        wait.wait(0.02)
+    return condition()
 
 
 _GUARD: StopGuard | None = None  # the process's, while one is installed
