@@ -60,6 +60,23 @@ ENV_KIND_FILES = {"gymnax": "gymnax", "brax": "brax", "function": "factory", "re
 OPEN_ENV_FILES = ("gymnax", "factory")
 
 
+def run_folder_name(env_cfg, algo: str) -> str:
+    """`<env>-<algo>`, the CLI's run folder name (`hydra.run.dir`): one path part, so `/` and `:` of gymnax/<id>,
+    brax/<name> and package.module:function become `-`, and the constructor arguments of a gymnax or factory env
+    (`env.size=10`) are named in it (`gymnax-DeepSea-bsuite-size10-dqn`)."""
+    name = str(env_cfg["name"])
+    parts = [name.replace("/", "-").replace(":", "-")]
+    kind = env_file(name)
+    if kind in OPEN_ENV_FILES:
+        listed = set(OmegaConf.load(CONFIG_DIR / "env" / f"{kind}.yaml"))
+        parts += [f"{k}{v}" for k, v in sorted(dict(env_cfg).items()) if k not in listed]
+    return "-".join([*parts, str(algo)])
+
+
+if not OmegaConf.has_resolver("possjax.run_folder"):  # experiments/conf/config.yaml's hydra.run.dir
+    OmegaConf.register_new_resolver("possjax.run_folder", run_folder_name)
+
+
 def env_file(name: str) -> str | None:
     """The experiments/conf/env/ file (its stem) with the keys of env `name`: its own, else its kind's (gymnax,
     brax, and `factory` for package.module:function and names registered in code); None for a name possjax

@@ -37,7 +37,6 @@ FORMS = (r"gymnax/<id> \(any gymnax env, e.g. gymnax/Acrobot-v1\), brax/<name> \
                       rf"{FORMS}.$"),
     (["env=gymnax"], rf"^env=gymnax stands for a kind of env, not one: name it as {FORMS}.$"),
     (["--multirun", "env=cartpole,gymnax/Acrobot-v1"], r"^a sweep over env= takes names of one kind"),
-    (["env=gymnax/Acrobot-v1", "+env.backend=mjx"], r"^env.backend is not a config key of env=gymnax/Acrobot-v1"),
     (["env=brax/ant", "env.backend=gpu"], r"^env.backend must be one of mjx, generalized, positional, spring"),
 ])
 def test_command_line_refusals(args, message):
@@ -50,3 +49,34 @@ def test_command_line_refusals(args, message):
 def test_compose_config_refuses_the_same():
     with pytest.raises(ConfigError, match=r"^env=cartpol is not an environment"):
         compose_config(["env=cartpol"])
+
+
+def test_run_folders_are_one_path_part_that_names_the_env_and_its_arguments():
+    """outputs/<env>-<algo>/: no folder nesting from gymnax/<id>, no colon from package.module:function, and the
+    constructor arguments of an open-ended env in the name (one folder per DeepSea size)."""
+    from possjax import compose_config
+    from possjax.config import run_folder_name
+
+    def name(*overrides):
+        cfg = compose_config(list(overrides))
+        return run_folder_name(cfg.env, cfg.algo.name)
+
+    assert name("env=cartpole", "algo=dqn") == "cartpole-dqn"
+    assert name("env=gymnax/Acrobot-v1") == "gymnax-Acrobot-v1-dqn"
+    assert name("env=gymnax/DeepSea-bsuite", "env.size=10", "algo=pdqn") == "gymnax-DeepSea-bsuite-size10-pdqn"
+    assert name("env=possjax.envs.gymnax_env:make_gymnax", "env.env_id=Acrobot-v1") == \
+        "possjax.envs.gymnax_env-make_gymnax-env_idAcrobot-v1-dqn"
+    from pathlib import Path
+
+    hydra = OmegaConf.to_container(OmegaConf.load(Path(__file__).parent.parent / "experiments" / "conf"
+                                                  / "config.yaml").hydra, resolve=False)
+    assert "possjax.run_folder" in hydra["run"]["dir"] and "possjax.run_folder" in hydra["sweep"]["subdir"]
+
+
+def test_an_open_envs_keys_are_its_constructors_arguments():
+    """env.KEY=V on a gymnax/<id> needs no `+`; one its constructor does not take is refused before any compile."""
+    from possjax.config import check_config
+
+    assert compose_config(["env=gymnax/DeepSea-bsuite", "env.size=12"]).env.size == 12
+    with pytest.raises(ConfigError, match=r"^env=gymnax/Acrobot-v1 takes no option backend"):
+        check_config(compose_config(["env=gymnax/Acrobot-v1", "env.backend=mjx"]))

@@ -26,10 +26,10 @@ sweep: {}             # sweep.algo.KEY=[v1,v2,...]: train these values of numeri
 
 hydra:
   run:
-    dir: outputs/${env.name}-${algo.name}/${now:%Y-%m-%d_%H-%M-%S-%f}
+    dir: outputs/${possjax.run_folder:${env},${algo.name}}/${now:%Y-%m-%d_%H-%M-%S-%f}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
-    subdir: ${hydra.job.num}-${env.name}-${algo.name}
+    subdir: ${hydra.job.num}-${possjax.run_folder:${env},${algo.name}}
   callbacks:
     output_dir_check:
       _target_: possjax.experiments.run.OutputDirCheck
