@@ -655,8 +655,9 @@ def main(argv=None) -> None:
             reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=log,
                       protocols=args["protocols"], extra=tuple(args["extra"]), seeds=args["seeds"])
     except Preempted as err:
-        print(f"stopped by {err.signal_name} at env step {err.step} of a run, after its checkpoint; the same command "
-              "again continues from there.", file=sys.stderr)
+        where = ("before a run's training loop, with nothing to save" if err.step is None
+                 else f"at env step {err.step} of a run, after its checkpoint")
+        print(f"stopped by {err.signal_name} {where}; the same command again continues from there.", file=sys.stderr)
         raise SystemExit(PREEMPTED_EXIT_CODE) from None
 
 
