@@ -16,6 +16,7 @@ import contextlib
 import errno
 import hashlib
 import json
+import logging
 import os
 import re
 import shutil
@@ -106,6 +107,10 @@ def _quiet_closed_loops() -> None:
 
     hook.possjax_closed_loops = True
     sys.unraisablehook = hook
+    # The same failed writes, when their asyncio task or future is collected first: "Task (or Future) exception
+    # was never retrieved", logged by asyncio with its traceback. Only those about orbax's files are dropped.
+    logging.getLogger("asyncio").addFilter(
+        lambda record: not ("exception was never retrieved" in str(record.msg) and "orbax" in record.getMessage()))
 
 
 @contextlib.contextmanager
