@@ -27,7 +27,7 @@ GYMNASIUM_TWINS = {"cartpole": "CartPole-v1", "lunar_lander": "LunarLander-v3", 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run_dir")
+    parser.add_argument("run_dir", help="the run directory whose checkpoint holds the policy (its latest intact one)")
     parser.add_argument("--seed", type=int, default=0, help="which seed's policy to evaluate (default 0)")
     parser.add_argument("--episodes", type=int, default=100, help="episodes in each env (default 100)")
     parser.add_argument("--gymnasium", action="store_true", help="also in the env's Gymnasium twin")

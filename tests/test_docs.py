@@ -267,7 +267,7 @@ def test_the_docs_name_every_installed_command_and_its_module():
 
 # The installed commands with an argparse parser (possjax-run's options are Hydra's): each option says what it
 # does in --help.
-ARGPARSE_COMMANDS = ("plot", "table", "render", "bench", "bench_env")
+ARGPARSE_COMMANDS = ("plot", "table", "render", "bench", "bench_env", "evaluate")
 
 
 @pytest.mark.parametrize("name", ARGPARSE_COMMANDS)

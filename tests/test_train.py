@@ -95,10 +95,12 @@ def test_warm_up_learning_and_a_short_last_chunk_run_one_compiled_program():
     """Warm-up (no updates), full chunks and the shorter last chunk are one program: learning and the block
     count are its inputs (each MJX compile takes tens of seconds)."""
     cfg = small("total_steps=2500", "eval_every=0")
+    programs = train_module.PROGRAMS.get(cfg, 3)  # shared with other tests' runs of this config (other log_every)
+    before = set(programs.compiled_names())
     result = train(jax.random.PRNGKey(3), cfg, progress=False)
-    programs = train_module.PROGRAMS.get(cfg, 3)
     blocks = train_module.Schedule.of(cfg, programs.plan_every)
-    assert [k for k in programs.compiled_names() if k[0] == "chunk"] == [("chunk", blocks.chunk_blocks)]
+    assert ("chunk", blocks.chunk_blocks) in programs.compiled_names()
+    assert {k for k in programs.compiled_names() if k[0] == "chunk"} - before <= {("chunk", blocks.chunk_blocks)}
     assert result.summary["env_steps_per_seed"] == 2500
     assert sorted(set(result.updates["step"].tolist())) == [2000, 2500]  # no update metrics for the warm-up chunk
     assert result.episodes["step"].max() <= 2500 and len(result.returns(0)) > 0
