@@ -173,6 +173,27 @@ def test_notebook_draws_a_reproduce_folder(small_out, monkeypatch):
     assert (out / "figB5" / "claims.md").is_file()
 
 
+def test_notebook_shows_the_reports_as_committed(monkeypatch):
+    """Without POSSJAX_REPRODUCE_OUT the notebook shows reports/ read-only: every figure folder's claims, exactly as
+    committed (the files summary.md is written from), so no verdict it shows can be stale; none is saved with it."""
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    root = Path(__file__).resolve().parent.parent
+    nb = nbformat.read(root / "notebooks" / "thesis_figures.ipynb", as_version=4)
+    assert not any(c.get("outputs") for c in nb.cells if c.cell_type == "code"), "committed with outputs"
+    monkeypatch.delenv("POSSJAX_REPRODUCE_OUT", raising=False)
+    reports = root / "reports"
+    before = {p: p.stat().st_mtime_ns for p in reports.glob("*/claims.md")}
+    nbclient.NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(root)}}).execute()
+    shown = [o.get("data", {}).get("text/markdown", "") for c in nb.cells if c.cell_type == "code"
+             for o in c.get("outputs", [])]
+    for name in ("fig7_1", "fig7_2", "fig7_3", "figB2", "figB3", "figB5", "figB6", "conclusions"):
+        for folder in (reports / name, reports / f"{name}_10seeds"):
+            if (folder / "claims.md").is_file():
+                assert (folder / "claims.md").read_text() in shown, folder
+    assert {p: p.stat().st_mtime_ns for p in reports.glob("*/claims.md")} == before  # nothing redrawn
+
+
 def test_a_launched_reproduce_runs_the_missing_run_as_a_job_with_the_same_numbers(small_out, tmp_path):
     """`hydra/launcher=joblib`: only the run not yet there becomes a job, into its usual directory, bit for bit."""
     pytest.importorskip("hydra_plugins.hydra_joblib_launcher", reason="pip install 'possjax[launchers]'")
