@@ -50,6 +50,8 @@ _REGISTRY: dict[str, str | Callable[..., Environment]] = {
     "half_cheetah": "possjax.envs.mujoco:make_half_cheetah",
     "sparse_half_cheetah": "possjax.envs.mujoco:make_sparse_half_cheetah",
     "two_state": "possjax.envs.two_state:make_two_state",
+    "deep_sea": "possjax.envs.deep_sea:make_deep_sea",
+    "deep_sea_stochastic": "possjax.envs.deep_sea:make_deep_sea_stochastic",
 }
 
 # "<family>/<id>": every env of another library, made by one adapter from the id (the factory takes it first).

@@ -62,14 +62,15 @@ OPEN_ENV_FILES = ("gymnax", "factory")
 
 def run_folder_name(env_cfg, algo: str) -> str:
     """`<env>-<algo>`, the CLI's run folder name (`hydra.run.dir`): one path part, so `/` and `:` of gymnax/<id>,
-    brax/<name> and package.module:function become `-`, and the constructor arguments of a gymnax or factory env
-    (`env.size=10`) are named in it (`gymnax-DeepSea-bsuite-size10-dqn`)."""
+    brax/<name> and package.module:function become `-`, and the env options set away from their file's defaults
+    are named in it, as are the constructor arguments of a gymnax or factory env (`deep_sea-size20-dqn`,
+    `gymnax-DeepSea-bsuite-size10-dqn`)."""
     name = str(env_cfg["name"])
     parts = [name.replace("/", "-").replace(":", "-")]
     kind = env_file(name)
-    if kind in OPEN_ENV_FILES:
-        listed = set(OmegaConf.load(CONFIG_DIR / "env" / f"{kind}.yaml"))
-        parts += [f"{k}{v}" for k, v in sorted(dict(env_cfg).items()) if k not in listed]
+    defaults = OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "env" / f"{kind}.yaml")) if kind else {}
+    parts += [f"{k}{v}" for k, v in sorted(dict(env_cfg).items())
+              if k != "name" and (kind in OPEN_ENV_FILES and k not in defaults or k in defaults and v != defaults[k])]
     return "-".join([*parts, str(algo)])
 
 

@@ -129,6 +129,8 @@ RULES = {
     "env.time_limit": Integer(0, nullable=True),  # null: the env's own limit; 0: none
     "env.terminal_reward": Text(),  # sparse_lunar_lander; its choices are checked by the env
     "env.backend": Choice(("mjx", "generalized", "positional", "spring"), "brax's physics pipelines"),  # brax/<name>
+    "env.size": Integer(2),  # deep_sea: the grid's side N
+    "env.mapping_seed": Integer(0, below=2**32),  # deep_sea: NumPy's RandomState seed of bsuite's action mapping
     "protocol.name": Text(),  # paper or thesis_code, checked by possjax.config.check_config
     "algo.name": Text(),  # registered or not: checked by possjax.agents.get
     # the algo's own keys: the rules of its config dataclass (`algo_rules`)

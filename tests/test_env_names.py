@@ -64,6 +64,8 @@ def test_run_folders_are_one_path_part_that_names_the_env_and_its_arguments():
     assert name("env=cartpole", "algo=dqn") == "cartpole-dqn"
     assert name("env=gymnax/Acrobot-v1") == "gymnax-Acrobot-v1-dqn"
     assert name("env=gymnax/DeepSea-bsuite", "env.size=10", "algo=pdqn") == "gymnax-DeepSea-bsuite-size10-pdqn"
+    assert name("env=deep_sea", "env.size=20") == "deep_sea-size20-dqn" and name("env=deep_sea") == "deep_sea-dqn"
+    assert name("env=cartpole", "env.time_limit=100") == "cartpole-time_limit100-dqn"
     assert name("env=possjax.envs.gymnax_env:make_gymnax", "env.env_id=Acrobot-v1") == \
         "possjax.envs.gymnax_env-make_gymnax-env_idAcrobot-v1-dqn"
     from pathlib import Path

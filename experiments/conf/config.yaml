@@ -45,7 +45,8 @@ hydra:
       == Choices ==
       algo=NAME       atomic, ddpg, dqn, ensemble, mv_ensemble, onestep, pdqn, zerostep
       env=NAME        cartpole, stochastic_cartpole, sparse_cartpole, lunar_lander, sparse_lunar_lander, hopper,
-                      sparse_hopper, walker2d, sparse_walker2d, half_cheetah, sparse_half_cheetah, two_state
+                      sparse_hopper, walker2d, sparse_walker2d, half_cheetah, sparse_half_cheetah, two_state,
+                      deep_sea, deep_sea_stochastic (env.size=N)
       env=gymnax/<id>              any gymnax env, e.g. env=gymnax/Acrobot-v1
       env=brax/<name>              any brax env, e.g. env=brax/inverted_pendulum
       env=package.module:function  your own env: the function returns a possjax.envs.Environment
