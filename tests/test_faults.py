@@ -214,7 +214,8 @@ def test_bad_values_get_one_line_and_leave_no_directory(tmp_path, override, mess
     assert list(tmp_path.iterdir()) == []  # no outputs/<env>-<algo>/<time>/, no .hydra, no run.log
 
 
-ENVS = ("cartpole, half_cheetah, hopper, lunar_lander, sparse_cartpole, sparse_half_cheetah, sparse_hopper, "
+ENVS = ("cartpole, deep_sea, deep_sea_stochastic, half_cheetah, hopper, lunar_lander, sparse_cartpole, sparse_half_cheetah, "
+        "sparse_hopper, "
         "sparse_lunar_lander, sparse_walker2d, stochastic_cartpole, two_state, walker2d, or name one by gymnax/<id> "
         "(any gymnax env, e.g. gymnax/Acrobot-v1), brax/<name> (any brax env, e.g. brax/ant) or package.module:function "
         "(a function returning a possjax.envs.Environment)")
