@@ -28,9 +28,12 @@ def _stopped_while_importing(signum, _frame) -> None:
 _AGAIN = "the same command (as a requeued job is) starts the run again."
 _BEFORE_US: dict = {}
 if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "possjax-run":
+    # installed, possjax's first lines held them while it imported: the handlers before are in its record
+    _HELD = getattr(sys.modules.get("possjax"), "_STOP_SIGNALS_HELD", {})
     for _sig in (signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2):
         if signal.getsignal(_sig) is not signal.SIG_IGN:
-            _BEFORE_US[_sig] = signal.signal(_sig, _stopped_while_importing)
+            _previous = signal.signal(_sig, _stopped_while_importing)
+            _BEFORE_US[_sig] = _HELD.get(_sig, _previous)
 
 import hydra  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402

@@ -7,7 +7,28 @@
     possjax.export_policy("outputs/my_run", "my_run.policy")    # runs with jax alone
 """
 
-from possjax.devices import DEFAULT_CPU_DEVICES, prepare_cpu
+import os as _os  # noqa: E402
+import signal as _signal  # noqa: E402
+import sys as _sys  # noqa: E402
+
+# The installed possjax-run imports this package before any line of its own, for seconds (JAX, flax, ...): its stop
+# signals are held from here, as experiments/run.py's first lines hold them under `python -m experiments.run`
+# (which takes this record of the handlers there were before). Signal ends the process with one line, exit 75.
+_STOP_SIGNALS_HELD: dict = {}
+
+
+def _stopped_while_importing(signum, _frame) -> None:
+    print(f"stopped by {_signal.Signals(signum).name} before training began, with nothing to save; the same command "
+          "(as a requeued job is) starts the run again.", file=_sys.stderr, flush=True)
+    _os._exit(75)  # possjax.preemption.PREEMPTED_EXIT_CODE
+
+
+if _os.path.basename(_sys.argv[0]) == "possjax-run":
+    for _sig in (_signal.SIGTERM, _signal.SIGUSR1, _signal.SIGUSR2):
+        if _signal.getsignal(_sig) is not _signal.SIG_IGN:
+            _STOP_SIGNALS_HELD[_sig] = _signal.signal(_sig, _stopped_while_importing)
+
+from possjax.devices import DEFAULT_CPU_DEVICES, prepare_cpu  # noqa: E402
 
 prepare_cpu(DEFAULT_CPU_DEVICES, strict=False)  # before the user's first JAX computation: one CPU device per seed (possjax.devices)
 

@@ -226,3 +226,20 @@ def test_train_raises_preempted_with_nothing_saved_before_the_loop(tmp_path, mon
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are given back
     monkeypatch.setattr(logs.SweepLog, "carry_over", carry_over)
     assert train(None, cfg, tmp_path / "run", progress=False).summary["env_steps_per_seed"] == 2000
+
+
+def test_the_installed_command_holds_the_stop_signals_while_possjax_imports():
+    """possjax-run (the installed script) imports possjax before its own first line; possjax's first lines hold the
+    signals for it. Before, a SIGTERM in those seconds ended it with 143 and no message."""
+    code = "import sys; sys.argv[0] = '/venv/bin/possjax-run'; import possjax; print('imported', flush=True)"
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while not caught_signals(proc.pid) & (1 << (signal.SIGTERM - 1)):
+        assert time.monotonic() < deadline and proc.poll() is None, "the signal was never held"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 75 and "imported" not in out, (proc.returncode, out, err)
+    assert messages(err) == ["stopped by SIGTERM before training began, with nothing to save; the same command (as a "
+                             "requeued job is) starts the run again."]
