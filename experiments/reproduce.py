@@ -372,7 +372,7 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
             curves = np.array([moving_average(r[:n], window) for r in d.returns])
             x = np.arange(1, n + 1)
             (line,) = ax.plot(x, curves.mean(0), label=d.label, lw=1.2)
-            ax.fill_between(x, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0),
+            ax.fill_between(x, curves.mean(0) - sample_std(curves), curves.mean(0) + sample_std(curves),
                             color=line.get_color(), alpha=0.15)
         ax.set(title=env, xlabel="episode", ylabel=f"return ({window}-episode moving average)")
         for row, metric in enumerate(figure.metrics, start=1):
@@ -388,14 +388,15 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
                     x = d.updates["step"][seeds == 0][:n]
                     suffix = "" if name == metric else f" {name}"
                     (line,) = ax.plot(x, ys.mean(0), label=d.label + suffix, lw=1, marker="." if n < 5 else None)
-                    ax.fill_between(x, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), color=line.get_color(), alpha=0.15)
+                    ax.fill_between(x, ys.mean(0) - sample_std(ys), ys.mean(0) + sample_std(ys), color=line.get_color(),
+                                    alpha=0.15)
             ax.set(title=f"{env}: {metric}", xlabel="env steps per seed", ylabel=metric)
             ax.xaxis.set_major_locator(plt.MaxNLocator(5))
     for ax in grid.flat:
         ax.grid(alpha=0.3)
         if ax.lines:
             ax.legend(fontsize=6 if len(figure.curves) > 6 else 7)
-    fig.suptitle(textwrap.fill(f"{figure.title} — mean ± std over seeds", 60 + 40 * (cols - 1)), fontsize=10)
+    fig.suptitle(textwrap.fill(f"{figure.title} — mean ± sample SD over seeds", 60 + 40 * (cols - 1)), fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -405,12 +406,21 @@ def _metric_columns(updates: dict, metric: str) -> list[str]:
     return [c for c in updates if c == metric or re.fullmatch(re.escape(metric) + r"_\d+", c)]
 
 
+def sample_std(values: np.ndarray):
+    """The sample standard deviation over seeds (axis 0; n − 1 in the denominator, NaN seeds left out): what a
+    reader of "mean ± SD over seeds" takes it to be; a float for one value per seed, else an array."""
+    values = np.asarray(values, float)
+    out = np.nanstd(values, axis=0, ddof=1) if np.sum(np.isfinite(values), axis=0).min(initial=2) >= 2 else \
+        np.full(values.shape[1:], np.nan)
+    return float(out) if np.ndim(out) == 0 else out
+
+
 def table_rows(data: list[RunData]) -> list[dict]:
     rows = []
     for d in data:
         final = d.final()
         rows.append({"env": d.env, "config": d.label, "budget_episodes": d.episodes,
-                     "return_final_mean": float(np.nanmean(final)), "return_final_std": float(np.nanstd(final)),
+                     "return_final_mean": float(np.nanmean(final)), "return_final_sample_std": sample_std(final),
                      "per_seed": " ".join(f"{v:.1f}" for v in final),
                      "episodes_reached": int(min(len(r) for r in d.returns)),
                      "env_steps_per_seed": int(max(d.end_steps)), "wall_seconds": d.wall_seconds})
@@ -425,10 +435,10 @@ def write_table(rows: list[dict], folder: Path) -> str:
             writer = csv.DictWriter(f, list(rows[0]))
             writer.writeheader()
             writer.writerows(rows)
-    lines = ["| env | config | return, last 10 % of the budget (mean ± std over seeds) | per seed | episodes reached / budget "
+    lines = ["| env | config | return, last 10 % of the budget (mean ± sample SD over seeds) | per seed | episodes reached / budget "
              "| env steps per seed | wall time (s) |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['env']} | {r['config']} | {r['return_final_mean']:.1f} ± {r['return_final_std']:.1f} "
+        lines.append(f"| {r['env']} | {r['config']} | {r['return_final_mean']:.1f} ± {r['return_final_sample_std']:.1f} "
                      f"| {r['per_seed']} | {r['episodes_reached']} / {r['budget_episodes']} | {r['env_steps_per_seed']:,} "
                      f"| {r['wall_seconds']:.0f} |")
     text = "\n".join(lines) + "\n"

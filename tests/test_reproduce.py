@@ -101,6 +101,12 @@ def test_small_figure_end_to_end(small_out):
     for name in ("figB5.png", "table.md", "table.csv", "claims.md"):
         assert (folder / name).is_file(), name
     assert "atomic sigma=0.1" in (folder / "table.md").read_text()
+    assert "mean ± sample SD over seeds" in (folder / "table.md").read_text()
+    import csv
+
+    for row in csv.DictReader((folder / "table.csv").open()):  # n − 1 in the denominator, not n
+        per_seed = np.array(row["per_seed"].split(), float)
+        assert abs(float(row["return_final_sample_std"]) - np.std(per_seed, ddof=1)) < 0.1, row
     assert "atomic_policy_depends_on_sigma" in (folder / "claims.md").read_text()
     curve = reproduce.FIGURES["figB5"].curves[0]
     base = reproduce.run_base(out, "two_state", curve)
