@@ -422,7 +422,8 @@ def across_envs(name: str, a: Mapping[str, np.ndarray], b: Mapping[str, np.ndarr
     probability of improvement with its bootstrap interval. Pending `judge`.
 
     "≈" ("no consistent difference"): TOST on the mean of the paired normalised differences (every env × seed
-    pair one sample) within ±ACROSS_MARGIN; a randomisation test has no equivalence form."""
+    pair one sample) within ±ACROSS_MARGIN, a randomisation test having no equivalence form; then the numbers
+    reported (means, difference, its 95 % t interval) are those of that mean, the statistic tested, not the IQM."""
     if expect not in ("<", ">", "≈"):
         raise ValueError(f"an across-env claim is '<', '>' or '≈', not {expect!r}")
     if set(a) != set(b):
@@ -449,7 +450,11 @@ def across_envs(name: str, a: Mapping[str, np.ndarray], b: Mapping[str, np.ndarr
     if expect == "≈":
         d = np.concatenate(norm_a) - np.concatenate(norm_b)
         p, decides = tested_hypothesis(d, "≈", ACROSS_MARGIN) if len(d) > 1 else (1.0, "")
-        base = dataclasses.replace(base, margin=ACROSS_MARGIN)
+        mean_test = compare(name, np.concatenate(norm_a), np.concatenate(norm_b), "≈", ACROSS_MARGIN)
+        iqm_a, iqm_b, diff, low, high = mean_test.mean_a, mean_test.mean_b, mean_test.diff, mean_test.low, mean_test.high
+        base = dataclasses.replace(base, margin=ACROSS_MARGIN, reading=base.reading.replace(
+            "IQM of per-env normalised per-seed scores", "mean of the paired differences of per-env normalised per-seed "
+            "scores (TOST)"))
     else:
         decides = "" if diff == 0 else SUPPORTED if (diff > 0) == (expect == ">") else CONTRADICTED
         p = randomisation_p(norm_a, norm_b, seed) if decides else 1.0

@@ -302,3 +302,17 @@ def test_across_envs_equivalence_is_a_tost_on_the_normalised_differences():
                             judge.across_envs("far", far, base, "≈", ref)])
     assert [v.verdict for v in verdicts] == [judge.SUPPORTED, judge.CONTRADICTED]
     assert verdicts[0].margin == judge.ACROSS_MARGIN
+
+
+def test_across_envs_equivalence_reports_the_statistic_it_tests():
+    """"≈" across envs tests the mean of the paired normalised differences: its difference and interval are those
+    of that mean (a t interval), not the IQM's bootstrap interval."""
+    _, base = env_scores({e: 0.0 for e in SCALES})
+    rng = np.random.default_rng(2)
+    other = {e: x + 0.05 * (SCALES[e][1] - SCALES[e][0]) * rng.normal(size=x.shape) for e, x in base.items()}
+    ref = {e: SCALES[e] for e in SCALES}
+    v = judge.across_envs("eq", other, base, "≈", ref)
+    d = np.concatenate([judge.normalise(other[e], ref[e]) - judge.normalise(base[e], ref[e]) for e in SCALES])
+    half = stats.t.ppf(0.975, len(d) - 1) * np.std(d, ddof=1) / np.sqrt(len(d))
+    np.testing.assert_allclose([v.diff, v.low, v.high], [d.mean(), d.mean() - half, d.mean() + half], rtol=1e-9)
+    assert "mean of the paired differences" in v.reading
