@@ -159,7 +159,8 @@ class Verdict:
     """One comparison: the reading taken, the numbers behind it, and (after `judge`) its verdict.
 
     diff, low, high: mean of the per-seed differences A_i − B_i and its 95 % t interval (unadjusted); across envs,
-    IQM(A) − IQM(B) and its stratified-bootstrap 95 % interval. p: the raw p of the test whose rejection would
+    IQM(A) − IQM(B) and its stratified-bootstrap 95 % interval ("≈": the mean of the paired normalised differences
+    and its t interval, what its TOST tests). p: the raw p of the test whose rejection would
     conclude `decides`; p_adj: that p after Holm's correction over the report."""
 
     name: str
