@@ -89,8 +89,8 @@ class GymnaxEnv(Environment):
         self._action_dtype = space.dtype
         self._one_hot, self._binary = env_id in ONE_HOT, env_id in BINARY
         grid = jax.eval_shape(lambda key: flat_observation(self.gymnax_env.reset_env(key, self._params)[0]),
-                              jax.random.PRNGKey(0))
-        obs = jax.eval_shape(lambda key: self.reset_env(key, self._params)[0], jax.random.PRNGKey(0))
+                              jax.random.PRNGKey(0))  # gymnax's observation, flattened
+        obs = jax.eval_shape(self.observation, grid)  # as given here
         self.spec = EnvSpec(name=PREFIX + env_id, obs_shape=obs.shape, obs_dtype=obs.dtype.name,
                             one_hot_size=grid.shape[0] if self._one_hot else None,
                             max_episode_steps=int(self._params.max_steps_in_episode), **actions)

@@ -68,10 +68,16 @@ def run_folder_name(env_cfg, algo: str) -> str:
     name = str(env_cfg["name"])
     parts = [name.replace("/", "-").replace(":", "-")]
     kind = env_file(name)
-    defaults = OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "env" / f"{kind}.yaml")) if kind else {}
+    defaults = env_file_defaults(kind) if kind else {}
     parts += [f"{k}{v}" for k, v in sorted(dict(env_cfg).items())
               if k != "name" and (kind in OPEN_ENV_FILES and k not in defaults or k in defaults and v != defaults[k])]
     return "-".join([*parts, str(algo)])
+
+
+@functools.lru_cache(maxsize=None)
+def env_file_defaults(stem: str) -> dict:
+    """The keys and default values of experiments/conf/env/<stem>.yaml (read once per process)."""
+    return OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "env" / f"{stem}.yaml"))
 
 
 if not OmegaConf.has_resolver("possjax.run_folder"):  # experiments/conf/config.yaml's hydra.run.dir
@@ -137,7 +143,7 @@ def expand_env_choice(overrides: Sequence[str]) -> list[str]:
             raise ConfigError(f"a sweep over env= takes names of one kind ({', '.join(names)} are of several): run "
                               "one sweep per kind.")
     if open_file:  # env.KEY=V: a constructor argument, which its kind's file cannot list, is added
-        listed = set(OmegaConf.load(CONFIG_DIR / "env" / f"{open_file}.yaml"))
+        listed = set(env_file_defaults(open_file))
         out = [f"+{o}" if o.startswith("env.") and o.partition("=")[0][4:] not in listed else o for o in out]
     return out
 
