@@ -17,8 +17,10 @@ Statistics, per seed, in the claim's window (judge.FINAL: the last 10 % of the b
   metric:NAME    the updates.csv metric NAME over the env steps of the window
   nonmax_weight  the mean possibility weight of every member but the most possible one, over the window
 
-One report (one figure's claims.md) is one Holm family: every part that is a hypothesis is corrected with all the
-others. Each claim records the reading it takes where the sentence is ambiguous.
+One report (one figure's claims.md) is one Holm family per test: every part that is a hypothesis is judged by the
+t test and by the sign-flip test, each corrected with all the others; a claim is decided where both tests decide
+it alike, and fragile where only one does (`judge.claim_verdicts`). Each claim records the reading it takes where
+the sentence is ambiguous.
 """
 
 from __future__ import annotations
@@ -359,8 +361,10 @@ class Part:
 @dataclasses.dataclass(frozen=True)
 class Result:
     claim: Claim
-    verdict: str  # judge.SUPPORTED, ... ; "not run" when none of its parts could be formed
+    verdict: str  # both tests together: judge.SUPPORTED, ..., judge.FRAGILE; "not run" when no part could be formed
     parts: tuple[Part, ...]
+    verdict_t: str = ""  # the claim's verdict under the t test alone
+    verdict_flip: str = ""  # under the sign-flip test alone
 
 
 def matching(runs, pattern: str) -> list:
@@ -422,26 +426,33 @@ def pending_parts(claim: Claim, runs) -> list[Part]:
 
 
 def evaluate_all(claims: list[Claim], runs) -> list[Result]:
-    """Every claim judged on `runs` (reproduce.RunData), all their parts one Holm family."""
-    pending = {c.id: pending_parts(c, runs) for c in claims}
-    flat = [p for parts in pending.values() for p in parts]
+    """Every claim judged on `runs` (reproduce.RunData), all their parts one Holm family per test."""
+    return judge_parts(claims, {c.id: pending_parts(c, runs) for c in claims})
+
+
+def judge_parts(claims: list[Claim], pending: dict[str, list[Part]]) -> list[Result]:
+    """The claims' pending parts (claim id -> its parts, in order) judged as one report, and each claim's verdict
+    under each test and both together."""
+    flat = [p for c in claims for p in pending[c.id]]
     judged = iter(judge.judge([p.verdict for p in flat]))
     results = []
     for c in claims:
         parts = tuple(dataclasses.replace(p, verdict=next(judged)) for p in pending[c.id])
         if not parts:
-            results.append(Result(c, "not run", ()))
+            results.append(Result(c, "not run", (), "not run", "not run"))
         elif c.expect == "?":
-            results.append(Result(c, judge.REPORTED, parts))
+            results.append(Result(c, judge.REPORTED, parts, judge.REPORTED, judge.REPORTED))
         else:
-            results.append(Result(c, judge.most_of(c.id, [p.verdict for p in parts], c.quorum).verdict, parts))
+            verdict_t, verdict_flip, verdict = judge.claim_verdicts([p.verdict for p in parts], c.quorum)
+            results.append(Result(c, verdict, parts, verdict_t, verdict_flip))
     return results
 
 
 # --- reports ------------------------------------------------------------------------------------------------
 
 
-VERDICTS = (judge.SUPPORTED, judge.CONTRADICTED, judge.INCONCLUSIVE, judge.NOT_MEASURABLE, judge.REPORTED, "not run")
+VERDICTS = (judge.SUPPORTED, judge.CONTRADICTED, judge.FRAGILE, judge.INCONCLUSIVE, judge.NOT_MEASURABLE,
+            judge.REPORTED, "not run")
 
 
 def counts(results: list[Result]) -> dict[str, int]:
@@ -452,25 +463,63 @@ def _number(x: float) -> str:
     return "–" if not np.isfinite(x) else f"{x:.3g}"
 
 
+def _p_text(p: float, bounds: tuple) -> str:
+    if bounds:
+        return f"{_number(p) + ' ' if np.isfinite(p) else ''}∈ [{_number(bounds[0])}, {_number(bounds[1])}]"
+    return _number(p)
+
+
+def tests_text(verdict_t: str, verdict_flip: str) -> str:
+    """Which test decided what: "both" where they agree, else each test's verdict."""
+    if verdict_t == verdict_flip:
+        return "both"
+    return f"t {verdict_t}, sign-flip {verdict_flip}"
+
+
+def mde_text(v: judge.Verdict) -> str:
+    """The minimum detectable effect of a judged comparison, in the terms of its direction."""
+    if not np.isfinite(v.mde):
+        return "–"
+    if v.expect == "≈":
+        return f"δ ≥ {_number(v.mde)}"
+    if v.expect == "≥":
+        return f"−δ + {_number(v.mde)}"
+    return f"±{_number(v.mde)}"
+
+
 def part_row(p: Part) -> str:
     v = p.verdict
     ci = f"{_number(v.diff)} [{_number(v.low)}, {_number(v.high)}]" if np.isfinite(v.diff) else "–"
     margin = f" (δ={_number(v.margin)})" if np.isfinite(v.margin) else ""
     poi = f"; P(A>B) {v.poi:.2f} [{v.poi_low:.2f}, {v.poi_high:.2f}]" if np.isfinite(v.poi) else ""
-    p_text = f"{_number(v.p)} / {_number(v.p_adj)}" if np.isfinite(v.p) else "–"
+    t_mean = (f"; t on mean d {_number(v.mean_d)}" if p.env == "across envs" and v.expect in "<>"
+              and np.isfinite(v.mean_d) else "")
+    hypothesis = np.isfinite(v.p) or bool(v.p_bounds)
+    t_text = f"{_p_text(v.p, v.p_bounds)} / {_p_text(v.p_adj, v.p_adj_bounds)}" if hypothesis else "–"
+    flip_text = "–"
+    if np.isfinite(v.p_flip) or v.p_flip_bounds:
+        flip_text = f"{_p_text(v.p_flip, v.p_flip_bounds)} / {_p_text(v.p_flip_adj, v.p_flip_adj_bounds)}"
+        if not v.flip_reachable:
+            flip_text += f" (cannot reject here: its smallest p is {_number(v.flip_floor)})"
+    verdict = v.verdict
+    if v.verdict_t:
+        verdict = f"{'**' + v.verdict + '**' if v.verdict == judge.FRAGILE else v.verdict}: " \
+                  f"{tests_text(v.verdict_t, v.verdict_flip)}"
+    why = "; ".join(x for x in (v.reason, v.note) if x)
     a, b = p.a.replace("|", "\\|"), p.b.replace("|", "\\|")
-    return (f"| {p.env} | `{a}` | `{b}` | {v.expect} | {_number(v.mean_a)} | {_number(v.mean_b)} | {ci}{margin}{poi} "
-            f"| {v.n} | {p_text} | {v.verdict} | {v.reason} |")
+    return (f"| {p.env} | `{a}` | `{b}` | {v.expect} | {_number(v.mean_a)} | {_number(v.mean_b)} | {ci}{margin}{poi}"
+            f"{t_mean} | {v.n} | {t_text} | {flip_text} | {mde_text(v)} | {verdict} | {why} |")
 
 
 def summary_table(results: list[Result]) -> str:
-    lines = ["| claim | thesis (section) | statistic, window | verdict | parts |", "|---|---|---|---|---|"]
+    lines = ["| claim | thesis (section) | statistic, window | verdict | t test | sign-flip | parts |",
+             "|---|---|---|---|---|---|---|"]
     for r in results:
         c = r.claim
         tally = ", ".join(f"{n} {v}" for v, n in counts_of_parts(r).items())
         where = "across envs" if c.across else ", ".join(c.envs)
         lines.append(f"| [{c.id}](#{c.id}) | “{c.quote}” ({c.section}) | {c.statistic}, {c.window}; "
-                     f"{where} | **{r.verdict}** | {tally or '–'} |")
+                     f"{where} | **{r.verdict}** | {r.verdict_t or '–'} | {r.verdict_flip or '–'} | {tally or '–'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -479,26 +528,81 @@ def counts_of_parts(result: Result) -> dict[str, int]:
     return {v: n for v in VERDICTS if (n := found.count(v))}
 
 
-def markdown(results: list[Result]) -> str:
+METHOD = (
+    "Judge (experiments/judge.py): seeds paired across configs, a group's configs averaged within each seed, and two "
+    "tests of every comparison on the per-seed differences A_i − B_i: the one-sample **t test**, and the exact paired "
+    "permutation test that flips the sign of each difference (**sign-flip**; all 2^n sign patterns for n ≤ "
+    f"{judge.SIGN_FLIP_EXACT_MAX}, else {judge.SIGN_FLIP_DRAWS:,} seeded random ones, p = (1 + hits) / (1 + draws)). "
+    "Across envs, for \"<\" / \">\", the t test sees the mean of the paired normalised differences and the "
+    "permutation test swaps the labels within pairs of the IQM difference. \"≈\" is two one-sided tests (TOST) on "
+    "the differences shifted by ±δ, in both tests alike. Each test gets Holm's correction over every comparison of "
+    f"this report (family-wise α = {judge.ALPHA}), as its own family. A comparison is **supported** or "
+    "**contradicted** only where both tests reject after Holm and decide alike; where one test decides and the other "
+    "does not, it is **fragile**; a claim's verdict is worked out under each test from its parts and combined the "
+    "same way. Differences without variance give the t test no statistic: it does not apply there (p = 1), and the "
+    "sign-flip test is exact. **MDE**: the effect the t test detects with "
+    f"{judge.POWER * 100:.0f} % power at α/m, Holm's strictest threshold in the family (a p below it is rejected "
+    "whatever the others), with df = n − 1 and s the sample SD of the differences: "
+    f"±(t_{{1−α/(2m)}} + t_{{{judge.POWER:g}}}) · s/√n for \"<\", \">\", \"≠\"; for \"≥\" the one-sided "
+    f"(t_{{1−α/m}} + t_{{{judge.POWER:g}}}) · s/√n above −δ; for \"≈\" the smallest margin δ that TOST establishes "
+    f"with that power at a true difference of 0, (t_{{1−α/m}} + t_{{{1 - (1 - judge.POWER) / 2:g}}}) · s/√n. "
+    "With n pairs the sign-flip test cannot give a p below 2^(1−n) two-sided (2^−n one-sided); where Holm could "
+    "not reject a comparison even with every sign-flip p of the family at that floor, its sign-flip cell says so. "
+    f"**not measurable** where an agent had made fewer than {judge.MIN_UPDATES} updates by the window's end (or, for "
+    "the final window, the window reaches into the warm-up); a claim with several parts holds only where every part "
+    "does. p: raw / Holm-adjusted; ∈ [low, high]: a p known only within bounds.")
+
+
+def family_notes(results: list[Result]) -> list[str]:
+    """What the sign-flip test can reach in this family: per number of pairs, its smallest p against α/m."""
+    judged = [p.verdict for r in results for p in r.parts if np.isfinite(p.verdict.alpha_first)]
+    if not judged:
+        return []
+    m, alpha_first = len(judged), judged[0].alpha_first
+    lines = []
+    for n, floor in sorted({(v.n, v.flip_floor) for v in judged}):
+        mine = [v for v in judged if (v.n, v.flip_floor) == (n, floor)]
+        blocked = sum(not v.flip_reachable for v in mine)
+        what = ("the sign-flip test can reject none of them, whatever their data" if blocked == len(mine)
+                else f"the sign-flip test cannot reject {blocked} of them, whatever their data" if blocked
+                else "Holm's thresholds are within its reach")
+        lines.append(f"{len(mine)} comparison(s) of n = {n} pairs whose smallest sign-flip p is {_number(floor)}: "
+                     f"{what}.")
+    return [f"Sign-flip reach in this family (m = {m}, α/m = {judge.ALPHA}/{m} = {alpha_first:.3g}): "
+            + " ".join(lines), ""]
+
+
+def pairing_note(pairing: dict[str, float] | None) -> list[str]:
+    """The measured correlation across seeds of two configs' per-seed final returns, per env."""
+    if not pairing:
+        return []
+    shown = ", ".join(f"{env} {rho:+.2f}" for env, rho in pairing.items() if np.isfinite(rho))
+    if not shown:
+        return []
+    return [f"Pairing: the mean over pairs of configs of the correlation across seeds of their per-seed final "
+            f"returns (table.csv), per env: {shown}. Pairing seeds narrows a difference's spread only in proportion "
+            "to that correlation (Var(A − B) = Var A + Var B − 2ρ SD_A SD_B); near 0, the paired tests are as "
+            "wide as unpaired ones.", ""]
+
+
+def markdown(results: list[Result], pairing: dict[str, float] | None = None) -> str:
     if not results:
         return "No comparative sentence of the thesis is evaluated on this figure's runs.\n"
-    lines = [", ".join(f"{n} {v}" for v, n in counts(results).items()) + ".", "",
-             "Judge (experiments/judge.py): seeds paired across configs, a group's configs averaged within each seed; "
-             "a one-sample t test on the per-seed differences; Holm's correction over every comparison of this "
-             f"report (family-wise α = {judge.ALPHA}); **not measurable** where an agent had made fewer than "
-             f"{judge.MIN_UPDATES} updates by the window's end (or, for the final window, the window reaches into the "
-             "warm-up); a claim with several parts holds only where every part does. p: raw / Holm-adjusted.", "",
-             summary_table(results)]
+    lines = [", ".join(f"{n} {v}" for v, n in counts(results).items()) + ".", "", METHOD, "",
+             *family_notes(results), *pairing_note(pairing), summary_table(results)]
     for r in results:
         c = r.claim
-        lines += [f"### {c.id}", "", f"“{c.quote}” ({c.section}). **{r.verdict}**.", ""]
+        tests = (f" (t test: {r.verdict_t}; sign-flip: {r.verdict_flip})"
+                 if r.verdict_t and r.verdict_t != "not run" and r.verdict != judge.REPORTED else "")
+        lines += [f"### {c.id}", "", f"“{c.quote}” ({c.section}). **{r.verdict}**{tests}.", ""]
         if c.reading:
             lines += [f"Reading: {c.reading}.", ""]
         if c.code_note:
             lines += [f"Where the thesis's code differs: {c.code_note}.", ""]
         if r.parts:
-            lines += ["| env | A | B | expect | A | B | A − B [95 % CI] | n | p raw / Holm | verdict | why |",
-                      "|---|---|---|---|---|---|---|---|---|---|---|", *map(part_row, r.parts), ""]
+            lines += ["| env | A | B | expect | A | B | A − B [95 % CI] | n | t test: p / Holm | sign-flip: p / Holm "
+                      "| MDE at α/m | verdict: by which test | why |",
+                      "|---|---|---|---|---|---|---|---|---|---|---|---|---|", *map(part_row, r.parts), ""]
     return "\n".join(lines)
 
 

@@ -1,24 +1,45 @@
 """The reproduction's summary: `python -m experiments.report [out=reproduce] [to=reports]`.
 
 Copies every figure folder that `experiments.reproduce` wrote under `out` (figure, table, claims; the 3-seed
-folders and the `_<N>seeds` ones) to `to`, and writes `to/summary.md` from every figure folder `to` then holds,
-those of earlier reproductions too: one row per thesis claim and figure, with its verdict from the largest seed set
-that ran the claim (a smaller set may cover more of its envs), the budget it was judged at (a fraction of the
-thesis's is marked), and the verdict on the thesis's 3 seeds beside it. The beyond-the-thesis figures are copied
-and left out of the summary: their claims are possjax's hypotheses, not the thesis's.
+folders and the `_<N>seeds` ones) to `to`, judges every figure folder `to` then holds again from the per-seed
+values it keeps (`rejudge`: no training), and writes `to/summary.md` from them, those of earlier reproductions too:
+one row per thesis claim and figure, with its verdict from the largest seed set that ran the claim (a smaller set
+may cover more of its envs), which of the two tests decided it, the budget it was judged at (a fraction of the
+thesis's is marked), and the verdict on seeds 0–2 alone beside it (the same runs' first seeds, not an independent
+replication); then the measured correlation of per-seed finals across configs, which says how much the pairing of
+seeds narrows a difference. The beyond-the-thesis figures are copied, judged again and left out of the summary:
+their claims are possjax's hypotheses, not the thesis's.
+
+Re-judging a folder whose claims.json keeps each comparison's per-seed values (as `experiments.reproduce` writes
+it) recomputes nothing but Holm's correction and the verdicts. A folder written before claims.json kept them holds
+per seed only its table's final returns, rounded to 0.1: where a comparison is of final returns or of their spread
+across seeds, its per-seed values are read back from the table, each within ± the rounding, and its sign-flip p
+gets the bounds that rounding allows (`judge.paired_tests`); its t test is recomputed exactly from the n, mean and
+interval that claims.json holds. For any other statistic the folder keeps no per-seed value: the sign-flip p is
+known only to lie between its floor and 1, and a verdict that needs it stays unsettled under that test.
 """
 
 from __future__ import annotations
 
+import csv
+import dataclasses
 import json
+import math
 import re
 import shutil
 import sys
 from pathlib import Path
 
-from possjax.experiments import thesis
+import numpy as np
+from scipy import stats
+
+from possjax.experiments import claims as claims_module
+from possjax.experiments import judge, thesis
 
 COPIED = ("table.md", "table.csv", "claims.md", "claims.json", "scales.json")
+TABLE_ROUNDING = 0.05  # table.csv's per-seed finals are printed to 0.1: each within ± 0.05 of the run's value
+REREAD = "per-seed values re-read from table.csv (rounded to 0.1)"
+NOT_KEPT = "the folder keeps no per-seed values of this statistic: the sign-flip p is known only within its bounds"
 
 
 def figure_folders(out: Path) -> dict[str, dict[int, Path]]:
@@ -52,11 +73,206 @@ def judged_in(result: dict) -> str:
     return ("across " if across else "") + ", ".join(judged) + (f" (not run: {', '.join(missing)})" if missing else "")
 
 
+# --- per-seed values a folder keeps --------------------------------------------------------------------------
+
+
+def table_finals(folder: Path) -> dict[str, dict[str, np.ndarray]]:
+    """Per env, per config label: the per-seed final returns of the folder's table.csv (rounded to 0.1)."""
+    found: dict[str, dict[str, np.ndarray]] = {}
+    path = folder / "table.csv"
+    if path.is_file():
+        with path.open() as f:
+            for row in csv.DictReader(f):
+                found.setdefault(row["env"], {})[row["config"]] = np.array(row["per_seed"].split(), float)
+    return found
+
+
+def pairing(folder: Path) -> dict[str, float]:
+    """Per env: the mean over pairs of configs of the correlation across seeds of their per-seed final returns."""
+    return {env: judge.seed_correlation(list(configs.values())) for env, configs in table_finals(folder).items()}
+
+
+def _claim(data: dict) -> claims_module.Claim:
+    fields = {f.name for f in dataclasses.fields(claims_module.Claim)}
+    c = {k: v for k, v in data.items() if k in fields}
+    return claims_module.Claim(**{**c, "figures": tuple(c["figures"]), "envs": tuple(c["envs"]),
+                                  "pairs": tuple(tuple(pair) for pair in c["pairs"])})
+
+
+def _verdict(data: dict) -> judge.Verdict:
+    fields = {f.name: f for f in dataclasses.fields(judge.Verdict)}
+    return judge.Verdict(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in fields})
+
+
+def _constant_b(claim: claims_module.Claim, b: str) -> float | None:
+    for _, pattern in claim.pairs:
+        if not isinstance(pattern, str) and str(pattern) == b:
+            return float(pattern)
+    return None
+
+
+def _group(finals: dict[str, np.ndarray], pattern: str, statistic: str) -> tuple[np.ndarray, float]:
+    """Per seed the group's mean over its configs of the statistic, and the bound on its rounding error."""
+    rows = [x for label, x in finals.items() if re.search(pattern, label)]
+    if not rows:
+        raise ValueError(f"no config of the table matches {pattern!r}")
+    if statistic == "spread":
+        return np.mean([judge.levene_deviation(x) for x in rows], axis=0), 2 * TABLE_ROUNDING
+    return np.mean(rows, axis=0), TABLE_ROUNDING
+
+
+def _check(what: str, kept: float, again: float, slack: float) -> None:
+    if math.isfinite(kept) and not abs(kept - again) <= slack + 1e-9 * max(1.0, abs(kept)):
+        raise ValueError(f"{what}: claims.json holds {kept!r}, table.csv gives {again!r} (± {slack:g})")
+
+
+def _summary_sd(v: dict) -> float:
+    """The sample SD of the differences from their mean's 95 % t interval."""
+    n, half = v["n"], (v["high"] - v["low"]) / 2
+    return half * math.sqrt(n) / float(stats.t.ppf(0.975, n - 1)) if n > 1 else math.nan
+
+
+def _kept_label_swaps(n: int) -> tuple[float, str]:
+    """The floor and method of the label-swap p that a folder written before kept: every 2^n swap up to 16 pairs,
+    else 20,000 random ones (seed 0)."""
+    if n <= 16:
+        return 2.0 ** (1 - n), f"exact: all 2^{n} label swaps of the IQM difference (computed from the runs)"
+    return 1 / 20_001, "Monte Carlo: 20,000 random label swaps of the IQM difference (seed 0; computed from the runs)"
+
+
+def _per_env_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge.Verdict:
+    """A per-env comparison of a folder written before claims.json kept per-seed values, pending."""
+    v = part["verdict"]
+    n, diff, sd = v["n"], v["diff"], _summary_sd(v)
+    constant = v["high"] - v["low"] <= 1e-12 * max(1.0, abs(diff))
+    common = dict(name=v["name"], expect=v["expect"], reading=v["reading"], n=n, mean_a=v["mean_a"],
+                  mean_b=v["mean_b"], diff=diff, low=v["low"], high=v["high"], margin=v["margin"], mean_d=diff,
+                  sd=0.0 if constant else sd)
+    summary = (n, diff, 0.0 if constant else sd)
+    if constant:  # every difference is the mean: the per-seed differences are known exactly
+        d = np.full(n, diff)
+        return judge.Verdict(**common, **judge.paired_tests(d, v["expect"], v["margin"], t_summary=summary))
+    if claim.window == "final" and claim.statistic in ("return", "spread") and part["env"] in finals:
+        env_finals = finals[part["env"]]
+        a, slack_a = _group(env_finals, part["a"], claim.statistic)
+        constant_b = _constant_b(claim, part["b"])
+        b, slack_b = (constant_b, 0.0) if constant_b is not None else _group(env_finals, part["b"], claim.statistic)
+        a, b = judge.paired(a, b)
+        if len(a) != n:
+            raise ValueError(f"{v['name']}: {n} paired seeds in claims.json, {len(a)} in table.csv")
+        _check(f"{v['name']}: mean of A", v["mean_a"], float(np.mean(a)), slack_a)
+        _check(f"{v['name']}: mean of B", v["mean_b"], float(np.mean(b)), slack_b)
+        _check(f"{v['name']}: SD of A − B", sd, float(np.std(a - b, ddof=1)),
+               (slack_a + slack_b) * math.sqrt(n / (n - 1)))
+        tests = judge.paired_tests(a - b, v["expect"], v["margin"], slack=slack_a + slack_b, t_summary=summary)
+        return judge.Verdict(**common, **{**tests, "note": REREAD}, scores_a=tuple(map(float, a)),
+                             scores_b=tuple(map(float, b)))
+    # the t test from the kept summary; the sign-flip p somewhere between its floor and 1
+    t = judge.paired_tests(np.zeros(n), v["expect"], v["margin"], t_summary=summary)
+    floor = judge.flip_floor(n, v["expect"])
+    return judge.Verdict(**common, p=t["p"], decides=t["decides"], p_flip=math.nan, decides_flip=t["decides"],
+                         p_flip_bounds=(floor, 1.0), flip_method="not computed", flip_floor=floor, note=NOT_KEPT)
+
+
+def _normalised_slack(delta: np.ndarray, slack: float, span: float, span_slack: float) -> np.ndarray:
+    """Per pair, the bound on |d* − d| for d = Δ / R, Δ known within ± slack and R within ± span_slack."""
+    if not span > span_slack:
+        return np.full(delta.shape, math.inf)
+    corners = [(delta + e) / (span + r) for e in (-slack, slack) for r in (-span_slack, span_slack)]
+    return np.max([np.abs(c - delta / span) for c in corners], axis=0)
+
+
+def _across_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge.Verdict:
+    """An across-env comparison of a folder written before claims.json kept per-seed values, pending."""
+    v = part["verdict"]
+    envs = part.get("envs") or list(claim.envs)
+    n, expect = v["n"], v["expect"]
+    kept_floor, kept_method = _kept_label_swaps(n)
+    if claim.window != "final" or claim.statistic not in ("return", "spread") or any(e not in finals for e in envs):
+        # nothing per seed: the label-swap p is the one kept; the t test's p anywhere in [0, 1]
+        decides = "" if v["diff"] == 0 else (judge.SUPPORTED if (v["diff"] > 0) == (expect == ">")
+                                             else judge.CONTRADICTED)
+        return judge.Verdict(
+            name=v["name"], expect=expect, reading=v["reading"], n=n, mean_a=v["mean_a"], mean_b=v["mean_b"],
+            diff=v["diff"], low=v["low"], high=v["high"], margin=v["margin"], poi=v["poi"], poi_low=v["poi_low"],
+            poi_high=v["poi_high"], p=math.nan, p_bounds=(0.0, 1.0), decides=decides, p_flip=v["p"],
+            decides_flip=decides, flip_method=kept_method, flip_floor=kept_floor,
+            note="the folder keeps no per-seed values of this statistic: the t test on the mean of the normalised "
+                 "differences is not computed")
+    norm_a, norm_b, slacks, value_slack = [], [], [], 0.0
+    for env in envs:
+        env_finals = finals[env]
+        a, slack_a = _group(env_finals, part["a"], claim.statistic)
+        b, slack_b = _group(env_finals, part["b"], claim.statistic)
+        every = np.concatenate([judge.levene_deviation(x) if claim.statistic == "spread" else x
+                                for x in env_finals.values()])
+        low, high = float(np.min(every)), float(np.max(every))
+        a, b = judge.paired(a, b)
+        norm_a.append(judge.normalise(a, (low, high)))
+        norm_b.append(judge.normalise(b, (low, high)))
+        slacks.append(_normalised_slack(a - b, slack_a + slack_b, high - low, 2 * slack_a))
+        # a normalised value (x − low) / (high − low) in [0, 1], with x, low within ± slack_a and the span ± 2 slack_a
+        value_slack = max(value_slack, 4 * slack_a / (high - low - 2 * slack_a) if high - low > 2 * slack_a
+                          else math.inf)
+    slack = np.concatenate(slacks)
+    if len(slack) != n:
+        raise ValueError(f"{v['name']}: {n} pairs in claims.json, {len(slack)} in table.csv")
+    iqm_diff = float(judge.iqm(np.concatenate(norm_a)) - judge.iqm(np.concatenate(norm_b)))
+    _check(f"{v['name']}: IQM difference", v["diff"], iqm_diff, 2 * value_slack)  # each order statistic moves ≤ it
+    kept = (v["p"], kept_method) if expect != "≈" else None
+    again = judge.across_normalised(v["name"], norm_a, norm_b, expect, envs, slack=slack, kept_label_swaps=kept)
+    again = dataclasses.replace(again, reading=v["reading"], note=REREAD, verdict=judge.PENDING)
+    if expect == "≈":  # the kept p is the exact t test (TOST) on the mean of the normalised differences
+        again = dataclasses.replace(again, p=v["p"], decides=v["decides"], p_bounds=())
+    else:
+        again = dataclasses.replace(again, flip_floor=kept_floor)
+    return again
+
+
+def _pending_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge.Verdict:
+    v = part["verdict"]
+    if "p_flip" in v:  # kept by this judge: only Holm's correction and the verdicts are worked out again
+        kept = _verdict(v)
+        if not kept.verdict_t:  # no hypothesis: not measurable, reported or untestable
+            return kept
+        return dataclasses.replace(kept, verdict=judge.PENDING, verdict_t="", verdict_flip="")
+    if v["verdict"] in (judge.NOT_MEASURABLE, judge.REPORTED) or not math.isfinite(v["p"]):
+        return _verdict(v)
+    return (_across_again if claim.across else _per_env_again)(claim, part, finals)
+
+
+def rejudge(folder: Path) -> list[claims_module.Result]:
+    """Judge the claims of a figure folder again from the per-seed values it keeps, and write its claims.json and
+    claims.md (the title and budget lines of claims.md kept)."""
+    kept = json.loads((folder / "claims.json").read_text())
+    finals = table_finals(folder)
+    found, pending = [], {}
+    for result in kept:
+        claim = _claim(result["claim"])
+        found.append(claim)
+        pending[claim.id] = [claims_module.Part(p["claim"], p["env"], p["a"], p["b"],
+                                                _pending_again(claim, p, finals), tuple(p.get("envs", ())))
+                             for p in result["parts"]]
+    results = claims_module.judge_parts(found, pending)
+    header = "\n\n".join((folder / "claims.md").read_text().split("\n\n")[:2]) + "\n\n" \
+        if (folder / "claims.md").is_file() else ""
+    (folder / "claims.md").write_text(header + claims_module.markdown(results, pairing(folder)))
+    (folder / "claims.json").write_text(json.dumps([dataclasses.asdict(r) for r in results], indent=1,
+                                                   default=float))
+    return results
+
+
+# --- the summary ---------------------------------------------------------------------------------------------
+
+
 def summary(out: Path) -> str:
     from possjax.experiments.reproduce import FIGURES
 
     rows = ["| claim | thesis (section) | figure | judged in | budget, episodes per seed | verdict (seeds) "
-            "| on the thesis's 3 seeds |", "|---|---|---|---|---|---|---|"]
+            "| decided by | on seeds 0–2 alone (a subset of the same runs, not a replication) |",
+            "|---|---|---|---|---|---|---|---|"]
+    tally: dict[str, int] = {}
+    correlations = []
     for name, by_seeds in figure_folders(out).items():
         if FIGURES[name].beyond:  # its claims are possjax's hypotheses, not the thesis's
             continue
@@ -72,10 +288,27 @@ def summary(out: Path) -> str:
             r = results[most][claim_id]
             c = r["claim"]
             other = "(the same)" if most == thesis.SEEDS else three.get(claim_id, {}).get("verdict", "–")
+            by = (claims_module.tests_text(r["verdict_t"], r["verdict_flip"])
+                  if r.get("verdict_t") and r["verdict"] not in ("not run", judge.REPORTED) else "–")
+            tally[r["verdict"]] = tally.get(r["verdict"], 0) + 1
             rows.append(f"| [{claim_id}]({by_seeds[most].name}/claims.md#{claim_id}) | “{c['quote']}” ({c['section']}) "
                         f"| {name} | {judged_in(r)} | {budget_text(by_seeds[most])} | **{r['verdict']}** ({most}) "
-                        f"| {other} |")
-    return "\n".join(rows) + "\n"
+                        f"| {by} | {other} |")
+        for n, folder in sorted(by_seeds.items()):
+            for env, configs in table_finals(folder).items():
+                rho = judge.seed_correlation(list(configs.values()))
+                correlations.append(f"| {folder.name} | {env} | {n} | {len(configs)} | "
+                                    + ("–" if not math.isfinite(rho) else f"{rho:+.3f}") + " |")
+    counted = ", ".join(f"{tally[v]} {v}" for v in claims_module.VERDICTS if v in tally)
+    text = "\n".join(rows) + "\n"
+    text += f"\n{sum(tally.values())} verdicts: {counted}.\n"
+    text += ("\n## Pairing\n\nSeeds are paired across configs (seed i of every config has the same key). Pairing "
+             "narrows the spread of a difference only as far as the two configs' per-seed results are correlated: "
+             "Var(A − B) = Var A + Var B − 2ρ SD_A SD_B. Measured: per figure folder and env, the mean over pairs "
+             "of configs of the correlation across seeds of their per-seed final returns (table.csv).\n\n"
+             "| folder | env | seeds | configs | mean correlation |\n|---|---|---|---|---|\n"
+             + "\n".join(correlations) + "\n")
+    return text
 
 
 def main(argv: list[str]) -> None:
@@ -96,6 +329,9 @@ def main(argv: list[str]) -> None:
             for png in folder.glob("*.png"):
                 shutil.copy2(png, target / png.name)
     # every figure folder `to` holds, also those copied there by earlier reproductions
+    for by_seeds in figure_folders(to).values():
+        for folder in by_seeds.values():
+            rejudge(folder)
     (to / "summary.md").write_text("# Each thesis claim and its verdict\n\n" + summary(to))
     print(f"{to / 'summary.md'} written")
 

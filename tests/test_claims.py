@@ -11,6 +11,9 @@ import pytest
 from possjax.experiments import claims, judge, report, reproduce
 
 SHARED = np.array([0.0, 150.0, 300.0])  # the per-seed part every config shares (common random numbers)
+# Ten seeds, for verdicts that both tests must reach: with 3 the sign-flip test's smallest two-sided p is 0.25.
+SHARED10 = np.linspace(0.0, 450.0, 10)
+JITTER10 = np.array([0.3, -0.2, 0.1, -0.4, 0.2, 0.0, -0.1, 0.4, -0.3, 0.05])  # so that the differences vary
 
 
 def run(env, label, per_seed, episodes=200, episode_steps=50, warmup=1000, every=5, metrics=None):
@@ -107,8 +110,8 @@ def test_both_halves_of_the_stochastic_cartpole_sentence_are_declared():
 
 def test_each_means_every_part_an_average_would_hide_a_failing_one():
     """Bayes far above no update, EMA below it: their pooled mean is above, but "any update method" fails."""
-    runs = [run("e", "ens c bayes mev", SHARED + 60), run("e", "ens c ema mev", SHARED - 20),
-            run("e", "ens c none mev", SHARED)]
+    runs = [run("e", "ens c bayes mev", SHARED10 + 60 + JITTER10), run("e", "ens c ema mev", SHARED10 - 20 + JITTER10),
+            run("e", "ens c none mev", SHARED10)]
     each = claim(pairs=((claims.BAYES, claims.NO_UPDATE), (claims.EMA, claims.NO_UPDATE)))
     pooled = claim(id="pooled", pairs=((claims.UPDATED, claims.NO_UPDATE),))
     results = by_id(claims.evaluate_all([each, pooled], runs))
@@ -118,16 +121,16 @@ def test_each_means_every_part_an_average_would_hide_a_failing_one():
 
 
 def test_a_claim_over_several_envs_holds_only_where_each_env_does():
-    gaps = {"e1": np.array([10.0, 10.1, 9.9]), "e2": np.array([1.0, -1.0, 0.5])}  # e2: no consistent gain
-    runs = [run(e, "A", SHARED + gap) for e, gap in gaps.items()] + [run(e, "B", SHARED) for e in gaps]
+    gaps = {"e1": 10 + JITTER10, "e2": 3 * np.sign(JITTER10 - 0.01) + JITTER10}  # e2: no consistent gain
+    runs = [run(e, "A", SHARED10 + gap) for e, gap in gaps.items()] + [run(e, "B", SHARED10) for e in gaps]
     (r,) = claims.evaluate_all([claim(envs=("e1", "e2"))], runs)
     assert [p.env for p in r.parts] == ["e1", "e2"] and r.parts[0].verdict.verdict == judge.SUPPORTED
     assert r.parts[1].verdict.verdict == judge.INCONCLUSIVE and r.verdict == judge.INCONCLUSIVE
 
 
 def test_a_quorum_claim_tolerates_a_few_failing_configs():
-    runs = [run("cartpole", f"agent {k}", np.array([490.0, 495.0, 492.0]) + k) for k in range(8)]
-    runs += [run("cartpole", "slow agent", np.array([300.0, 320.0, 310.0]))]
+    runs = [run("cartpole", f"agent {k}", 490 + k + 4 * JITTER10) for k in range(8)]
+    runs += [run("cartpole", "slow agent", 300 + 40 * JITTER10)]
     c = claim(envs=("cartpole",), pairs=((r".", 475.0),), each_config=True, quorum=0.8)
     (r,) = claims.evaluate_all([c], runs)
     assert len(r.parts) == 9 and r.verdict == judge.SUPPORTED
@@ -160,8 +163,8 @@ def test_an_across_env_claim_on_part_of_its_envs_names_the_envs_it_covers():
 def test_an_agent_that_has_not_started_learning_is_not_measurable():
     """2 episodes of 50 steps per 1 % of budget: the early window (40 episodes, 2,000 steps) ends 200 updates in for
     a 1,000-step warm-up, but only 50 with a 1,750-step one."""
-    fast = [run("e", "A", SHARED + 5), run("e", "B", SHARED)]
-    slow = [run("e", "A", SHARED + 5), run("e", "B", SHARED, warmup=1750)]
+    fast = [run("e", "A", SHARED10 + 5 + JITTER10), run("e", "B", SHARED10)]
+    slow = [run("e", "A", SHARED10 + 5 + JITTER10), run("e", "B", SHARED10, warmup=1750)]
     (ok,) = claims.evaluate_all([claim(window="early")], fast)
     (late,) = claims.evaluate_all([claim(window="early")], slow)
     assert ok.verdict == judge.SUPPORTED
@@ -197,7 +200,7 @@ def test_rise_compares_the_final_window_with_the_one_before():
 
 
 def test_markdown_gives_each_claims_reading_parts_and_verdict():
-    runs = [run("e", "A", SHARED + 5), run("e", "B", SHARED)]
+    runs = [run("e", "A", SHARED10 + 5 + JITTER10), run("e", "B", SHARED10)]
     text = claims.markdown(claims.evaluate_all([claim(reading="read so")], runs))
     assert "Reading: read so." in text and "**supported**" in text and "| e | `^A` | `^B` | > |" in text
     assert "Holm" in text

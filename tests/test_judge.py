@@ -26,9 +26,11 @@ SMALL = np.array([5.1, 4.9, 5.0])  # a small, consistent advantage
 def test_paired_judge_supports_a_small_consistent_difference_that_an_unpaired_welch_test_misses():
     a, b = config("A", SHARED + SMALL), config("B", SHARED)
     [v] = judge.judge([judge.compare_groups("a_beats_b", [a], [b], judge.FINAL, ">")])
-    assert v.verdict == judge.SUPPORTED and v.n == 3
+    assert v.verdict_t == judge.SUPPORTED and v.n == 3
     assert v.diff == pytest.approx(5.0) and 4.5 < v.low < v.diff < v.high < 5.5
     assert v.p < 1e-3 and v.p_adj == v.p  # a family of one
+    # three seeds: the sign-flip test's smallest two-sided p is 2/2³ = 0.25, so it cannot confirm the t test
+    assert v.p_flip == pytest.approx(0.25) and v.verdict_flip == judge.INCONCLUSIVE and v.verdict == judge.FRAGILE
 
     welch = stats.ttest_ind(SHARED + SMALL, SHARED, equal_var=False)
     assert welch.pvalue > 0.5  # the shared component swamps the difference when seeds are taken as independent
@@ -55,7 +57,7 @@ def test_equivalence_uses_tost_within_the_margin():
     near = judge.compare("near", SHARED + np.array([0.1, -0.1, 0.05]), SHARED, "≈", margin=5.0)
     far = judge.compare("far", SHARED + 20 + np.array([0.1, -0.1, 0.05]), SHARED, "≈", margin=5.0)
     noisy = judge.compare("noisy", SHARED + np.array([30.0, -30.0, 1.0]), SHARED, "≈", margin=5.0)
-    verdicts = {v.name: v.verdict for v in judge.judge([near, far, noisy])}
+    verdicts = {v.name: v.verdict_t for v in judge.judge([near, far, noisy])}
     assert verdicts == {"near": judge.SUPPORTED, "far": judge.CONTRADICTED, "noisy": judge.INCONCLUSIVE}
     d = np.array([0.1, -0.1, 0.05])  # TOST by hand: the larger of the two one-sided p's against ±δ
     t_low, t_high = (d.mean() + 5) / stats.sem(d), (d.mean() - 5) / stats.sem(d)
@@ -68,7 +70,7 @@ def test_a_constant_b_is_a_one_sample_test_and_a_directionless_claim_is_only_rep
     weights = np.array([0.01, 0.02, 0.015])
     below, shown = judge.judge([judge.compare("collapse", weights, 0.05, "<"),
                                 judge.compare("shown", weights, 0.05, "?")])
-    assert below.verdict == judge.SUPPORTED and below.mean_b == pytest.approx(0.05) and below.p_adj == below.p
+    assert below.verdict_t == judge.SUPPORTED and below.mean_b == pytest.approx(0.05) and below.p_adj == below.p
     assert shown.verdict == judge.REPORTED and math.isnan(shown.p) and shown.diff == pytest.approx(-0.035)
 
 
@@ -152,22 +154,24 @@ def test_holm_adjusts_a_known_set_of_p_values():
     assert np.allclose(judge.holm([0.3, 0.9])[0], [0.6, 0.9]) and judge.holm([0.8, 0.7])[0].max() == 1.0
 
 
+def two_tests(name, expect, p, decides, **fields):
+    """A pending comparison whose two tests give the same p and decide the same way."""
+    return judge.Verdict(name, expect, "", p=p, decides=decides, p_flip=p, decides_flip=decides, **fields)
+
+
 def test_judge_applies_holm_across_the_report_and_keeps_each_tests_direction():
-    pending = [judge.Verdict("a", ">", "", p=0.02, decides=judge.SUPPORTED),
-               judge.Verdict("b", ">", "", p=0.5, decides=judge.SUPPORTED),
-               judge.Verdict("c", "<", "", p=0.01, decides=judge.CONTRADICTED),
-               judge.Verdict("d", "≈", "", p=0.015, decides=judge.SUPPORTED),
+    pending = [two_tests("a", ">", 0.02, judge.SUPPORTED), two_tests("b", ">", 0.5, judge.SUPPORTED),
+               two_tests("c", "<", 0.01, judge.CONTRADICTED), two_tests("d", "≈", 0.015, judge.SUPPORTED),
                judge.Verdict("e", ">", "", verdict=judge.NOT_MEASURABLE)]
     out = judge.judge(pending)
     assert [v.verdict for v in out] == [judge.SUPPORTED, judge.INCONCLUSIVE, judge.CONTRADICTED, judge.SUPPORTED,
                                         judge.NOT_MEASURABLE]
     assert np.allclose([v.p_adj for v in out[:4]], [0.045, 0.5, 0.04, 0.045]) and math.isnan(out[4].p_adj)
-    alone = judge.judge([judge.Verdict("x", ">", "", p=0.03, decides=judge.SUPPORTED)])[0]
-    in_family = judge.judge([judge.Verdict(k, ">", "", p=0.03, decides=judge.SUPPORTED) for k in "xyz"])
+    alone = judge.judge([two_tests("x", ">", 0.03, judge.SUPPORTED)])[0]
+    in_family = judge.judge([two_tests(k, ">", 0.03, judge.SUPPORTED) for k in "xyz"])
     assert alone.verdict == judge.SUPPORTED  # significant alone...
     assert [v.verdict for v in in_family] == [judge.INCONCLUSIVE] * 3  # ...not as one of three: 3 × 0.03 > 0.05
-    in_family = judge.judge([judge.Verdict(k, ">", "", p=p, decides=judge.SUPPORTED)
-                             for k, p in zip("xyz", (0.01, 0.04, 0.2))])
+    in_family = judge.judge([two_tests(k, ">", p, judge.SUPPORTED) for k, p in zip("xyz", (0.01, 0.04, 0.2))])
     assert [v.verdict for v in in_family] == [judge.SUPPORTED, judge.INCONCLUSIVE, judge.INCONCLUSIVE]
 
 
@@ -179,9 +183,9 @@ def test_one_failing_pair_makes_an_each_claim_not_supported():
     bayes, ema = config("bayes", SHARED + SMALL), config("ema", SHARED + np.array([3.0, -3.0, 0.5]))
     parts = judge.judge([judge.compare_groups(f"{u}_beats_none", [c], [none], judge.FINAL, ">")
                          for u, c in (("bayes", bayes), ("ema", ema))])
-    assert [v.verdict for v in parts] == [judge.SUPPORTED, judge.INCONCLUSIVE]
-    assert judge.all_of("any_update_beats_none", parts).verdict == judge.INCONCLUSIVE
-    assert judge.all_of("only_bayes", parts[:1]).verdict == judge.SUPPORTED
+    assert [v.verdict_t for v in parts] == [judge.SUPPORTED, judge.INCONCLUSIVE]
+    assert judge.claim_verdicts(parts)[0] == judge.INCONCLUSIVE
+    assert judge.claim_verdicts(parts[:1])[0] == judge.SUPPORTED
 
 
 @pytest.mark.parametrize("verdicts, expected", [
@@ -276,8 +280,8 @@ def test_across_envs_from_configs_keeps_seeds_paired_and_needs_every_env_measura
 def test_non_inferiority_supports_better_or_slightly_worse_and_contradicts_much_worse():
     jitter = np.array([0.2, -0.2, 0.1])
     cases = {"better": SHARED + 20 + jitter, "slightly worse": SHARED - 1 + jitter, "much worse": SHARED - 30 + jitter}
-    verdicts = {v.name: v.verdict for v in judge.judge([judge.compare(k, a, SHARED, "≥", margin=5.0)
-                                                        for k, a in cases.items()])}
+    verdicts = {v.name: v.verdict_t for v in judge.judge([judge.compare(k, a, SHARED, "≥", margin=5.0)
+                                                          for k, a in cases.items()])}
     assert verdicts == {"better": judge.SUPPORTED, "slightly worse": judge.SUPPORTED, "much worse": judge.CONTRADICTED}
 
 
@@ -300,8 +304,12 @@ def test_across_envs_equivalence_is_a_tost_on_the_normalised_differences():
     ref = {e: SCALES[e] for e in SCALES}
     verdicts = judge.judge([judge.across_envs("near", near, base, "≈", ref),
                             judge.across_envs("far", far, base, "≈", ref)])
-    assert [v.verdict for v in verdicts] == [judge.SUPPORTED, judge.CONTRADICTED]
+    assert [v.verdict for v in verdicts] == [judge.SUPPORTED, judge.FRAGILE]
     assert verdicts[0].margin == judge.ACROSS_MARGIN
+    # "far" moves every pair by the same 0.3 of its range: no variance, the t test does not apply, the sign-flip
+    # test contradicts exactly (p of the two-sided test of ±δ: 2 × 2^−12)
+    assert verdicts[1].verdict_t == judge.INCONCLUSIVE and verdicts[1].p == 1.0 and "no variance" in verdicts[1].note
+    assert verdicts[1].verdict_flip == judge.CONTRADICTED and verdicts[1].p_flip == pytest.approx(2 / 2 ** 12)
 
 
 def test_across_envs_equivalence_reports_the_statistic_it_tests():

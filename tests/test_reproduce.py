@@ -53,11 +53,11 @@ def test_budget_counts_each_seeds_first_n():
 # --- protocols and seeds ---------------------------------------------------------------------------------------
 
 def test_claims_of_both_protocols_side_by_side(capsys):
-    from test_claims import SHARED, claim, run
+    from test_claims import JITTER10, SHARED10, claim, run
 
     c = claim()
-    paper = claims.evaluate_all([c], [run("e", "A", SHARED + 5), run("e", "B", SHARED)])
-    code = claims.evaluate_all([c], [run("e", "A", SHARED - 5), run("e", "B", SHARED)])
+    paper = claims.evaluate_all([c], [run("e", "A", SHARED10 + 5 + JITTER10), run("e", "B", SHARED10)])
+    code = claims.evaluate_all([c], [run("e", "A", SHARED10 - 5 + JITTER10), run("e", "B", SHARED10)])
     table = claims.side_by_side({"paper": paper, "thesis_code": code})
     row = next(line for line in table.splitlines() if line.startswith("| t |"))
     assert "paper: verdict | paper: parts | thesis_code: verdict" in table
