@@ -492,8 +492,8 @@ def part_row(p: Part) -> str:
     ci = f"{_number(v.diff)} [{_number(v.low)}, {_number(v.high)}]" if np.isfinite(v.diff) else "–"
     margin = f" (δ={_number(v.margin)})" if np.isfinite(v.margin) else ""
     poi = f"; P(A>B) {v.poi:.2f} [{v.poi_low:.2f}, {v.poi_high:.2f}]" if np.isfinite(v.poi) else ""
-    t_mean = (f"; t on mean d {_number(v.mean_d)}" if p.env == "across envs" and v.expect in "<>"
-              and np.isfinite(v.mean_d) else "")
+    t_mean = (f"; the tests' mean d {_number(v.mean_d)}" if p.env == "across envs" and np.isfinite(v.mean_d)
+              and abs(v.mean_d - v.diff) > 1e-12 else "")
     hypothesis = np.isfinite(v.p) or bool(v.p_bounds)
     t_text = f"{_p_text(v.p, v.p_bounds)} / {_p_text(v.p_adj, v.p_adj_bounds)}" if hypothesis else "–"
     flip_text = "–"

@@ -221,7 +221,10 @@ def _across_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge
     _check(f"{v['name']}: IQM difference", v["diff"], iqm_diff, 2 * value_slack)  # each order statistic moves ≤ it
     kept = (v["p"], kept_method) if expect != "≈" else None
     again = judge.across_normalised(v["name"], norm_a, norm_b, expect, envs, slack=slack, kept_label_swaps=kept)
-    again = dataclasses.replace(again, reading=v["reading"], note=REREAD, verdict=judge.PENDING)
+    # the numbers shown are those kept, of the runs' exact values (the IQM, its bootstrap interval and the paired
+    # probability of improvement); mean_d and sd, which the tests see, come from the table
+    kept_numbers = {k: v[k] for k in ("mean_a", "mean_b", "diff", "low", "high", "poi", "poi_low", "poi_high")}
+    again = dataclasses.replace(again, reading=v["reading"], note=REREAD, verdict=judge.PENDING, **kept_numbers)
     if expect == "≈":  # the kept p is the exact t test (TOST) on the mean of the normalised differences
         again = dataclasses.replace(again, p=v["p"], decides=v["decides"], p_bounds=())
     else:
