@@ -505,7 +505,8 @@ def part_row(p: Part) -> str:
     if v.verdict_t:
         verdict = f"{'**' + v.verdict + '**' if v.verdict == judge.FRAGILE else v.verdict}: " \
                   f"{tests_text(v.verdict_t, v.verdict_flip)}"
-    why = "; ".join(x for x in (v.reason, v.note) if x)
+    method = v.flip_method if v.flip_method.startswith("Monte Carlo") else ""
+    why = "; ".join(x for x in (v.reason, v.note, method and f"sign-flip p: {method}") if x)
     a, b = p.a.replace("|", "\\|"), p.b.replace("|", "\\|")
     return (f"| {p.env} | `{a}` | `{b}` | {v.expect} | {_number(v.mean_a)} | {_number(v.mean_b)} | {ci}{margin}{poi}"
             f"{t_mean} | {v.n} | {t_text} | {flip_text} | {mde_text(v)} | {verdict} | {why} |")
