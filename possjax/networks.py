@@ -54,6 +54,10 @@ def _dot_general(x, w, dimension_numbers, precision=None, preferred_element_type
 ACTIVATIONS = {"relu": nn.relu, "sigmoid": nn.sigmoid}
 
 
+# The variable collection that makes a OneHotDense's kernel a view of some of its rows (`possjax.lazy_rows`).
+ROW_VIEW = "one_hot_rows"
+
+
 class OneHotDense(nn.Module):
     """nn.Dense on a one-hot vector of length `size`, given as the index of its 1 (-1: the all-zero vector).
 
@@ -67,10 +71,14 @@ class OneHotDense(nn.Module):
 
     @nn.compact
     def __call__(self, index: jnp.ndarray) -> jnp.ndarray:
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (self.size, self.features), jnp.float32)
+        # With a ROW_VIEW variable the kernel is a view: its rows are the full kernel's rows `rows` (sorted).
+        rows = self.get_variable(ROW_VIEW, "rows") if self.has_variable(ROW_VIEW, "rows") else None
+        shape = (self.size if rows is None else rows.shape[-1], self.features)
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), shape, jnp.float32)
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
         index = jnp.asarray(index).astype(jnp.int32)
-        row = jnp.take(kernel, jnp.clip(index, 0, self.size - 1), axis=0)
+        position = index if rows is None else jnp.searchsorted(rows, index).astype(jnp.int32)
+        row = jnp.take(kernel, jnp.clip(position, 0, shape[0] - 1), axis=0)
         return jnp.where((index >= 0)[..., None], row, 0.0) + bias
 
 

@@ -9,11 +9,11 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from possjax import optim
-from possjax.agents.base import Agent, PairingError, Transition
+from possjax import lazy_rows, optim
+from possjax.agents.base import Agent, ConfigError, PairingError, Transition
 from possjax.agents.hyper import hyper
 from possjax.networks import ACTIVATIONS, mlp
-from possjax.validation import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Real
+from possjax.validation import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,9 @@ class DQNConfig:
                              doc="small on purpose: recent data keeps CartPole from learning to drift off the track")
     max_grad_norm: float | None = hyper(None, OPTIONAL_RATE, traced=True,
                                         doc="clip the global gradient norm before Adam (null: no clipping)")
+    lazy_rows: bool = hyper(False, Flag(), doc="one-hot observations only (DeepSea): the gradient, Adam and the Polyak "
+                            "target touch only the first layer's rows a batch reads (lazy Adam, an exact lazy target; "
+                            "possjax/lazy_rows.py); false: dense Adam over every row")
 
 
 CONFIGS = {"dqn": DQNConfig}
@@ -51,6 +54,7 @@ class DQNState(NamedTuple):
     params: dict
     target_params: dict
     opt_state: optax.OptState
+    rows: lazy_rows.RowClock | None = None  # with lazy_rows, else None (the state as it always was)
 
 
 def check(spec, cfg) -> None:
@@ -59,6 +63,9 @@ def check(spec, cfg) -> None:
             f"algo={cfg['name']} needs a discrete action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space."
         )
+    if cfg.get("lazy_rows", False) and spec.one_hot_size is None:
+        raise ConfigError(f"algo.lazy_rows=true trains a one-hot observation's first layer row by row, but env="
+                          f"{spec.name}'s observation is not one-hot (env=deep_sea's is); set algo.lazy_rows=false.")
 
 
 def epsilon_greedy(key: jax.Array, greedy_action: jax.Array, num_actions: int, epsilon: float) -> jax.Array:
@@ -77,17 +84,18 @@ def make(spec, cfg) -> Agent:
     net = mlp(cfg, spec.num_actions, spec.one_hot_size)
     optimiser = optim.adam(cfg)
     gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
+    rows = lazy_rows.of(spec, cfg)
 
     def init(key):
         params = net.init(key, jnp.zeros(spec.obs_shape, jnp.float32))
-        return DQNState(params, params, optimiser.init(params))
+        return DQNState(params, params, optimiser.init(params), rows.init())
 
     def act(state, obs, key, explore):
         greedy = jnp.argmax(net.apply(state.params, obs), axis=-1)
         return epsilon_greedy(key, greedy, spec.num_actions, epsilon) if explore else greedy.astype(jnp.int32)
 
     def update(state, batch: Transition, key):
-        next_q = net.apply(state.target_params, batch.next_obs).max(axis=-1)
+        next_q = net.apply(rows.target(state, batch, tau), batch.next_obs).max(axis=-1)
         target = jax.lax.stop_gradient(td_target(batch.reward, batch.terminated, next_q, gamma))
 
         def loss_fn(params):
@@ -95,9 +103,7 @@ def make(spec, cfg) -> Agent:
             q_taken = jnp.take_along_axis(q, batch.action[:, None].astype(jnp.int32), axis=-1)[:, 0]
             return jnp.mean((q_taken - target) ** 2), q_taken
 
-        (loss, q_taken), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        params, opt_state = optim.step(optimiser.update, state.params, grads, state.opt_state)
-        target_params = optim.polyak(params, state.target_params, tau)
-        return DQNState(params, target_params, opt_state), {"loss": loss, "q_mean": q_taken.mean()}
+        (loss, q_taken), grads = rows.value_and_grad(loss_fn, state.params, batch.obs)
+        return rows.learn(optimiser.update, state, grads, tau), {"loss": loss, "q_mean": q_taken.mean()}
 
     return Agent(init=init, act=act, update=update)

@@ -52,10 +52,10 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from possjax import optim
+from possjax import lazy_rows, optim
 from possjax import possibility as poss
 from possjax.agents import dqn
-from possjax.agents.base import SET, Agent, Transition
+from possjax.agents.base import SET, Agent, ConfigError, Transition
 from possjax.agents.hyper import hyper
 from possjax.networks import mlp
 from possjax.validation import OPTIONAL_RATE, POSITIVE, Choice, Flag, Real
@@ -138,10 +138,16 @@ class EnsembleState(NamedTuple):
     opt_state: optax.OptState  # Adam moments per member (leading axis N); see `make`
     log_p: jax.Array  # [N] log possibility weights, max 0
     resampling: Resampling | None = None  # with resample_below set, else None (the state as it always was)
+    rows: lazy_rows.RowClock | None = None  # with lazy_rows, else None
 
 
 def check(spec, cfg) -> None:
     dqn.check(spec, cfg)
+    if cfg.get("lazy_rows", False) and cfg.get("resample_below") is not None:
+        # A resampled member is a noisy copy of another, target included, which the lazily stored target rows
+        # (possjax.lazy_rows) cannot express.
+        raise ConfigError("algo.resample_below copies members whole, which algo.lazy_rows=true cannot follow; "
+                          "set one of them off (algo.resample_below=null or algo.lazy_rows=false).")
 
 
 # ------------------------------------------------------------------ pure pieces
@@ -290,18 +296,17 @@ def resampler(cfg, size: int):
 
 
 def learn(state, grads, optimiser_update, tau: float, neg_log_lik, rule: str, alpha: float, resample, key,
-          **weights):
+          rows=lazy_rows.DENSE, **weights):
     """The end of every ensemble update, on a state with params / target_params / opt_state / log_p fields.
 
-    One optimiser step of every member, the Polyak target update, the possibility update from the
-    members' negative log-likelihoods L_i (taken before the step, as in Algorithm 2; `weights`: the
-    options of `update_log_possibility`, see `weight_options`), then resampling (`resampler`, or None).
+    One optimiser step of every member and the Polyak target update (`rows`: the `possjax.lazy_rows` path), the
+    possibility update from the members' negative log-likelihoods L_i (taken before the step, as in Algorithm 2;
+    `weights`: the options of `update_log_possibility`, see `weight_options`), then resampling (`resampler`, or
+    None).
     Returns (state, metrics: "weight", "weight_mean" and the resampling ones).
     """
-    params, opt_state = optim.step(optimiser_update, state.params, grads, state.opt_state)
-    target_params = optim.polyak(params, state.target_params, tau)
+    state, metrics = rows.learn(optimiser_update, state, grads, tau), {}
     log_p = update_log_possibility(state.log_p, neg_log_lik, rule, alpha, **weights)
-    state, metrics = state._replace(params=params, target_params=target_params, opt_state=opt_state), {}
     if resample is not None:
         state, log_p, metrics = resample[1](key, state, log_p)
     weight = jnp.exp(log_p)
@@ -333,6 +338,7 @@ def make(spec, cfg) -> Agent:
 
     optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)
     resample = resampler(cfg, size)
+    rows = lazy_rows.of(spec, cfg)
 
     def q_values(params, x):
         return ensemble_q(net, params, x)
@@ -340,14 +346,14 @@ def make(spec, cfg) -> Agent:
     def init(key):
         params = init_members(net, spec, key, size)
         return EnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32),
-                             None if resample is None else resample[0])
+                             None if resample is None else resample[0], rows.init())
 
     def act(state, obs, key, explore):
         greedy = greedy_action(q_values(state.params, obs), jnp.exp(state.log_p), action_rule)
         return dqn.epsilon_greedy(key, greedy, spec.num_actions, epsilon) if explore else greedy
 
     def update(state, batch: Transition, key):
-        next_q = q_values(state.target_params, batch.next_obs)  # [B, N, A]
+        next_q = q_values(rows.target(state, batch, tau), batch.next_obs)  # [B, N, A]
         target = jax.lax.stop_gradient(ensemble_target(next_q, batch.reward, batch.terminated, gamma, target_rule,
                                                        order))
 
@@ -358,9 +364,9 @@ def make(spec, cfg) -> Agent:
             # Members' params are disjoint, so the gradient of the sum is each member's own ∇L_i.
             return losses.sum(), (losses, q, q_taken)
 
-        (_, (losses, q, q_taken)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        (_, (losses, q, q_taken)), grads = rows.value_and_grad(loss_fn, state.params, batch.obs)
         state, metrics = learn(state, grads, optimiser_update, tau, losses, possibility_rule, alpha, resample, key,
-                               **weights)
+                               rows, **weights)
         metrics.update({
             "loss": losses.mean(),
             "q_mean": q_taken.mean(),

@@ -62,7 +62,7 @@ import jax.numpy as jnp
 import optax
 
 from possjax import counts as pseudo_counts
-from possjax import optim
+from possjax import lazy_rows, optim
 from possjax.agents import dqn, ensemble, pdqn
 from possjax.agents.base import Agent, Transition
 from possjax.agents.hyper import hyper
@@ -119,10 +119,11 @@ class MVEnsembleState(NamedTuple):
     log_p: jax.Array  # [N] log possibility weights, max 0
     counts: jax.Array | None  # [2^count_bits, A] pseudo-counts with variance_scaling=count, else None
     resampling: ensemble.Resampling | None  # with resample_below set, else None
+    rows: lazy_rows.RowClock | None = None  # with lazy_rows, else None
 
 
 def check(spec, cfg) -> None:
-    dqn.check(spec, cfg)
+    ensemble.check(spec, cfg)
 
 
 # ------------------------------------------------------------------ pure pieces
@@ -177,6 +178,7 @@ def make(spec, cfg) -> Agent:
     action_rule, kappa = cfg["action_selection"], cfg["kappa"]
     scaler = pseudo_counts.batch_scaler(spec, cfg)
     resample = ensemble.resampler(cfg, size)
+    rows = lazy_rows.of(spec, cfg)
 
     def heads(params, x):
         return pdqn.split_heads(ensemble.ensemble_q(net, params, x), num_actions)  # each [..., N, A]
@@ -184,7 +186,8 @@ def make(spec, cfg) -> Agent:
     def init(key):
         params = ensemble.init_members(net, spec, key, size)
         return MVEnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32),
-                               None if scaler is None else scaler[0], None if resample is None else resample[0])
+                               None if scaler is None else scaler[0], None if resample is None else resample[0],
+                               rows.init())
 
     def act(state, obs, key, explore):
         mu, _ = heads(state.params, obs)
@@ -192,7 +195,7 @@ def make(spec, cfg) -> Agent:
         return dqn.epsilon_greedy(key, greedy, num_actions, epsilon) if explore else greedy
 
     def update(state, batch: Transition, key):
-        next_mu, next_log_var = heads(state.target_params, batch.next_obs)  # [B, N, A]
+        next_mu, next_log_var = heads(rows.target(state, batch, tau), batch.next_obs)  # [B, N, A]
         counts, var_scale = state.counts, None
         if scaler is not None:
             counts, var_scale = scaler[1](state.counts, batch.obs, batch.action)
@@ -207,11 +210,12 @@ def make(spec, cfg) -> Agent:
             # Members' params are disjoint, so the gradient of the sum is each member's own gradient.
             return losses.sum(), (losses, mu, mu_a, log_var_a)
 
-        (_, (losses, mu, mu_a, log_var_a)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        (_, (losses, mu, mu_a, log_var_a)), grads = rows.value_and_grad(loss_fn, state.params, batch.obs)
         # Likelihood of the targets before the gradient step, as in Algorithm 2.
         neg_log_lik = jnp.mean(consistency_loss(mu_a, jnp.exp(log_var_a), mu_tgt, var_tgt), axis=0)  # [N]
         new, metrics = ensemble.learn(state._replace(counts=counts), grads, optimiser_update, tau, neg_log_lik,
-                                      possibility_rule, alpha, resample, key, **ensemble.weight_options(cfg))
+                                      possibility_rule, alpha, resample, key, rows,
+                                      **ensemble.weight_options(cfg))
         metrics.update({
             "loss": losses.mean(),
             "q_mean": mu_a.mean(),

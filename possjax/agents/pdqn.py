@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import optax
 
 from possjax import counts as pseudo_counts
-from possjax import optim
+from possjax import lazy_rows, optim
 from possjax.agents import dqn
 from possjax.agents.base import Agent, Transition
 from possjax.agents.hyper import hyper
@@ -73,6 +73,7 @@ class CountedState(NamedTuple):
     target_params: dict
     opt_state: optax.OptState
     counts: jax.Array  # [2^count_bits, A] pseudo-counts N̂(s, a), `possjax.counts`
+    rows: lazy_rows.RowClock | None = None  # with lazy_rows, else None
 
 
 def check(spec, cfg) -> None:
@@ -169,6 +170,7 @@ def make(spec, cfg) -> Agent:
     rule, beta, var_floor = cfg["action_selection"], cfg["beta"], cfg["var_floor"]
     loss_fn_of = LOSS_FNS[cfg["loss"]]
     scaler = pseudo_counts.batch_scaler(spec, cfg)
+    rows = lazy_rows.of(spec, cfg)
 
     def heads(params, obs):
         return split_heads(net.apply(params, obs), num_actions)
@@ -176,15 +178,15 @@ def make(spec, cfg) -> Agent:
     def init(key):
         params = net.init(key, jnp.zeros(spec.obs_shape, jnp.float32))
         if scaler is not None:
-            return CountedState(params, params, optimiser.init(params), scaler[0])
-        return dqn.DQNState(params, params, optimiser.init(params))
+            return CountedState(params, params, optimiser.init(params), scaler[0], rows.init())
+        return dqn.DQNState(params, params, optimiser.init(params), rows.init())
 
     def act(state, obs, key, explore):
         greedy = jnp.argmax(action_scores(*heads(state.params, obs), rule, beta), axis=-1)
         return dqn.epsilon_greedy(key, greedy, num_actions, epsilon) if explore else greedy.astype(jnp.int32)
 
     def update(state, batch: Transition, key):
-        next_mu, next_log_var = heads(state.target_params, batch.next_obs)
+        next_mu, next_log_var = heads(rows.target(state, batch, tau), batch.next_obs)
         next_action = jnp.argmax(next_mu, axis=-1)
         extra, var_scale = {}, None
         if scaler is not None:
@@ -197,10 +199,8 @@ def make(spec, cfg) -> Agent:
             mu, log_var = take(mu, batch.action), take(log_var, batch.action)
             return jnp.mean(loss_fn_of(mu, jnp.exp(log_var), mu_tgt, var_tgt)), (mu, log_var)
 
-        (loss, (mu, log_var)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        params, opt_state = optim.step(optimiser.update, state.params, grads, state.opt_state)
-        target_params = optim.polyak(params, state.target_params, tau)
+        (loss, (mu, log_var)), grads = rows.value_and_grad(loss_fn, state.params, batch.obs)
         metrics = {"loss": loss, "q_mean": mu.mean(), "log_var_mean": log_var.mean()}
-        return state._replace(params=params, target_params=target_params, opt_state=opt_state, **extra), metrics
+        return rows.learn(optimiser.update, state._replace(**extra), grads, tau), metrics
 
     return Agent(init=init, act=act, update=update)

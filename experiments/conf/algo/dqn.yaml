@@ -13,3 +13,4 @@ train_every: 5         # env steps per update
 learning_starts: 1000  # env steps collected (acting with the fresh network) before the first update
 buffer_size: 20000     # small on purpose: recent data keeps CartPole from learning to drift off the track
 max_grad_norm: null    # [sweepable] clip the global gradient norm before Adam (null: no clipping)
+lazy_rows: false       # one-hot observations only (DeepSea): the gradient, Adam and the Polyak target touch only the first layer's rows a batch reads (lazy Adam, an exact lazy target; possjax/lazy_rows.py); false: dense Adam over every row

@@ -13,6 +13,7 @@ train_every: 5                # env steps per update
 learning_starts: 1000         # env steps collected (acting with the fresh network) before the first update
 buffer_size: 20000            # small on purpose: recent data keeps CartPole from learning to drift off the track
 max_grad_norm: null           # [sweepable] clip each member's gradient norm before Adam (null: no clipping)
+lazy_rows: false              # one-hot observations only (DeepSea): the gradient, Adam and the Polyak target touch only the first layer's rows a batch reads (lazy Adam, an exact lazy target; possjax/lazy_rows.py); false: dense Adam over every row
 size: 5                       # ensemble members N, each with its own init, target network and Adam state
 target: conservative          # independent: y_i = r + γ max_a' Q_i⁻(s',a') (4.1.1); conservative: r + γ max_a' min_j Q_j⁻(s',a') (4.1.2)
 possibility_update: ema       # bayes: p_i ← p_i ℓ_i / max_j p_j ℓ_j, ℓ_i = exp(-L_i); ema: max(α p_i_old, bayes) (4.2); none: p = 1; avg_likelihood_ema: clip((1-α) p_i + α ℓ_i / mean_j ℓ_j, 0.1, 1) (the thesis code's unused option)
