@@ -29,8 +29,13 @@ and the auto-reset itself and keeps truncation apart from termination:
   compile without YNNPACK dot fusions, as possjax's own MuJoCo envs do
   (`MujocoEnv.xla_options`, envs/mujoco.py, says why).
 
-Termination predicate on observations (`envs.termination`, for `imagined_termination`):
-none, as for every env not listed there.
+Termination on observations (`EnvSpec.termination_on_obs`, for the transitions a model
+imagines): brax's hopper and walker2d test the health of possjax's Hopper and Walker2d
+(envs/mujoco.py) on the same observation layout, concat(qpos[1:], clip(qvel, -10, 10)) with
+obs[0] the torso height, so the adapter gives them that test with the ranges the brax env
+was built with (its `healthy_*_range` arguments). It gives none where the brax env does not
+terminate when unhealthy, where its observation holds the x position (the layout differs),
+and for every other brax env.
 """
 
 from __future__ import annotations
@@ -73,7 +78,8 @@ class BraxEnv(Environment):
         self._empty_leaves = {i: leaf for i, leaf in enumerate(leaves) if leaf.size == 0}
         obs = jax.eval_shape(flat_observation, state.obs)
         self.spec = EnvSpec(name=PREFIX + name, obs_shape=obs.shape, max_episode_steps=MAX_EPISODE_STEPS,
-                            action_low=(-1.0,) * size, action_high=(1.0,) * size)
+                            action_low=(-1.0,) * size, action_high=(1.0,) * size,
+                            termination_on_obs=termination_on_obs(self.brax_env))
 
     def _pack(self, state) -> tuple:
         """brax's State as the tuple of its leaves that hold data (see the module docstring)."""
@@ -93,6 +99,24 @@ class BraxEnv(Environment):
         state = self.brax_env.step(self._unpack(env_state), jnp.asarray(action, jnp.float32))
         return (flat_observation(state.obs), self._pack(state), jnp.asarray(state.reward, jnp.float32),
                 state.done > 0.5)
+
+
+def termination_on_obs(brax_env):
+    """The health test of brax's hopper or walker2d on its observation (see the module docstring); else None."""
+    from brax.envs.hopper import Hopper
+    from brax.envs.walker2d import Walker2d
+
+    from possjax.envs.mujoco import HealthyRanges, UnhealthyObservation
+
+    # brax keeps its constructor's arguments only as these private attributes
+    if not isinstance(brax_env, (Hopper, Walker2d)) or not brax_env._terminate_when_unhealthy:
+        return None
+    if not brax_env._exclude_current_positions_from_observation:  # obs[0] would be x, not the height
+        return None
+    state = brax_env._healthy_state_range if isinstance(brax_env, Hopper) else None  # walker2d tests no state
+    ranges = HealthyRanges(z=tuple(brax_env._healthy_z_range), angle=tuple(brax_env._healthy_angle_range),
+                           state=None if state is None else tuple(state))
+    return UnhealthyObservation(ranges, brax_env.sys.nq - 2)
 
 
 def make_brax(name: str, backend: str = DEFAULT_BACKEND, **env_kwargs) -> BraxEnv:

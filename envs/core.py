@@ -15,7 +15,7 @@ the time limit and auto-reset live here once.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +38,11 @@ class EnvSpec:
     # Set when the observation stands for a one-hot vector of this length: it is then the index of the 1 (an int32
     # of shape ()), or -1 where the vector is all zeros; the first layer of a network reads that weight row.
     one_hot_size: int | None = None
+    # The env's own termination test written on its observations, obs[..., d] -> bool[...] (True: terminal), for
+    # the states a model imagines (observations, not env states); None where the env has none. The env that owns
+    # the rule sets it (a MuJoCo walker from its healthy ranges), so a wrapper that copies the spec keeps it. A
+    # module-level function or a frozen dataclass, not a closure: two builds of one env then have equal specs.
+    termination_on_obs: Callable[[jax.Array], jax.Array] | None = None
 
     @property
     def discrete(self) -> bool:
@@ -138,7 +143,9 @@ class ObservationNoise(Environment):
     """Wraps an env so every observation it returns is corrupted by N(0, std²).
 
     The underlying state evolves exactly as in the wrapped env; only what the agent
-    sees is noisy (this is the thesis's StochasticCartPole).
+    sees is noisy (this is the thesis's StochasticCartPole). Its spec is the wrapped
+    env's under a new name, so it keeps the wrapped env's rules, `termination_on_obs`
+    among them.
     """
 
     def __init__(self, env: Environment, std: float, name: str):

@@ -15,7 +15,7 @@ One env step (identical to Gymnasium v5 with its default arguments):
   - ctrl_cost_weight * sum(action²), with x_velocity = (x_after - x_before) / dt of
   the root x slide joint (qpos[0]), is_healthy evaluated on the state after the step
   (v5 pays no healthy reward on the step that terminates), weights 1.0 / 1.0 / 1e-3;
-- terminated = not is_healthy, where
+- terminated = not is_healthy, where (`HOPPER_HEALTHY`, `WALKER2D_HEALTHY`)
   Hopper:   all(-100 < concat(qpos[2:], qvel) < 100), 0.7 < z, -0.2 < angle < 0.2;
   Walker2d: 0.8 < z < 2.0, -1 < angle < 1;
   (z = qpos[1], angle = qpos[2], unclipped velocities, strict inequalities);
@@ -30,6 +30,14 @@ step when params are passed explicitly):
 - `sparse_walker2d`: Walker2d-v5's reward minus its alive bonus, i.e. healthy reward
   0 (v5's bonus is 1.0 * is_healthy, so this is forward reward - control cost on
   every step, the terminating one included).
+
+Termination on observations (`EnvSpec.termination_on_obs`, for the transitions a state model
+imagines, which are observations, not states): the same healthy ranges read from the
+observation concat(qpos[1:], clip(qvel, -10, 10)), obs[0] = z, obs[1] = angle, obs[1:nq-1] =
+qpos[2:] (`UnhealthyObservation`). Walker2d's is exactly the env's test. Hopper's also ends on
+|qvel| >= 100, which the clipped observation cannot show (it holds ±10 at most), so on such a
+state the observation's test says healthy where the env terminates: the one place they differ.
+HalfCheetah never terminates and has none.
 
 Env state (`MujocoState`) is only qpos, qvel and the solver warm start
 (qacc_warmstart, carried across steps as MuJoCo C does in mjData). Everything else
@@ -73,6 +81,7 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass
 from typing import NamedTuple
 
 # Headless Linux: let mujoco.Renderer use EGL (must be chosen before mujoco is first
@@ -103,6 +112,50 @@ SOLVER = {
 }
 
 
+class HealthyRanges(NamedTuple):
+    """A planar walker's healthy test, Gymnasium v5's ranges: open intervals (low, high), None for an open end."""
+
+    z: tuple[float | None, float | None]  # torso height qpos[1]
+    angle: tuple[float | None, float | None]  # torso angle qpos[2]
+    state: tuple[float, float] | None = None  # every entry of concat(qpos[2:], qvel); None: not tested
+
+
+HOPPER_HEALTHY = HealthyRanges(z=(0.7, None), angle=(-0.2, 0.2), state=(-100.0, 100.0))
+WALKER2D_HEALTHY = HealthyRanges(z=(0.8, 2.0), angle=(-1.0, 1.0))
+
+
+def within(x: jax.Array, bounds: tuple) -> jax.Array:
+    """low < x < high, elementwise; an end that is None is not tested."""
+    low, high = bounds
+    inside = jnp.ones(jnp.shape(x), jnp.bool_)
+    if low is not None:
+        inside = inside & (low < x)
+    if high is not None:
+        inside = inside & (x < high)
+    return inside
+
+
+def healthy(ranges: HealthyRanges, z: jax.Array, angle: jax.Array, rest: jax.Array) -> jax.Array:
+    """`ranges`' test on the height, the angle and `rest` [..., k] (the entries `ranges.state` bounds)."""
+    ok = within(z, ranges.z) & within(angle, ranges.angle)
+    if ranges.state is not None:
+        ok = jnp.all(within(rest, ranges.state), axis=-1) & ok
+    return ok
+
+
+@dataclass(frozen=True)
+class UnhealthyObservation:
+    """The termination test of `ranges` on an observation [..., d] laid out as concat(qpos[1:], clipped qvel):
+    True where the walker is unhealthy. `joints` = nq - 2 entries after the height are qpos[2:], the angle first;
+    the velocities are not tested (see the module docstring)."""
+
+    ranges: HealthyRanges
+    joints: int
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return ~healthy(self.ranges, obs[..., 0], obs[..., 1], obs[..., 1:1 + self.joints])
+
+
 class MujocoParams(NamedTuple):
     """Reward weights (v5 names); dense and sparse variants differ only here."""
 
@@ -126,6 +179,7 @@ class MujocoEnv(Environment):
     # single loop kernel (possjax.devices.CPU_XLA_FLAGS): 607 instead of 4,377 env-steps/s, one env, one device.
     # The networks' dots in those programs then use XLA's own dot emitter.
     xla_options = {"xla_cpu_experimental_ynn_fusion_type": ""}
+    HEALTHY: HealthyRanges | None = None  # the healthy test; None: the env never terminates
 
     def __init__(self, name: str, xml: str, params: MujocoParams, solver: tuple[int, int] | None):
         mj_model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml))
@@ -147,6 +201,7 @@ class MujocoEnv(Environment):
             max_episode_steps=MAX_EPISODE_STEPS,
             action_low=(-1.0,) * nu,
             action_high=(1.0,) * nu,
+            termination_on_obs=None if self.HEALTHY is None else UnhealthyObservation(self.HEALTHY, nq - 2),
         )
 
     @property
@@ -164,7 +219,11 @@ class MujocoEnv(Environment):
         return jnp.concatenate([state.qpos[1:], jnp.clip(state.qvel, -10.0, 10.0)]).astype(jnp.float32)
 
     def is_healthy(self, state: MujocoState) -> jax.Array:
-        raise NotImplementedError
+        """`HEALTHY`'s test on the physical state, unclipped velocities included (the spec's
+        `termination_on_obs` is the same test on the observation)."""
+        if self.HEALTHY is None:
+            return jnp.bool_(True)
+        return healthy(self.HEALTHY, state.qpos[1], state.qpos[2], jnp.concatenate([state.qpos[2:], state.qvel]))
 
     def physics(self, state: MujocoState, action: jax.Array) -> MujocoState:
         """FRAME_SKIP MJX steps with ctrl = action."""
@@ -227,25 +286,19 @@ class MujocoEnv(Environment):
 class Hopper(MujocoEnv):
     """Hopper-v5 (v5 healthy_state_range, healthy_z_range, healthy_angle_range)."""
 
+    HEALTHY = HOPPER_HEALTHY
+
     def __init__(self, name="hopper", params=MujocoParams(), solver=SOLVER["hopper"]):
         super().__init__(name, "hopper.xml", params, solver)
-
-    def is_healthy(self, state):
-        z, angle = state.qpos[1], state.qpos[2]
-        rest = jnp.concatenate([state.qpos[2:], state.qvel])
-        healthy_state = jnp.all((-100.0 < rest) & (rest < 100.0))
-        return healthy_state & (0.7 < z) & (-0.2 < angle) & (angle < 0.2)
 
 
 class Walker2d(MujocoEnv):
     """Walker2d-v5 (v5 healthy_z_range and healthy_angle_range)."""
 
+    HEALTHY = WALKER2D_HEALTHY
+
     def __init__(self, name="walker2d", params=MujocoParams(), solver=SOLVER["walker2d"]):
         super().__init__(name, "walker2d.xml", params, solver)
-
-    def is_healthy(self, state):
-        z, angle = state.qpos[1], state.qpos[2]
-        return (0.8 < z) & (z < 2.0) & (-1.0 < angle) & (angle < 1.0)
 
 
 # Classic RK4 as a loop over its four stages. Stage 0 (a = 0) evaluates the
@@ -336,6 +389,7 @@ class HalfCheetah(MujocoEnv):
     """HalfCheetah-v5 with Gymnasium's default arguments."""
 
     INTEGRATOR = mujoco.mjtIntegrator.mjINT_EULER  # one forward pass per mjx.step: nothing to unroll
+    HEALTHY = None  # HalfCheetah-v5 never terminates
 
     def __init__(self, name="half_cheetah", params=MujocoParams(healthy_reward=0.0, ctrl_cost_weight=0.1),
                  solver=SOLVER["half_cheetah"]):
@@ -344,9 +398,6 @@ class HalfCheetah(MujocoEnv):
 
     def obs(self, state):
         return jnp.concatenate([state.qpos[1:], state.qvel]).astype(jnp.float32)
-
-    def is_healthy(self, state):
-        return jnp.bool_(True)  # HalfCheetah-v5 never terminates
 
     def physics(self, state, action):
         data = self._data0.replace(qpos=state.qpos, qvel=state.qvel, qacc_warmstart=state.qacc_warmstart,

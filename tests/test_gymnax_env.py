@@ -14,7 +14,6 @@ import pytest
 
 from possjax import ConfigError, compose_config, envs
 from possjax.config import check_config
-from possjax.envs import termination
 
 STEPS = 400
 COPIES = 4
@@ -93,7 +92,7 @@ def test_specs_come_from_gymnax_spaces_and_params():
     assert (car.spec.action_low, car.spec.action_high, car.spec.max_episode_steps) == ((-1.0,), (1.0,), 999)
     pendulum, _ = envs.make("gymnax/Pendulum-v1", time_limit=0)
     assert pendulum.spec.max_episode_steps == envs.NO_TIME_LIMIT
-    assert termination.terminated("gymnax/Pendulum-v1") is None  # no predicate on observations: the safe default
+    assert pendulum.spec.termination_on_obs is None  # no predicate on observations: the safe default
 
 
 def test_unknown_gymnax_id_lists_gymnax_ids():

@@ -13,8 +13,8 @@ import pytest
 from possjax import ConfigError, compose_config, train
 from possjax.agents import Transition, hyper, model_based
 from possjax.agents.model_based import OneStepConfig, ZeroStepConfig
-from possjax.envs import termination
 from possjax.envs.core import EnvSpec
+from possjax.envs.mujoco import HOPPER_HEALTHY, UnhealthyObservation
 from test_ddpg import POINT, Point, algo_cfg, filled_buffer, hand_actor_critic, linear
 
 GAMMA = 0.9
@@ -130,7 +130,9 @@ def test_model_diagnostics_by_hand(name, target):
     np.testing.assert_allclose(metrics["critic_q"], 2 * 1.0 + 4 * 0.3 + 1, rtol=1e-5)  # ddpg's diagnostics too
 
 
-HOPPER = EnvSpec(name="hopper", obs_shape=(11,), max_episode_steps=10, action_low=(-1.0,) * 3, action_high=(1.0,) * 3)
+# Hopper's spec as the env states it (tests/test_termination.py checks its rule), short episodes.
+HOPPER = EnvSpec(name="hopper", obs_shape=(11,), max_episode_steps=10, action_low=(-1.0,) * 3, action_high=(1.0,) * 3,
+                 termination_on_obs=UnhealthyObservation(HOPPER_HEALTHY, joints=4))
 STANDING = jnp.zeros(11).at[0].set(1.0)  # height z = obs[0] = 1, angle and the rest 0: healthy
 
 
@@ -182,27 +184,6 @@ def test_imagined_termination_stops_the_bootstrap_at_an_imagined_fall(name):
             expected = GAMMA * (1.0 + GAMMA * kept) if name == "onestep" else 1.0 + GAMMA * kept
             target = imagine(mb)(hopper_state(mb, -1.0, low, low, quantile=False), transition, jax.random.PRNGKey(5))[2]
             np.testing.assert_allclose(target, [expected], rtol=1e-5, err_msg=f"fall={fall} on={on}")
-
-
-def test_termination_predicate_on_observations_matches_the_env():
-    """Hopper's and Walker2d's predicates on obs agree with the envs' own is_healthy on the physical state
-    (Hopper: wherever |qvel| < 100, which the clipped observation cannot show)."""
-    from possjax import envs
-
-    rng = np.random.default_rng(0)
-    for name in ("hopper", "walker2d"):
-        env, _ = envs.make(name)
-        nq, nv = env.mj_model.nq, env.mj_model.nv
-        qpos = rng.uniform(-0.4, 0.4, (2000, nq)) + np.r_[0.0, 1.0, np.zeros(nq - 2)]
-        qpos[:200, 2:] = rng.uniform(-150, 150, (200, nq - 2))  # Hopper's |qpos[2:]| < 100 bound
-        qvel = rng.uniform(-50, 50, (2000, nv))
-        states = jax.vmap(env.state_from)(qpos, qvel)
-        expected = ~np.asarray(jax.vmap(env.is_healthy)(states))
-        got = np.asarray(termination.terminated(name)(jax.vmap(env.obs)(states)))
-        assert 0.2 < expected.mean() < 0.9  # both outcomes are well represented
-        np.testing.assert_array_equal(got, expected)
-    assert termination.terminated("sparse_hopper") is termination.hopper_terminated
-    assert termination.terminated("point") is None
 
 
 def test_imagined_termination_needs_a_predicate():

@@ -34,9 +34,9 @@ Targets use the target critic Q⁻ (Algorithms 3-4; the prose writes Q_θ) and t
 actor DDPG bootstraps with (`target_actor`, see ddpg.py). Neither model predicts
 termination, so imagined transitions never terminate (as in the thesis), unless
 `imagined_termination: true` (off by default; MuJoCo envs only): an imagined
-successor that the env's own termination predicate, written on observations
-(`possjax.envs.termination`), calls terminal gets no bootstrap, Q⁻(S) -> 0, as a
-real terminal transition gets none.
+successor that the env's own termination test on observations (its spec's
+`termination_on_obs`), calls terminal gets no bootstrap, Q⁻(S) -> 0, as a real
+terminal transition gets none.
 
 On Hopper the method loses seeds to its optimistic targets; what `diagnose`'s metrics show and what
 `imagined_termination` changes: docs/guides/hopper-collapse.md.
@@ -82,7 +82,6 @@ from possjax.agents.base import Agent, ConfigError, Transition
 from possjax.agents.ddpg import ACState, DDPGConfig
 from possjax.agents.dqn import td_target
 from possjax.agents.hyper import hyper
-from possjax.envs import termination
 from possjax.networks import concat, mlp
 from possjax.validation import OPTIONAL_RATE, POSITIVE, Choice, Flag, Integer, Real
 
@@ -186,9 +185,10 @@ def check(spec, cfg) -> None:
     if cfg["name"] == "zerostep" and cfg["neighbour_max"] and cfg["zerostep_q_at"] != "real":
         raise ConfigError("algo.neighbour_max=true needs algo.zerostep_q_at=real: one target per real pair "
                           "(s, a), the max over its neighbours; Q(s*, a*) of each neighbour has its own target.")
-    if cfg["imagined_termination"] and termination.terminated(spec.name) is None:
+    if cfg["imagined_termination"] and spec.termination_on_obs is None:
         raise ConfigError(f"algo.imagined_termination needs the env's termination predicate on observations; "
-                          f"env={spec.name} has none (the MuJoCo envs have: {', '.join(termination.PREDICATES)}).")
+                          f"env={spec.name} has none (its spec's termination_on_obs is None; Hopper and Walker2d "
+                          "have one).")
 
 
 # ----------------------------------------------------------------- state models
@@ -573,7 +573,7 @@ def diagnose(parts: Parts, state: MBState, buffer, key, window):
     - `target_gap`: imagined optimistic target minus the real-transition target
       r + γ (1 - terminated) Q⁻(s', μ⁻(s')) of the same batch transition (zerostep: of every
       neighbour target against its centre's real target; the neighbour's action is μ(s*), not a);
-    - with an env predicate (`possjax.envs.termination`): `imagined_terminal`, the fraction of
+    - with an env predicate (the spec's `termination_on_obs`): `imagined_terminal`, the fraction of
       imagined successors it calls terminal, and `argmax_terminal`, the fraction of targets whose
       maximising successor is one: above `imagined_terminal`, the optimistic max prefers falls.
     """
@@ -618,7 +618,7 @@ def parts_of(spec, cfg) -> Parts:
     model_opt = optim.adam(ddpg.lr_cfg(cfg, "model_lr"))
     reward_opt = optim.adam(ddpg.lr_cfg(cfg, "reward_lr"))
     gamma, n = cfg["gamma"], int(cfg["samples"])
-    env_terminated = termination.terminated(spec.name)  # diagnostics; also the targets' with imagined_termination
+    env_terminated = spec.termination_on_obs  # diagnostics; also the targets' with imagined_termination
     terminal_fn = env_terminated if cfg["imagined_termination"] else None
     aggregate, aggregated_sample = AGGREGATES[cfg["sample_aggregate"]]
     return Parts(ac, model, reward_net, reward_inputs, reward_fn, model_opt, reward_opt,
