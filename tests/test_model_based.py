@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from possjax import ConfigError, compose_config, train
-from possjax.agents import Transition, hyper, model_based
+from possjax.agents import Transition, hyper, model_based, planners, state_models
 from possjax.agents.model_based import OneStepConfig, ZeroStepConfig
 from possjax.envs.core import EnvSpec
 from possjax.envs.mujoco import HOPPER_HEALTHY, UnhealthyObservation
@@ -194,7 +194,7 @@ def test_imagined_termination_needs_a_predicate():
 
 def test_neighbours_are_uniform_in_the_eps_ball():
     centre = jnp.array([[1.0, -2.0, 0.5]])
-    points = model_based.ball(jax.random.PRNGKey(0), centre, 0.05, 20000)  # [K, 1, 3]
+    points = planners.ball(jax.random.PRNGKey(0), centre, 0.05, 20000)  # [K, 1, 3]
     dist = np.linalg.norm(np.asarray(points - centre), axis=-1)
     assert dist.max() <= 0.05 + 1e-6
     np.testing.assert_allclose(dist.mean(), 0.05 * 3 / 4, rtol=0.02)  # E|x| = r d / (d + 1) in a d-ball
@@ -202,9 +202,9 @@ def test_neighbours_are_uniform_in_the_eps_ball():
 
 
 def test_losses_by_hand():
-    np.testing.assert_allclose(model_based.pinball(f32(1.0), f32(0.0), 0.1), 0.1)  # under-predicts: τ e
-    np.testing.assert_allclose(model_based.pinball(f32(0.0), f32(1.0), 0.1), 0.9)  # over-predicts: (1 - τ)|e|
-    nll = model_based.gaussian_nll(f32([1.0, 0.0]), f32([0.0, 0.0]), jnp.log(f32([2.0, 1.0])))
+    np.testing.assert_allclose(state_models.pinball(f32(1.0), f32(0.0), 0.1), 0.1)  # under-predicts: τ e
+    np.testing.assert_allclose(state_models.pinball(f32(0.0), f32(1.0), 0.1), 0.9)  # over-predicts: (1 - τ)|e|
+    nll = state_models.gaussian_nll(f32([1.0, 0.0]), f32([0.0, 0.0]), jnp.log(f32([2.0, 1.0])))
     np.testing.assert_allclose(nll, np.log(2.0) + 1 / 8, rtol=1e-6)
 
 
@@ -213,7 +213,7 @@ def test_state_models_fit_a_noisy_transition(state_model):
     """s' = s + a + U(-1, 1): the Gaussian learns mean s + a and σ² = 1/3; the quantile
     networks the 0.1 and 0.9 quantiles s + a ∓ 0.8."""
     cfg = algo_cfg("onestep", state_model=state_model, hidden=32, lr=1e-2)
-    model = model_based.state_model(Point.spec, cfg)
+    model = state_models.state_model(Point.spec, cfg)
     import optax
 
     opt = optax.adam(1e-2)

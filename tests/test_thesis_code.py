@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from possjax import ConfigError, compose_config, envs, train
-from possjax.agents import Transition, ddpg, ensemble, model_based, pdqn
+from possjax.agents import Transition, ddpg, ensemble, model_based, pdqn, planners
 from omegaconf import OmegaConf
 
 from possjax.config import CONFIG_DIR, check_config
@@ -187,7 +187,7 @@ def test_reward_model_of_s_and_s_next_ignores_the_action():
 
 def test_cube_neighbourhood():
     centre = jnp.array([[1.0, -2.0, 0.5]])
-    offsets = np.asarray(model_based.cube(jax.random.PRNGKey(0), centre, 0.05, 20000) - centre).reshape(-1, 3)
+    offsets = np.asarray(planners.cube(jax.random.PRNGKey(0), centre, 0.05, 20000) - centre).reshape(-1, 3)
     assert np.abs(offsets).max() <= 0.05 + 1e-7
     np.testing.assert_allclose(np.abs(offsets).mean(0), 0.025, rtol=0.02)  # U(-ε, ε) per component: E|x| = ε/2
     assert (np.linalg.norm(offsets, axis=-1) > 0.05).mean() > 0.4  # corners outside the ε-ball (1 - π/6 = 0.48)

@@ -3,71 +3,38 @@
 Both run DDPG's real-transition update (`possjax.agents.ddpg`, reused, not
 copied) and, in the same `update`, train
 
-- a reward model g(s, a, s') by MSE against the observed reward, and
-- a state model of P(s' | s, a), `state_model`:
-  * `gaussian` (Section 5.3.2): one network gives μ(s, a) and log σ(s, a) (diagonal),
-    trained by the NLL  Σ_d log σ_d + (s'_d - μ_d)² / (2σ_d²); samples μ + σ ε;
-  * `quantile` (Section 5.3.1): two networks (one parameter set each, stacked and
-    vmapped) give the τ and 1-τ quantiles (τ = `quantile_tau`, 0.1: the thesis's
-    bounds 0.1 and 0.9), each trained by the pinball loss; samples are uniform
-    between them, q_τ + (q_{1-τ} - q_τ) u, u ~ U(0, 1)^d: every state in the
-    box is fully possible.
+- a reward model g(s, a, s') by MSE against the observed reward (`reward_model`), and
+- a state model of P(s' | s, a), `state_model`: `gaussian` (Section 5.3.2) or
+  `quantile` (Section 5.3.1), in `possjax.agents.state_models`.
 
 Every `plan_every` env steps the loop calls `plan`, one critic step on imagined
 optimistic targets, then one actor step and the Polyak update (Algorithm 3 lines
-40-42, Algorithm 4 lines 38-40):
-
-- `zerostep` (Section 5.1): K = `neighbours` states s*_k drawn uniformly from the
-  ε-ball (ε = `radius`, Euclidean) around each sampled s, a*_k = μ_φ(s*_k), n =
-  `samples` successors s'_{k,i} ~ P(·|s*_k, a*_k), y_{k,i} = g(s*_k, a*_k, s'_{k,i}) +
-  γ Q⁻(s'_{k,i}, μ(s'_{k,i})), y_k = max_i y_{k,i}, loss (1/K) Σ_k (Q(s*_k, a*_k) - y_k)².
-  PROSE OVER PSEUDO-CODE: Algorithm 3 line 36 regresses Q_θ(s_j, a_j), the real
-  pair, onto the neighbour targets; Section 5.1 regresses Q_θ(s*_k, a*_k), the
-  neighbour pair the target was imagined from. We follow the prose
-  (`zerostep_q_at: neighbour`); `zerostep_q_at: real` is the pseudo-code's reading.
-- `onestep` (Section 5.2): n successors S_i ~ P(·|s', μ(s')), R_i = g(s', μ(s'), S_i),
-  y_i = r + γ R_i + γ² Q⁻(S_i, μ(S_i)), y = max_i y_i, loss (Q(s, a) - y)². A real
-  transition that TERMINATED has no continuation, so its target is r
-  (y = r + γ (1 - terminated) [R + γ Q⁻]); truncated ones bootstrap as usual.
-
-Targets use the target critic Q⁻ (Algorithms 3-4; the prose writes Q_θ) and the
-actor DDPG bootstraps with (`target_actor`, see ddpg.py). Neither model predicts
-termination, so imagined transitions never terminate (as in the thesis), unless
-`imagined_termination: true` (off by default; MuJoCo envs only): an imagined
-successor that the env's own termination test on observations (its spec's
-`termination_on_obs`), calls terminal gets no bootstrap, Q⁻(S) -> 0, as a real
-terminal transition gets none.
+40-42, Algorithm 4 lines 38-40). The targets are the planners'
+(`possjax.agents.planners`): zerostep's from the ε-ball neighbours of each real
+state (Section 5.1), onestep's two-step returns from each real successor (Section
+5.2). `imagined_termination: true` (off by default) cuts the bootstrap at an
+imagined successor that the env's own test on observations calls terminal.
 
 On Hopper the method loses seeds to its optimistic targets; what `diagnose`'s metrics show and what
 `imagined_termination` changes: docs/guides/hopper-collapse.md.
 
-`predict_delta: true` (default) parameterises the state model's location as
-s + net(s, a) (for quantiles: both bounds), a reparameterisation of the same
-model class that is much easier to fit than s' itself; `false` is the literal one.
+This module is the agent: its configs, `check`, its state (`MBState`), the parts its
+functions share (`Parts`, made once by `build`) and the functions themselves.
 
 The thesis's code (`loss_func.py`, ActorCriticLossMaxMaxFix_*) runs differently;
-each difference is an option (protocol=thesis_code sets them; docs/guides/thesis-code.md):
+each difference is an option (protocol=thesis_code sets them; docs/guides/thesis-code.md).
+Those of the planners and the state model are listed in their modules; the agent's:
 
 - `plan_probability: p` (null: off): no separate planning update; each update
   regresses on the imagined targets instead of the real ones with probability p
   (the code's rl_p), else on r + γ Q⁻(s', μ⁻(s')). Under vmap one coin per seed
   selects between both targets, so the imagined ones are computed every update.
 - `reward_inputs: ss`: the reward model is R(s, s') (the code's RewardModel), not g(s, a, s').
-- `neighbourhood: cube`: neighbours uniform in s + [-ε, ε]^d, not the Euclidean ball.
-- `neighbour_max: true` (with `zerostep_q_at: real`): one target per real pair,
-  the max over neighbours and successors (the code takes max over both), not the
-  mean over neighbours of the squared errors (Algorithm 3 line 36).
-- `neighbour_actor: target`: a*_k = μ⁻(s*_k), the target actor, as the code does.
-- `sample_aggregate: min`: min instead of max over the imagined targets (the
-  code's pessimistic use_min; with neighbour_max also over neighbours).
-- `model_layers`, `model_activation` (null: `layers`, `activation`): the state
-  model's own hidden layers and activation (the code's Gaussian model: 2 ReLU layers).
 """
 
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 from typing import Callable, ClassVar, NamedTuple
 
@@ -77,17 +44,17 @@ import optax
 
 from possjax import buffer as replay
 from possjax import optim
-from possjax.agents import ddpg
+from possjax.agents import ddpg, state_models
 from possjax.agents.base import Agent, ConfigError, Transition
 from possjax.agents.ddpg import ACState, DDPGConfig
 from possjax.agents.dqn import td_target
 from possjax.agents.hyper import hyper
+from possjax.agents.planners import AGGREGATES, Models, Targets, planner
+from possjax.agents.state_models import StateModel, state_model
 from possjax.networks import concat, mlp
 from possjax.validation import OPTIONAL_RATE, POSITIVE, Choice, Flag, Integer, Real
 
 VARIANTS = ("zerostep", "onestep")
-STATE_MODELS = ("gaussian", "quantile")
-AGGREGATES = {"max": (jnp.max, jnp.argmax), "min": (jnp.min, jnp.argmin)}  # the aggregate and the index of its sample
 
 
 @dataclass(frozen=True)
@@ -95,7 +62,7 @@ class OneStepConfig(DDPGConfig):
     """One-step possibilistic model-based learning (thesis Algorithm 4, Section 5.2) on the DDPG actor-critic."""
 
     name: ClassVar[str] = "onestep"
-    state_model: str = hyper("gaussian", Choice(STATE_MODELS),
+    state_model: str = hyper("gaussian", Choice(state_models.KINDS),
                              doc="gaussian: mean-variance network, NLL (5.3.2); quantile: τ and 1-τ networks, "
                                  "pinball (5.3.1)")
     quantile_tau: float = hyper(0.1, Real(0.0, 0.5, low_open=True, high_open=True), traced=True,
@@ -191,16 +158,7 @@ def check(spec, cfg) -> None:
                           "have one).")
 
 
-# ----------------------------------------------------------------- state models
-
-
-def normal(key, shape):
-    """Standard normal samples by Box-Muller: exact, and on CPU ~10x faster than
-    `jax.random.normal` (whose inverse-erf transform dominated the planning update)."""
-    size = math.prod(shape)
-    u = jax.random.uniform(key, (2, (size + 1) // 2), jnp.float32, minval=jnp.finfo(jnp.float32).tiny)
-    radius, angle = jnp.sqrt(-2.0 * jnp.log(u[0])), (2.0 * jnp.pi) * u[1]
-    return jnp.concatenate([radius * jnp.cos(angle), radius * jnp.sin(angle)])[:size].reshape(shape)
+# ----------------------------------------------------------------- the planners' view of a state
 
 
 def rowwise(fn):
@@ -213,139 +171,6 @@ def rowwise(fn):
         return out.reshape(*lead, *out.shape[1:])
 
     return apply
-
-
-class StateModel(NamedTuple):
-    init: Callable  # key -> params
-    loss: Callable  # (params, obs[B, d], action[B, A], next_obs[B, d]) -> scalar
-    sample: Callable  # (params, obs[..., d], action[..., A], key, n) -> next obs [n, ..., d]
-    predict: Callable  # (params, obs[..., d], action[..., A]) -> point prediction of s' (mean; quantiles: midpoint)
-
-
-def pinball(target, prediction, tau):
-    """The quantile (pinball) loss max((τ - 1) e, τ e) of the error e = target - prediction."""
-    error = target - prediction
-    return jnp.maximum((tau - 1.0) * error, tau * error)
-
-
-def gaussian_nll(next_obs, mean, log_std):
-    """Σ_d log σ_d + (s'_d - μ_d)² / (2 σ_d²), Section 5.3.2 (without the constant)."""
-    return jnp.sum(log_std + 0.5 * ((next_obs - mean) * jnp.exp(-log_std)) ** 2, axis=-1)
-
-
-def state_model(spec, cfg) -> StateModel:
-    dim = spec.obs_shape[-1]
-    delta = bool(cfg["predict_delta"])
-    own = {"layers": cfg["model_layers"], "activation": cfg["model_activation"]}  # null: the shared ones
-    cfg = {**cfg, **{k: v for k, v in own.items() if v is not None}}
-    lo_log_std, hi_log_std = cfg["min_log_std"], cfg["max_log_std"]
-    example = concat(jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
-
-    def offset(obs):
-        return obs if delta else 0.0
-
-    if cfg["state_model"] == "gaussian":
-        net = mlp(cfg, 2 * dim)
-
-        def head(params, obs, action):
-            out = net.apply(params, concat(obs, action))
-            mean, log_std = out[..., :dim], out[..., dim:]
-            return offset(obs) + mean, jnp.clip(log_std, lo_log_std, hi_log_std)
-
-        def loss(params, obs, action, next_obs):
-            mean, log_std = head(params, obs, action)
-            return jnp.mean(gaussian_nll(next_obs, mean, log_std))
-
-        def sample(params, obs, action, key, n):
-            mean, log_std = head(params, obs, action)
-            return mean + jnp.exp(log_std) * normal(key, (n, *mean.shape))
-
-        return StateModel(lambda key: net.init(key, example), loss, sample, lambda *x: head(*x)[0])
-
-    tau = cfg["quantile_tau"]
-    taus = jnp.array([tau, 1.0 - tau], jnp.float32)
-    net = mlp(cfg, dim)
-
-    def bounds(params, obs, action):
-        """[2, ..., d]: the τ and the 1-τ quantile, one network each."""
-        x = concat(obs, action)
-        return offset(obs) + jax.vmap(net.apply, in_axes=(0, None))(params, x)
-
-    def loss(params, obs, action, next_obs):
-        q = bounds(params, obs, action)
-        per_net = pinball(next_obs[None], q, taus[:, None, None]).sum(-1).mean(-1)  # [2]
-        return per_net.sum()  # the two networks' losses; their parameters are disjoint
-
-    def sample(params, obs, action, key, n):
-        lo, hi = bounds(params, obs, action)
-        return lo + (hi - lo) * jax.random.uniform(key, (n, *lo.shape), lo.dtype)
-
-    def predict(params, obs, action):
-        return bounds(params, obs, action).mean(0)
-
-    return StateModel(lambda key: jax.vmap(lambda k: net.init(k, example))(jax.random.split(key, 2)), loss, sample,
-                      predict)
-
-
-# ----------------------------------------------------------------- imagined targets
-
-
-def continuation(successors, terminal_fn):
-    """1 where an imagined successor bootstraps, 0 where `terminal_fn` (None: never) calls it terminal."""
-    if terminal_fn is None:
-        return 1.0
-    return 1.0 - terminal_fn(successors).astype(jnp.float32)
-
-
-def onestep_targets(reward, terminated, next_obs, successors, policy, reward_fn, value_fn, gamma, terminal_fn=None):
-    """Two-step returns y_i = r + γ (1 - terminated) [g(s', μ(s'), S_i) + γ c(S_i) Q⁻(S_i, μ(S_i))]: [n, B].
-
-    `successors` [n, B, d] are the S_i ~ P(·|s', μ(s')); `policy`, `reward_fn`,
-    `value_fn` are the bootstrap policy, the reward model and Q⁻(S, μ(S));
-    c(S) = 1 unless `terminal_fn(S)` (see `continuation`).
-    """
-    first = jnp.broadcast_to(next_obs, successors.shape)
-    action = policy(first)
-    imagined = reward_fn(first, action, successors) + gamma * continuation(successors, terminal_fn) * value_fn(successors)
-    return reward + gamma * (1.0 - terminated.astype(jnp.float32)) * imagined
-
-
-def zerostep_targets(neighbours, actions, successors, reward_fn, value_fn, gamma, terminal_fn=None):
-    """One-step returns y_{k,i} = g(s*_k, a*_k, s'_{k,i}) + γ c(s'_{k,i}) Q⁻(s'_{k,i}, μ(s'_{k,i})): [n, K, B]."""
-    first = jnp.broadcast_to(neighbours, successors.shape)
-    action = jnp.broadcast_to(actions, (*successors.shape[:-1], actions.shape[-1]))
-    return reward_fn(first, action, successors) + gamma * continuation(successors, terminal_fn) * value_fn(successors)
-
-
-def cube(key, centre, radius, k):
-    """k points uniform in the cube centre + [-radius, radius]^d around each centre: [k, *centre.shape]."""
-    return centre + radius * jax.random.uniform(key, (k, *centre.shape), centre.dtype, -1.0, 1.0)
-
-
-def ball(key, centre, radius, k):
-    """k points uniform in the Euclidean ball of `radius` around each centre: [k, *centre.shape]."""
-    k_dir, k_len = jax.random.split(key)
-    direction = normal(k_dir, (k, *centre.shape))
-    direction = direction / jnp.maximum(jnp.linalg.norm(direction, axis=-1, keepdims=True), 1e-12)
-    length = radius * jax.random.uniform(k_len, (k, *centre.shape[:-1], 1), centre.dtype) ** (1.0 / centre.shape[-1])
-    return centre + length * direction
-
-
-# ----------------------------------------------------------------- the planners
-#
-# A planner, `onestep_plan` or `zerostep_plan`, maps one agent state's networks (`Models`), a batch of real
-# transitions and a key to the imagined targets of one planning update (see `imagine_with_successors`).
-
-
-class Models(NamedTuple):
-    """One agent state's networks as the planners call them: functions of [..., d] arrays (see `models_of`)."""
-
-    actor: Callable  # obs -> μ_φ(obs), the online actor
-    target_actor: Callable  # obs -> μ⁻(obs), the target actor
-    policy: Callable  # obs -> the action DDPG bootstraps with (μ⁻ or μ_φ: `target_actor`, see ddpg.py)
-    value: Callable  # obs -> Q⁻(obs, policy(obs))
-    reward: Callable  # (s, a, s') -> g(s, a, s'), the reward model (reward_inputs=ss: R(s, s'))
-    successors: Callable  # (obs, action, key) -> [n, *obs.shape]: n samples of P(·|obs, action), the state model
 
 
 def models_of(ac: ddpg.ActorCritic, model: StateModel, reward_fn: Callable, n: int, state: MBState) -> Models:
@@ -365,82 +190,6 @@ def models_of(ac: ddpg.ActorCritic, model: StateModel, reward_fn: Callable, n: i
                   value=lambda obs: value_fn(obs)[..., 0],
                   reward=lambda *x: rewards(*x)[..., 0],
                   successors=successors)
-
-
-class Targets(NamedTuple):
-    """What both planners' targets need besides the models."""
-
-    gamma: float
-    aggregate: Callable  # (y, axis) -> the aggregate over samples: jnp.max (sample_aggregate=max) or jnp.min
-    terminal_fn: Callable | None = None  # imagined_termination: the env's predicate on observations; None: never
-
-
-class Neighbourhood(NamedTuple):
-    """The zero-step planner's neighbours and the pairs its critic regresses (config keys in brackets)."""
-
-    draw: Callable  # (key, centre, radius, k) -> [k, *centre.shape]: `ball` (neighbourhood=ball) or `cube` (cube)
-    radius: float  # ε (radius)
-    k: int  # K, neighbours per real state (neighbours)
-    target_actor: bool = False  # a*_k = μ⁻(s*_k), the code's (neighbour_actor=target); else μ_φ(s*_k) (online)
-    q_at_real: bool = False  # regress Q(s, a), the real pair (zerostep_q_at=real); else Q(s*_k, a*_k) (neighbour)
-    neighbour_max: bool = False  # one target per real pair, also aggregated over neighbours (neighbour_max)
-
-
-def onestep_plan(models: Models, targets: Targets, batch: Transition, key):
-    """Section 5.2: n successors S_i ~ P(·|s', μ(s')) of each real s' and their two-step returns
-    (`onestep_targets`); the critic regresses the real pair (s, a).
-
-    Returns (obs [B, d], action [B, A], target [B], y [n, B], successors [n, B, d]).
-    """
-    first_action = models.policy(batch.next_obs)
-    successors = models.successors(batch.next_obs, first_action, key)  # [n, B, d]
-    y = onestep_targets(batch.reward, batch.terminated, batch.next_obs, successors, models.policy, models.reward,
-                        models.value, targets.gamma, targets.terminal_fn)
-    return batch.obs, batch.action, targets.aggregate(y, axis=0), y, successors
-
-
-def zerostep_plan(models: Models, targets: Targets, neighbourhood: Neighbourhood, batch: Transition, key):
-    """Section 5.1: K neighbours s*_k of each real s, a*_k = μ_φ(s*_k), n successors s'_{k,i} of each and
-    their one-step returns (`zerostep_targets`).
-
-    Returns (q_obs [N, d], q_action [N, A], target [N], y [n, K, B], successors [n, K, B, d]): N = K B pairs,
-    or the B real pairs with neighbour_max.
-    """
-    nb = neighbourhood
-    k_ball, k_model = jax.random.split(key)
-    neighbours = nb.draw(k_ball, batch.obs, nb.radius, nb.k)  # [K, B, d]
-    # a* = μ_φ(s*), whose value is learned (Algorithm 3 line 27); the code's a* = μ⁻(s*) with neighbour_actor=target
-    actions = (models.target_actor if nb.target_actor else models.actor)(neighbours)
-    successors = models.successors(neighbours, actions, k_model)  # [n, K, B, d]
-    y = zerostep_targets(neighbours, actions, successors, models.reward, models.value, targets.gamma,
-                         targets.terminal_fn)
-    target = targets.aggregate(y, axis=0)  # [K, B]
-    if nb.neighbour_max:  # the code: one target per real pair, also aggregated over neighbours
-        return batch.obs, batch.action, targets.aggregate(target, axis=0), y, successors
-    if nb.q_at_real:  # Algorithm 3 line 36's reading
-        q_obs = jnp.broadcast_to(batch.obs, neighbours.shape)
-        q_action = jnp.broadcast_to(batch.action, actions.shape)
-    else:  # Section 5.1's: Q_θ(s*_k, a*_k)
-        q_obs, q_action = neighbours, actions
-    flat = lambda x: x.reshape(-1, x.shape[-1])  # noqa: E731
-    return flat(q_obs), flat(q_action), target.reshape(-1), y, successors
-
-
-def neighbourhood_of(cfg) -> Neighbourhood:
-    """The zerostep config's `Neighbourhood` (an onestep config has no radius or neighbours)."""
-    return Neighbourhood(draw=cube if cfg["neighbourhood"] == "cube" else ball,
-                         radius=cfg["radius"], k=int(cfg["neighbours"]),
-                         target_actor=cfg["neighbour_actor"] == "target",
-                         q_at_real=cfg["zerostep_q_at"] == "real",
-                         neighbour_max=cfg["neighbour_max"])
-
-
-def planner(cfg, targets: Targets) -> Callable:
-    """The variant's planner, configured: (Models, Transition, key) -> its imagined targets (see above)."""
-    if cfg["name"] == "onestep":
-        return lambda models, batch, key: onestep_plan(models, targets, batch, key)
-    neighbourhood = neighbourhood_of(cfg)
-    return lambda models, batch, key: zerostep_plan(models, targets, neighbourhood, batch, key)
 
 
 # ----------------------------------------------------------------- the agent
