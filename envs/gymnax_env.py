@@ -39,7 +39,7 @@ bsuite diagnostics (`total_bad_episodes`, `denoised_return`) across resets, and 
 state fields restart with each episode here (observations and rewards are the same);
 and `info` from `step_env` is dropped (the core's `info` holds `final_obs`).
 
-Termination predicate on observations (`envs.termination`, for `imagined_termination`
+Termination predicate on observations (`EnvSpec.termination_on_obs`, for `imagined_termination`
 of the model-based agents): none, the safe default, as gymnax defines termination on
 its states.
 """
