@@ -58,7 +58,7 @@ def _map_checkout_folders() -> None:
 
 _map_checkout_folders()
 
-from possjax.agents.base import ConfigError  # noqa: E402
+from possjax.types import ConfigError  # noqa: E402
 from possjax.config import compose_config  # noqa: E402
 from possjax.policy import Policy, load_policy  # noqa: E402
 from possjax.policy_export import export_policy  # noqa: E402

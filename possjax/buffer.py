@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from possjax.agents.base import Transition
+from possjax.types import Transition
 
 
 @struct.dataclass

@@ -32,7 +32,7 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-from possjax.agents.base import ConfigError
+from possjax.types import ConfigError
 
 META = "meta.json"
 

@@ -16,7 +16,7 @@ from possjax import loggers
 from possjax import videos
 from possjax import experiments  # the package of experiments/conf/
 from possjax import pairings
-from possjax.agents.base import ConfigError, PairingError
+from possjax.types import ConfigError, PairingError
 from possjax.sweep import SWEEP_CONFIG, hydra_override
 
 CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"

@@ -19,8 +19,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from possjax.agents.hyper import hyper
-from possjax.validation import Choice, Integer
+from possjax.hyper import hyper
+from possjax.rules import Choice, Integer
 
 SCALINGS = ("none", "count")
 PROJECTION_SEED = 20261214  # the hash is part of the algorithm, not of a run: the same for every seed

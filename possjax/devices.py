@@ -36,6 +36,7 @@ import jax
 from jax.sharding import Mesh
 
 from possjax import cpu_linalg
+from possjax.types import ConfigError
 
 
 # Asked for at `import possjax`: the default num_seeds, so a user's `train(jax.random.PRNGKey(0), cfg)`, whose
@@ -133,8 +134,6 @@ def _add_xla_flags(flags: dict[str, str]) -> None:
 def check_devices(num_seeds: int, what: str | None = None) -> None:
     """Refuse a CPU run whose seeds (a sweep's lanes: `what` says so) cannot each have their own device
     (their numbers would change)."""
-    from possjax.agents.base import ConfigError
-
     have = len(jax.devices())
     if jax.default_backend() == "cpu" and have < num_seeds:
         raise ConfigError(f"{what or f'num_seeds={num_seeds}'} needs one CPU device per seed, but "

@@ -22,7 +22,7 @@ from urllib.parse import urlparse
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from possjax.agents.base import ConfigError
+from possjax.types import ConfigError
 
 NAMES = ("csv", "tensorboard", "wandb")
 PACKAGES = {"tensorboard": ("tensorboardX", "tensorboardX"), "wandb": ("wandb", "'possjax[wandb]'")}

@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from possjax import loggers
 from possjax import videos
-from possjax.agents.base import ConfigError
+from possjax.types import ConfigError
 from possjax.rundir import RunDir
 from possjax.sweep import SWEEP_CONFIG, SWEEP_SUMMARY
 

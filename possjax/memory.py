@@ -22,7 +22,7 @@ from pathlib import Path
 
 import jax
 
-from possjax.agents.base import ConfigError
+from possjax.types import ConfigError
 
 
 def nbytes(tree) -> int:

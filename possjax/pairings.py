@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from possjax import agents
 from possjax import envs
-from possjax.agents.base import PairingError
+from possjax.types import PairingError
 
 # Envs named without registration, one per kind of action space, and what each stands for.
 EXAMPLES = {

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from possjax import agents, checkpoint, sweep
-from possjax.agents.base import ConfigError
+from possjax.types import ConfigError
 from possjax.config import check_record, load_saved_config
 from possjax.envs import EnvSpec
 from possjax.programs import Loop

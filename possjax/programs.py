@@ -36,7 +36,7 @@ from possjax import agents
 from possjax import buffer as replay
 from possjax import envs
 from possjax import sweep
-from possjax.agents.base import Transition
+from possjax.types import Transition
 from possjax.devices import seed_mesh
 
 DIAGNOSE_KEY = 0x6D6E  # folded into a chunk's final key for `agent.diagnose`, leaving the training keys alone

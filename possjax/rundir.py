@@ -13,7 +13,7 @@ import fcntl
 import os
 from pathlib import Path
 
-from possjax.agents.base import ConfigError
+from possjax.types import ConfigError
 
 LOCK = ".lock"
 RUN_FILES = ("metrics.csv", "checkpoints", "summary.json", "sweep.yaml")  # their presence: it holds a run (or a sweep)

@@ -1,7 +1,7 @@
 """Sweeps of numeric hyperparameters, trained as ONE compiled program.
 
 The numeric hyperparameters declared traced in the algo's config dataclass
-(`hyper(..., traced=True)`, `possjax.agents.hyper`: rates, discounts, widths, ...) are
+(`hyper(..., traced=True)`, `possjax.hyper`: rates, discounts, widths, ...) are
 inputs of the compiled training program, not constants baked into it: every lane
 (one seed of one variant) gets its own values, and the agents read them as traced
 scalars (`possjax.agents.base`). So configs that differ only in these values share
@@ -33,8 +33,9 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from possjax import agents, checkpoint
-from possjax.agents import hyper
-from possjax.agents.base import SET, ConfigError
+from possjax import hyper
+from possjax.agents.base import SET
+from possjax.types import ConfigError
 from possjax.validation import check_values
 
 INPUT = "<input>"  # stands for a value in a program's cache key
@@ -45,7 +46,7 @@ SWEEP_SUMMARY = "sweep.json"
 
 def traced(algo: str) -> dict[str, str]:
     """{key: "int32" or "float32"}: the keys of algo `algo` the program takes as inputs (its dataclass's traced
-    fields, `possjax.agents.hyper`): numbers used only in arithmetic."""
+    fields, `possjax.hyper`): numbers used only in arithmetic."""
     return hyper.traced(agents.config_class(algo))
 
 

@@ -25,7 +25,7 @@ from possjax import envs
 from possjax import agents
 from possjax import checkpoint
 from possjax import sweep
-from possjax.agents.base import ConfigError
+from possjax.types import ConfigError
 from possjax import memory
 from possjax import videos
 from possjax.programs import MAX_EVAL_STEPS, PROGRAMS, ProgramCache, Programs, Runner  # noqa: F401  (re-exported)

@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 from PIL import Image, ImageDraw, ImageFont
 
 from possjax import envs
-from possjax.agents.base import ConfigError
+from possjax.types import ConfigError
 
 FOLDER = "videos"
 FPS = 50  # one frame per env step: real time for CartPole and LunarLander (0.02 s steps)

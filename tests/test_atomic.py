@@ -15,8 +15,9 @@ from possjax import envs
 from possjax.envs import two_state
 from possjax.envs.core import EnvSpec
 from possjax import possibility as poss
-from possjax.agents import ConfigError, Transition, atomic
-from possjax.agents.hyper import as_dict
+from possjax.types import ConfigError, Transition
+from possjax.agents import atomic
+from possjax.hyper import as_dict
 
 CONF = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "conf"
 

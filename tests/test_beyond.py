@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from possjax import envs
 from possjax import ConfigError, compose_config, train
 from possjax.agents import mv_ensemble
-from possjax.agents.base import Transition
+from possjax.types import Transition
 from possjax.validation import check_values
 
 SPEC = envs.make("cartpole")[0].spec

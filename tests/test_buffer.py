@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from possjax import buffer
-from possjax.agents.base import Transition
+from possjax.types import Transition
 
 
 def transition(i):

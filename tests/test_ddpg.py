@@ -15,7 +15,8 @@ from possjax import envs
 from possjax.envs.core import EnvSpec, Environment
 from possjax import ConfigError, compose_config, train
 from possjax import buffer as replay
-from possjax.agents import Transition, ddpg
+from possjax.types import Transition
+from possjax.agents import ddpg
 
 CONF = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "conf"
 
@@ -49,7 +50,7 @@ POINT = ["env.name=point", "num_seeds=3", "total_steps=6000", "log_every=1000", 
 def algo_cfg(name="ddpg", **overrides):
     """The plain dict `make` takes: algo `name`'s config dataclass (e.g. `DDPGConfig`) with `overrides`."""
     from possjax import agents
-    from possjax.agents.hyper import as_dict
+    from possjax.hyper import as_dict
 
     return as_dict(agents.config_class(name), **overrides)
 

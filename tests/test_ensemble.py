@@ -14,9 +14,9 @@ from possjax import envs
 from possjax import ConfigError, compose_config, train
 from possjax import agents
 from possjax.agents import dqn, ensemble
-from possjax.agents.hyper import as_dict
+from possjax.hyper import as_dict
 from possjax.validation import check_values
-from possjax.agents.base import Transition
+from possjax.types import Transition
 
 SPEC = envs.make("cartpole")[0].spec
 ALPHA = 0.9

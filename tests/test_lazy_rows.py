@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from possjax import ConfigError, agents, envs, lazy_rows
-from possjax.agents.base import Transition
-from possjax.agents.hyper import as_dict
+from possjax.types import Transition
+from possjax.hyper import as_dict
 
 SIZE = 6  # DeepSea 6×6: 36 one-hot states
 SPEC = envs.make("deep_sea", size=SIZE)[0].spec

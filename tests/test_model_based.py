@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from possjax import ConfigError, compose_config, train
-from possjax.agents import Transition, hyper, model_based, planners, state_models
+from possjax.types import Transition
+from possjax import hyper
+from possjax.agents import model_based, planners, state_models
 from possjax.agents.model_based import OneStepConfig, ZeroStepConfig
 from possjax.envs.core import EnvSpec
 from possjax.envs.mujoco import HOPPER_HEALTHY, UnhealthyObservation

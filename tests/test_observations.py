@@ -9,7 +9,7 @@ import pytest
 
 from possjax import buffer as replay
 from possjax import compose_config, envs, train
-from possjax.agents.base import Transition
+from possjax.types import Transition
 from possjax.envs import gymnax_env
 from possjax.networks import MLP
 

@@ -9,7 +9,7 @@ from possjax import envs
 from possjax import ConfigError, compose_config
 from possjax.agents import pdqn
 from possjax.validation import check_values
-from possjax.agents.base import Transition
+from possjax.types import Transition
 from omegaconf import OmegaConf
 
 

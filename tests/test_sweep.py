@@ -20,7 +20,8 @@ import pytest
 from omegaconf import OmegaConf
 
 from possjax import ConfigError, agents, checkpoint, compose_config, sweep, train, train_sweep
-from possjax.agents.base import SET, Transition
+from possjax.agents.base import SET
+from possjax.types import Transition
 from possjax.envs import EnvSpec
 from possjax.experiments import reproduce
 from possjax.experiments.plot import find_runs, labels

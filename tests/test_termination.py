@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from possjax import envs
-from possjax.agents import Transition, model_based
+from possjax.types import Transition
+from possjax.agents import model_based
 from possjax.envs.core import ObservationNoise
 from possjax.envs.mujoco import HOPPER_HEALTHY, WALKER2D_HEALTHY, HealthyRanges, UnhealthyObservation
 from test_ddpg import algo_cfg, filled_buffer

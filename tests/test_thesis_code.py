@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from possjax import ConfigError, compose_config, envs, train
-from possjax.agents import Transition, ddpg, ensemble, model_based, pdqn, planners
+from possjax.types import Transition
+from possjax.agents import ddpg, ensemble, model_based, pdqn, planners
 from omegaconf import OmegaConf
 
 from possjax.config import CONFIG_DIR, check_config

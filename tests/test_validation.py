@@ -11,8 +11,9 @@ from omegaconf import OmegaConf
 from possjax import ConfigError, compose_config, train
 from possjax.config import CONFIG_DIR
 from possjax import agents
-from possjax.agents import hyper
-from possjax.validation import RULES, Choice, Flag, Integer, Real, Text, algo_rules, check_values
+from possjax import hyper
+from possjax.validation import RULES, algo_rules, check_values
+from possjax.rules import Choice, Flag, Integer, Real, Text
 
 ALGOS = sorted(p.stem for p in (CONFIG_DIR / "algo").glob("*.yaml"))
 ENVS = sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.yaml"))
@@ -107,7 +108,7 @@ def test_the_algo_keys_are_its_dataclass_fields(algo):
 def test_the_yaml_files_are_generated_from_the_dataclasses(tmp_path):
     """experiments/conf/algo/*.yaml are written by `python -m possjax.agents` from the dataclasses."""
     assert sorted(ALGOS) == agents.names(), "an algo without a yaml file, or a yaml file without an algo"
-    stale = [path.name for path in hyper.write_yaml(tmp_path)
+    stale = [path.name for path in agents.write_yaml(tmp_path)
              if path.read_text() != (CONFIG_DIR / "algo" / path.name).read_text()]
     assert not stale, (f"experiments/conf/algo/{', '.join(stale)} differ from the config dataclasses: regenerate "
                        "them with `PYTHONPATH=. python -m possjax.agents` (edit the dataclass, not the yaml)")

@@ -5,9 +5,13 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from possjax.agents.base import Agent, ConfigError, PairingError, Transition
+from pathlib import Path
 
-__all__ = ["Agent", "ConfigError", "PairingError", "Transition", "algo_dict", "complete", "config_class", "get", "names"]
+from possjax import hyper
+from possjax.agents.base import Agent
+from possjax.types import ConfigError
+
+__all__ = ["Agent", "algo_dict", "complete", "config_class", "get", "names", "write_yaml"]
 
 _REGISTRY = {
     "dqn": "possjax.agents.dqn",
@@ -35,7 +39,7 @@ def get(name: str) -> ModuleType:
 
 
 def config_class(name: str) -> type:
-    """The frozen dataclass of algo `name`'s hyperparameters (`possjax.agents.hyper`)."""
+    """The frozen dataclass of algo `name`'s hyperparameters (`possjax.hyper`)."""
     if name not in _REGISTRY:
         raise ConfigError(f"Unknown algo {name!r}. Registered algos: {', '.join(names())}.")
     return importlib.import_module(_REGISTRY[name]).CONFIGS[name]
@@ -51,6 +55,14 @@ def algo_dict(cfg) -> dict:
 def complete(algo_cfg: dict) -> dict:
     """The plain dict of an `algo` config (e.g. a run directory's saved one) with every key its dataclass has:
     a missing one at its default. The agents read `cfg[key]`; the loop builds them from this."""
-    from possjax.agents import hyper
-
     return hyper.complete(config_class(algo_cfg["name"]), algo_cfg)
+
+
+def write_yaml(directory: Path) -> list[Path]:
+    """(Re)generate every algo's `<name>.yaml` in `directory` from its dataclass; the paths written."""
+    written = []
+    for name in names():
+        path = Path(directory) / f"{name}.yaml"
+        path.write_text(hyper.yaml_text(name, config_class(name)))
+        written.append(path)
+    return written

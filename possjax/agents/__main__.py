@@ -1,6 +1,7 @@
 """`python -m possjax.agents`: regenerate experiments/conf/algo/*.yaml from the algos' config dataclasses."""
 
-from possjax.agents.hyper import write_yaml
+from possjax.agents import write_yaml
+from possjax.config import CONFIG_DIR
 
-for path in write_yaml():
+for path in write_yaml(CONFIG_DIR / "algo"):
     print(path)

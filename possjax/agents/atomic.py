@@ -34,9 +34,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from possjax import possibility as poss
-from possjax.agents.base import Agent, PairingError, Transition
-from possjax.agents.hyper import hyper
-from possjax.validation import COUNT, FRACTION, POSITIVE, RATE, Choice, Integer, Real
+from possjax.agents.base import Agent
+from possjax.types import PairingError, Transition
+from possjax.hyper import hyper
+from possjax.rules import COUNT, FRACTION, POSITIVE, RATE, Choice, Integer, Real
 
 SIGMA_SCALINGS = ("none", "count")
 

@@ -1,4 +1,4 @@
-"""The agent interface the training loop calls, and the transition it learns from.
+"""The agent interface the training loop calls (what it learns from is `possjax.types.Transition`).
 
 An algorithm module exposes `make(spec, cfg) -> Agent`, where `cfg` is the plain
 dict of the `algo` config group and `spec` the env's `EnvSpec`. The returned
@@ -6,7 +6,7 @@ functions are pure and act on ONE seed (the loop vmaps them over seeds):
 
     state            = agent.init(key)
     action           = agent.act(state, obs, key, explore)      # obs unbatched; explore static
-    state, metrics   = agent.update(state, batch, key)          # batch: Transition of [B, ...]
+    state, metrics   = agent.update(state, batch, key)          # batch: possjax.types.Transition of [B, ...]
     state, metrics   = agent.plan(state, batch, key)            # optional, every `plan_every` updates
     metrics          = agent.diagnose(state, buffer, key, window) # optional, once per logged chunk
     state            = agent.episode_end(state)                  # optional, after an update whose env steps ended an episode
@@ -16,7 +16,7 @@ ensemble member); it must contain "loss", which the loop checks for NaN/inf.
 `diagnose` reads (never changes) the agent and its replay buffer at the end of each
 logged chunk, `window` being the chunk's env steps; its scalars join updates.csv.
 Every module declares its typed config, `CONFIGS = {name: <frozen dataclass>}`
-(`possjax.agents.hyper`): each key's default, rule and doc, and whether it is traced.
+(`possjax.hyper`): each key's default, rule and doc, and whether it is traced.
 `cfg` always has every key of it (the loop completes it from the defaults), and
 its values were checked by those rules (`possjax.validation`), choices included.
 A module may also expose `check(spec, cfg)` raising `ConfigError` for settings it
@@ -48,24 +48,6 @@ import jax
 
 
 SET = "<set>"  # in a READ_ONLY_WITH condition: the option has any value but null
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot run; raised before any compile."""
-
-
-class PairingError(ConfigError):
-    """An algo that cannot run on an env at all (its action space, its observations), whatever the other settings;
-    `possjax.config.check_config` adds the pairs that do run (`possjax.pairings`)."""
-
-
-class Transition(NamedTuple):
-    obs: jax.Array
-    action: jax.Array
-    reward: jax.Array
-    next_obs: jax.Array  # the true next observation, also when the episode ended
-    terminated: jax.Array  # bool: no bootstrapping past this transition
-    truncated: jax.Array  # bool: time limit hit; bootstrap from next_obs
 
 
 class Agent(NamedTuple):

@@ -50,11 +50,12 @@ import optax
 
 from possjax import buffer as replay
 from possjax import optim
-from possjax.agents.base import Agent, PairingError, Transition
+from possjax.agents.base import Agent
+from possjax.types import PairingError, Transition
 from possjax.agents.dqn import td_target
-from possjax.agents.hyper import hyper
+from possjax.hyper import hyper
 from possjax.networks import ACTIVATIONS, concat, mlp
-from possjax.validation import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
+from possjax.rules import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
 
 
 @dataclass(frozen=True)

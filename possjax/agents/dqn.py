@@ -10,10 +10,11 @@ import jax.numpy as jnp
 import optax
 
 from possjax import lazy_rows, optim
-from possjax.agents.base import Agent, ConfigError, PairingError, Transition
-from possjax.agents.hyper import hyper
+from possjax.agents.base import Agent
+from possjax.types import ConfigError, PairingError, Transition
+from possjax.hyper import hyper
 from possjax.networks import ACTIVATIONS, mlp
-from possjax.validation import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
+from possjax.rules import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
 
 
 @dataclass(frozen=True)

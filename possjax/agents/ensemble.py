@@ -55,10 +55,11 @@ import optax
 from possjax import lazy_rows, optim
 from possjax import possibility as poss
 from possjax.agents import dqn
-from possjax.agents.base import SET, Agent, ConfigError, Transition
-from possjax.agents.hyper import hyper
+from possjax.agents.base import SET, Agent
+from possjax.types import ConfigError, Transition
+from possjax.hyper import hyper
 from possjax.networks import mlp
-from possjax.validation import OPTIONAL_RATE, POSITIVE, Choice, Flag, Real
+from possjax.rules import OPTIONAL_RATE, POSITIVE, Choice, Flag, Real
 
 TARGETS = ("independent", "conservative")
 POSSIBILITY_UPDATES = ("bayes", "ema", "none", "avg_likelihood_ema")

@@ -45,14 +45,15 @@ import optax
 from possjax import buffer as replay
 from possjax import optim
 from possjax.agents import ddpg, state_models
-from possjax.agents.base import Agent, ConfigError, Transition
+from possjax.agents.base import Agent
+from possjax.types import ConfigError, Transition
 from possjax.agents.ddpg import ACState, DDPGConfig
 from possjax.agents.dqn import td_target
-from possjax.agents.hyper import hyper
+from possjax.hyper import hyper
 from possjax.agents.planners import AGGREGATES, Models, Targets, planner
 from possjax.agents.state_models import StateModel, state_model
 from possjax.networks import concat, mlp
-from possjax.validation import OPTIONAL_RATE, POSITIVE, Choice, Flag, Integer, Real
+from possjax.rules import OPTIONAL_RATE, POSITIVE, Choice, Flag, Integer, Real
 
 VARIANTS = ("zerostep", "onestep")
 

@@ -64,10 +64,11 @@ import optax
 from possjax import counts as pseudo_counts
 from possjax import lazy_rows, optim
 from possjax.agents import dqn, ensemble, pdqn
-from possjax.agents.base import Agent, Transition
-from possjax.agents.hyper import hyper
+from possjax.agents.base import Agent
+from possjax.types import Transition
+from possjax.hyper import hyper
 from possjax.networks import mlp
-from possjax.validation import RATE, Choice, Real
+from possjax.rules import RATE, Choice, Real
 
 TARGETS = ("independent", "conservative")
 ACTION_SELECTIONS = ("disagreement", "mean")

@@ -21,11 +21,12 @@ import optax
 from possjax import counts as pseudo_counts
 from possjax import lazy_rows, optim
 from possjax.agents import dqn
-from possjax.agents.base import Agent, Transition
-from possjax.agents.hyper import hyper
+from possjax.agents.base import Agent
+from possjax.types import Transition
+from possjax.hyper import hyper
 from possjax.networks import mlp
 from possjax.possibility import gaussian_mev, gaussian_mev_argmax
-from possjax.validation import RATE, Choice, Real
+from possjax.rules import RATE, Choice, Real
 
 ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative", "std")
 LOSSES = ("kl", "w2", "mse_var", "nll")

@@ -43,7 +43,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from possjax.agents.base import Transition
+from possjax.types import Transition
 from possjax.agents.state_models import normal
 
 AGGREGATES = {"max": (jnp.max, jnp.argmax), "min": (jnp.min, jnp.argmin)}  # the aggregate and the index of its sample

@@ -4,7 +4,7 @@ Each field is one hyperparameter, declared once with `hyper(default, rule, trace
 
 * its default (the value `experiments/conf/algo/<name>.yaml` holds: that file is generated from the
   dataclass, `python -m possjax.agents`, and tests/test_validation.py fails until it is regenerated);
-* its rule (`possjax.validation`'s `Integer`, `Real`, `Text`, `Flag`, or `Choice` for a code path), which
+* its rule (`possjax.rules`' `Integer`, `Real`, `Text`, `Flag`, or `Choice` for a code path), which
   `possjax.validation.check_values` applies to `algo.<key>`;
 * whether it is traced, an input of the compiled program (one value per lane, sweepable: `possjax.sweep`;
   int32 for an `Integer` rule, else float32), or static (it shapes the program or picks its code path);
@@ -19,7 +19,7 @@ import dataclasses
 import inspect
 from pathlib import Path
 
-from possjax.validation import Integer
+from possjax.rules import Integer
 
 _MISSING = object()
 
@@ -89,17 +89,3 @@ def yaml_text(name: str, config_class) -> str:
         line = f"{key}: {value}"
         lines.append(f"{line:{width}s}# {doc}".rstrip() if doc else line)
     return "\n".join(lines) + "\n"
-
-
-def write_yaml(directory: Path | None = None) -> list[Path]:
-    """(Re)generate every experiments/conf/algo/<name>.yaml from its dataclass; the paths written."""
-    from possjax import agents
-    from possjax.config import CONFIG_DIR
-
-    directory = Path(directory or CONFIG_DIR / "algo")
-    written = []
-    for name in agents.names():
-        path = directory / f"{name}.yaml"
-        path.write_text(yaml_text(name, agents.config_class(name)))
-        written.append(path)
-    return written
