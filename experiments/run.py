@@ -1,7 +1,8 @@
 """Command line: `python -m experiments.run env=cartpole algo=dqn [key=value ...]` in the checkout;
 installed, `possjax-run ...` or `python -m possjax.experiments.run ...` from any folder.
 
-Hydra builds the config from experiments/conf/ and the overrides; the run writes
+Hydra builds the config from experiments/conf/config.yaml (possjax's run defaults, possjax/conf/, with the
+thesis's presets) and the overrides; the run writes
 into Hydra's run directory (outputs/<env>-<algo>/<time>/). `resume=RUN_DIR`
 continues an earlier run from its latest checkpoint into a new directory.
 `sweep.algo.KEY=[v1,v2,...]` trains those values as one compiled program, one run
@@ -104,7 +105,7 @@ def command_line_problem(argv: list[str]) -> str | None:
     from omegaconf import OmegaConf
 
     from possjax import ConfigError
-    from possjax.config import CONFIG_DIR, GROUPS, check_known_keys, compose_config, expand_env_choice
+    from possjax.config import check_known_keys, compose_config, expand_env_choice, group_choices, groups
     from possjax.validation import check_values
 
     if INFO_FLAGS & set(argv):
@@ -131,11 +132,11 @@ def command_line_problem(argv: list[str]) -> str | None:
             return f"hydra/launcher={values[0]} is not a launcher; choose one of basic, {', '.join(launchers.PLUGINS)}."
         if group.startswith(("hydra.", "hydra/")):
             continue  # Hydra's own settings: not part of the run's config
-        if group in GROUPS and not override.is_delete():
-            options = sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+        if group in groups() and not override.is_delete():
+            options = group_choices(group)
             unknown = [v for v in values if v not in options]
             if unknown:
-                return f"{group}={unknown[0]} is not {'an' if GROUPS[group][0] in 'aeiou' else 'a'} {GROUPS[group]}; " \
+                return f"{group}={unknown[0]} is not {'an' if groups()[group][0] in 'aeiou' else 'a'} {groups()[group]}; " \
                        f"choose one of {', '.join(options)}."
         first.append(f"{override.get_key_element()}={values[0]}" if not override.is_delete() or values[0] != "null"
                      else override.get_key_element())

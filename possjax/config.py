@@ -10,17 +10,12 @@ from typing import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from possjax import envs
-from possjax import agents
-from possjax import loggers
-from possjax import videos
-from possjax import experiments  # the package of experiments/conf/
-from possjax import pairings
+from possjax import agents, conf, envs, loggers, pairings, videos
 from possjax.types import ConfigError, PairingError
 from possjax.sweep import SWEEP_CONFIG, hydra_override
 
-CONFIG_DIR = Path(experiments.__file__).resolve().parent / "conf"
-PROTOCOLS = ("paper", "thesis_code")  # experiments/conf/protocol/
+CONFIG_DIR = conf.DIR  # the library's config defaults (an application's groups are added there: possjax.conf)
+PROTOCOLS = ("paper", "thesis_code")  # read by experiments/reproduce.py (the experiments own them: possjax.experiments.conf)
 
 # Keys a resumed run may change; everything else must match the run it continues. (`logger` and `eval_video` are
 # where the metrics also go and what is shown of them, not what is computed: a resumed run may pick others.)
@@ -44,15 +39,16 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
     from hydra.core.global_hydra import GlobalHydra
 
     overrides = expand_env_choice(overrides)
+    folder, name = conf.primary()
     GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base=None):
-        cfg = compose(config_name="config", overrides=[hydra_override(o) for o in overrides])
+    with initialize_config_dir(config_dir=str(folder), version_base=None):
+        cfg = compose(config_name=name, overrides=[hydra_override(o) for o in overrides])
     OmegaConf.set_struct(cfg, False)
     cfg.pop("hydra", None)
     return cfg
 
 
-# experiments/conf/env/ files that stand for a kind of env name, not for one env: each holds the keys of every env
+# possjax/conf/env/ files that stand for a kind of env name, not for one env: each holds the keys of every env
 # of its kind, and `env.name` says which (`expand_env_choice`).
 ENV_KIND_FILES = {"gymnax": "gymnax", "brax": "brax", "function": "factory", "registered": "factory"}
 # Kinds whose further keys are the constructor's keyword arguments (`env.size=10` for gymnax/DeepSea-bsuite):
@@ -76,16 +72,16 @@ def run_folder_name(env_cfg, algo: str) -> str:
 
 @functools.lru_cache(maxsize=None)
 def env_file_defaults(stem: str) -> dict:
-    """The keys and default values of experiments/conf/env/<stem>.yaml (read once per process)."""
+    """The keys and default values of possjax/conf/env/<stem>.yaml (read once per process)."""
     return OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "env" / f"{stem}.yaml"))
 
 
-if not OmegaConf.has_resolver("possjax.run_folder"):  # experiments/conf/config.yaml's hydra.run.dir
+if not OmegaConf.has_resolver("possjax.run_folder"):  # a command line's hydra.run.dir
     OmegaConf.register_new_resolver("possjax.run_folder", run_folder_name)
 
 
 def env_file(name: str) -> str | None:
-    """The experiments/conf/env/ file (its stem) with the keys of env `name`: its own, else its kind's (gymnax,
+    """The possjax/conf/env/ file (its stem) with the keys of env `name`: its own, else its kind's (gymnax,
     brax, and `factory` for package.module:function and names registered in code); None for a name possjax
     cannot make."""
     if name not in ENV_KIND_FILES.values() and (CONFIG_DIR / "env" / f"{name}.yaml").is_file():
@@ -110,7 +106,7 @@ def expand_env_choice(overrides: Sequence[str]) -> list[str]:
     `env=<its kind's file>` and `env.name=NAME` (raises ConfigError for a name possjax cannot make).
 
     Hydra's env group needs a file per choice, and gymnax/<id>, brax/<name>, package.module:function and names
-    registered in code are open-ended: their kinds' files (experiments/conf/env/gymnax.yaml, brax.yaml,
+    registered in code are open-ended: their kinds' files (possjax/conf/env/gymnax.yaml, brax.yaml,
     factory.yaml, `ENV_KIND_FILES`) hold their keys, env.name which env it is. A --multirun sweep `env=a,b` is
     spelt the same way when its names share a file. Idempotent: `env=gymnax env.name=gymnax/Acrobot-v1` stays.
     """
@@ -158,9 +154,6 @@ def check_config(cfg: DictConfig):
         env, env_params = envs.make(cfg.env.name, **envs.options(cfg.env))
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    protocol = cfg.get("protocol", {}).get("name", "paper")
-    if protocol not in PROTOCOLS:
-        raise ConfigError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}.")
     algo = agents.get(cfg.algo.name)
     if hasattr(algo, "check"):
         try:
@@ -278,11 +271,11 @@ def check_known_keys(cfg: DictConfig) -> None:
     its factory's arguments, or a name that check_config then refuses) has its keys taken as they are; a gymnax/ or
     brax/ env has those of its kind's file (`env_file`).
     """
-    choices = {group: str(OmegaConf.select(cfg, f"{group}.name", default="")) for group in GROUPS}
+    choices = {group: str(OmegaConf.select(cfg, f"{group}.name", default="")) for group in groups()}
     with_file = tuple((g, name) for g, name in choices.items() if _has_file(g, name))
     known = _known_keys(with_file)
     given = _flat({k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k not in ("sweep", "hydra")})
-    unchecked = tuple(f"{g}." for g in GROUPS if (g, choices[g]) not in with_file)
+    unchecked = tuple(f"{g}." for g in choices if (g, choices[g]) not in with_file)
     unknown = sorted(k for k in given if k not in known and not k.startswith(unchecked))
     if unknown:
         group, _, _ = unknown[0].rpartition(".")
@@ -293,14 +286,23 @@ def check_known_keys(cfg: DictConfig) -> None:
 
 
 def _has_file(group: str, name: str) -> bool:
-    """Whether a file of experiments/conf/ defines every key of this group choice."""
+    """Whether a config file (the library's or an application's, `possjax.conf`) defines every key of this group
+    choice."""
     if group == "env":
         return env_file(name) not in (None, *OPEN_ENV_FILES)
-    return (CONFIG_DIR / group / f"{name}.yaml").is_file()
+    return name in group_choices(group)
 
 
-# The config groups of experiments/conf/ a run config picks from, and what one choice is called.
-GROUPS = {"env": "environment", "algo": "algorithm", "logger": "logger", "protocol": "protocol"}
+def group_choices(group: str) -> list[str]:
+    """The choices of a config group: its files' stems, in the library's folder and an application's."""
+    return sorted({p.stem for folder in conf.folders() for p in (folder / group).glob("*.yaml")})
+
+
+def groups() -> dict[str, str]:
+    """The config groups a run config picks from (the library's, and any of an application's with a name of one
+    choice: `protocol.name`), each with what one choice is called."""
+    added = {key.split(".")[0]: key.split(".")[0] for key in conf.app_rules() if key.endswith(".name")}
+    return {"env": "environment", "algo": "algorithm", "logger": "logger", **added}
 
 
 @functools.lru_cache(maxsize=64)

@@ -2,7 +2,7 @@
 
 Each field is one hyperparameter, declared once with `hyper(default, rule, traced=..., doc=...)`:
 
-* its default (the value `experiments/conf/algo/<name>.yaml` holds: that file is generated from the
+* its default (the value `possjax/conf/algo/<name>.yaml` holds: that file is generated from the
   dataclass, `python -m possjax.agents`, and tests/test_validation.py fails until it is regenerated);
 * its rule (`possjax.rules`' `Integer`, `Real`, `Text`, `Flag`, or `Choice` for a code path), which
   `possjax.validation.check_values` applies to `algo.<key>`;
@@ -78,7 +78,7 @@ def _scalar(value) -> str:
 
 
 def yaml_text(name: str, config_class) -> str:
-    """The text of experiments/conf/algo/<name>.yaml: the defaults, each line commented with its doc."""
+    """The text of possjax/conf/algo/<name>.yaml: the defaults, each line commented with its doc."""
     lines = ["# GENERATED from " + f"{config_class.__module__}.{config_class.__name__}"
              + " by `python -m possjax.agents`: edit the dataclass, not this file."]
     lines += [f"# {line}".rstrip() for line in inspect.cleandoc(config_class.__doc__ or "").splitlines()]

@@ -1,6 +1,6 @@
 """The values every key of a run config may take, checked before anything runs.
 
-Every key of `experiments/conf/config.yaml` (and of the env and logger files) has a rule
+Every key of `possjax/conf/run.yaml` (and of the env and logger files) has a rule
 in `RULES` here (tests/test_validation.py walks them all), so a new key without a rule
 fails the tests instead of accepting anything. The `algo.*` keys take theirs from the
 algo's config dataclass (`possjax.hyper`), where each field has its rule, choices
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from omegaconf import DictConfig, OmegaConf
 
-from possjax import agents, hyper
+from possjax import agents, conf, hyper
 from possjax.rules import COUNT, POSITIVE, Choice, Flag, Integer, Text
 from possjax.types import ConfigError
 
@@ -38,10 +38,9 @@ RULES = {
     "env.backend": Choice(("mjx", "generalized", "positional", "spring"), "brax's physics pipelines"),  # brax/<name>
     "env.size": Integer(2),  # deep_sea: the grid's side N
     "env.mapping_seed": Integer(0, below=2**32),  # deep_sea: NumPy's RandomState seed of bsuite's action mapping
-    "protocol.name": Text(),  # paper or thesis_code, checked by possjax.config.check_config
     "algo.name": Text(),  # registered or not: checked by possjax.agents.get
     # the algo's own keys: the rules of its config dataclass (`algo_rules`)
-    # where the metrics also go (experiments/conf/logger/; the choices are checked by possjax.loggers.check)
+    # where the metrics also go (possjax/conf/logger/; the choices are checked by possjax.loggers.check)
     "logger.name": Text(),
     "logger.project": Text(),
     "logger.entity": Text(nullable=True),
@@ -69,7 +68,7 @@ def algo_rules(name: str) -> dict:
 def check_values(cfg: DictConfig) -> None:
     """Raise ConfigError naming the first key whose value is outside its meaningful range."""
     name = OmegaConf.select(cfg, "algo.name", default=None)
-    for key, rule in {**RULES, **algo_rules(str(name))}.items():
+    for key, rule in {**RULES, **conf.app_rules(), **algo_rules(str(name))}.items():
         if OmegaConf.select(cfg, key, default=_MISSING) is _MISSING:
             continue  # keys of other algos
         value = OmegaConf.select(cfg, key)

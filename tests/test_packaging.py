@@ -141,8 +141,8 @@ def test_wheel_holds_possjax_only_and_trains_outside_the_checkout(tmp_path):
     expected = {f"{INSTALLED_AS[folder]}/{p.relative_to(ROOT / folder).as_posix()}"
                 for folder in INSTALLED_AS for p in (ROOT / folder).rglob("*")
                 if p.suffix in (".py", ".yaml", ".xml") and "__pycache__" not in p.parts}
-    assert {"possjax/experiments/conf/config.yaml", "possjax/experiments/conf/algo/dqn.yaml",
-            "possjax/envs/assets/hopper.xml"} <= expected
+    assert {"possjax/experiments/conf/config.yaml", "possjax/envs/assets/hopper.xml"} <= expected
+    assert {"possjax/conf/run.yaml", "possjax/conf/algo/dqn.yaml", "possjax/conf/env/cartpole.yaml"} <= files
     assert not expected - files, f"the wheel lacks {sorted(expected - files)} (a new subpackage must be listed in pyproject.toml)"
 
     venv = tmp_path / "venv"
@@ -169,6 +169,9 @@ def test_wheel_holds_possjax_only_and_trains_outside_the_checkout(tmp_path):
     where = _run([python, "-c", "import possjax.envs, possjax.experiments, possjax.config as c; "
                   "print(possjax.envs.__file__, possjax.experiments.__file__, c.CONFIG_DIR)"], work, env)
     assert all(p.startswith(str(site_dir)) for p in where.split()), where
+    # the library composes its own defaults, without the experiments' presets unless they are imported
+    groups = _run([python, "-c", "import possjax; print(sorted(possjax.compose_config([])))"], work, env)
+    assert "'algo'" in groups and "'protocol'" not in groups, groups
 
     run_dir = work / "run"
     tiny = ["env=cartpole", "algo=dqn", "num_seeds=1", "total_steps=400", "log_every=200", "eval_every=0",

@@ -14,7 +14,8 @@ from possjax.types import Transition
 from possjax.agents import ddpg, ensemble, model_based, pdqn, planners
 from omegaconf import OmegaConf
 
-from possjax.config import CONFIG_DIR, check_config
+from possjax.config import CONFIG_DIR
+from possjax.validation import check_values
 from possjax.networks import MLP
 from test_ddpg import POINT, Point, algo_cfg
 from test_model_based import f32, hand_agent, imagine, one_transition
@@ -43,8 +44,8 @@ def test_thesis_code_sets_the_codes_values_and_the_command_line_still_wins():
     bad = compose_config(["algo=dqn", "protocol=thesis_code"])
     assert bad.algo == OmegaConf.load(CONFIG_DIR / "algo" / "dqn.yaml")
     bad.protocol.name = "thesis"
-    with pytest.raises(ConfigError, match="protocol must be one of paper, thesis_code, got 'thesis'"):
-        check_config(bad)
+    with pytest.raises(ConfigError, match="protocol.name must be one of paper, thesis_code"):
+        check_values(bad)
 
 
 # ------------------------------------------------------------------ MV-PDQN

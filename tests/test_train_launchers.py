@@ -59,12 +59,11 @@ def hydra_launcher(name, *overrides):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    from possjax.config import CONFIG_DIR
-    from possjax.experiments import launchers
+    from possjax.experiments import conf, launchers
 
     launchers.register()
     GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base=None):
+    with initialize_config_dir(config_dir=str(conf.DIR), version_base=None):
         cfg = compose(config_name="config", overrides=[f"hydra/launcher={name}", *overrides], return_hydra_config=True)
     return cfg.hydra.launcher
 

@@ -10,7 +10,7 @@ from omegaconf import OmegaConf
 
 from possjax import ConfigError, compose_config, train
 from possjax.config import CONFIG_DIR
-from possjax import agents
+from possjax import agents, conf
 from possjax import hyper
 from possjax.validation import RULES, algo_rules, check_values
 from possjax.rules import Choice, Flag, Integer, Real, Text
@@ -90,10 +90,11 @@ def test_every_key_of_every_config_file_has_a_rule():
     keys = config_keys()
     assert len(keys) > 40
     run_keys = [k for k in keys if not k.startswith("algo.") or k == "algo.name"]
-    missing = [k for k in run_keys if k not in RULES]
+    rules = {**RULES, **conf.app_rules()}  # an application's keys (the experiments' protocol.name) have theirs
+    missing = [k for k in run_keys if k not in rules]
     assert not missing, f"keys without a rule in possjax/validation.py: {missing}"
     # and every rule is a real key (no stale rules; the algo's own keys have theirs in its dataclass)
-    assert not [k for k in RULES if k not in keys]
+    assert not [k for k in rules if k not in keys]
     assert not [k for k in RULES if k.startswith("algo.") and k != "algo.name"]
 
 
@@ -106,11 +107,11 @@ def test_the_algo_keys_are_its_dataclass_fields(algo):
 
 
 def test_the_yaml_files_are_generated_from_the_dataclasses(tmp_path):
-    """experiments/conf/algo/*.yaml are written by `python -m possjax.agents` from the dataclasses."""
+    """possjax/conf/algo/*.yaml are written by `python -m possjax.agents` from the dataclasses."""
     assert sorted(ALGOS) == agents.names(), "an algo without a yaml file, or a yaml file without an algo"
     stale = [path.name for path in agents.write_yaml(tmp_path)
              if path.read_text() != (CONFIG_DIR / "algo" / path.name).read_text()]
-    assert not stale, (f"experiments/conf/algo/{', '.join(stale)} differ from the config dataclasses: regenerate "
+    assert not stale, (f"possjax/conf/algo/{', '.join(stale)} differ from the config dataclasses: regenerate "
                        "them with `PYTHONPATH=. python -m possjax.agents` (edit the dataclass, not the yaml)")
 
 

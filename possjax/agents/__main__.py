@@ -1,7 +1,7 @@
-"""`python -m possjax.agents`: regenerate experiments/conf/algo/*.yaml from the algos' config dataclasses."""
+"""`python -m possjax.agents`: regenerate possjax/conf/algo/*.yaml from the algos' config dataclasses."""
 
+from possjax import conf
 from possjax.agents import write_yaml
-from possjax.config import CONFIG_DIR
 
-for path in write_yaml(CONFIG_DIR / "algo"):
+for path in write_yaml(conf.DIR / "algo"):
     print(path)

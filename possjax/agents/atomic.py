@@ -17,7 +17,7 @@ States are read from one-hot observations (argmax). σ, α and ε live in the
 agent state as float32 scalars, so a σ-sweep is a `vmap` over
 `init_with(key, sigma=sigmas)` in one compile.
 
-Config keys (`AtomicConfig`, from which `experiments/conf/algo/atomic.yaml` is generated): atoms, v_min, v_max, sigma,
+Config keys (`AtomicConfig`, from which `possjax/conf/algo/atomic.yaml` is generated): atoms, v_min, v_max, sigma,
 alpha, epsilon, gamma, aggregate ("sum" as in the thesis, or "max"), sigma_scaling ("none", or
 "count": the kernel width of an update of (s, a) is σ/√(1 + N(s, a)), N its earlier updates, so a
 well-visited pair gets a tight distribution; Chapter 8's count-scaled variance).

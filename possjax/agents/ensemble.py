@@ -12,7 +12,7 @@ wide matmul over all members or a hand-laid-out member-batched layout: in
 training on a 2-core CPU it ran about 25% faster than the block-diagonal form and
 as fast as the hand-batched one, and it is the simplest of the three.
 
-Options (`EnsembleConfig`, from which `experiments/conf/algo/ensemble.yaml` is generated):
+Options (`EnsembleConfig`, from which `possjax/conf/algo/ensemble.yaml` is generated):
 
 * `target`: `independent`, y_i = r + γ max_a' Q_i⁻(s', a') (4.1.1), or
   `conservative`, y = r + γ max_a' min_j Q_j⁻(s', a') shared by all (4.1.2);
