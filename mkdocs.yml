@@ -78,6 +78,7 @@ nav:
       - Reproducing the thesis: guides/reproducing.md
       - The thesis as its code ran: guides/thesis-code.md
       - Beyond the thesis: guides/beyond.md
+      - Deep exploration on DeepSea: guides/exploration.md
       - Lost seeds on Hopper: guides/hopper-collapse.md
       - The reproduction report: reports/README.md
       - Collapse figures: reports/collapse/README.md

@@ -1,7 +1,9 @@
 """Reproduce a figure of the thesis: `python -m experiments.reproduce FIGURE [scale=1] [seeds=3] [out=reproduce]`.
 
 FIGURE is one of fig7_1, fig7_2, fig7_3, conclusions (Chapter 8's claims on the runs of 7.1
-and 7.2), figB2, figB3, figB5, figB6, beyond_uncertainty, beyond_mev, beyond_resample or `all`.
+and 7.2), figB2, figB3, figB5, figB6, beyond_uncertainty, beyond_mev, beyond_resample or `all`;
+or `deep_sea`, bsuite's deep-exploration protocol beyond the thesis (experiments/deep_sea.py: its
+sizes, `sizes=10,20` for some of them, 10,000 episodes times `scale`, and its score).
 `scale` is the fraction of the thesis's episode budget (§6.3: 5,000 episodes per
 seed, CartPole-v1 1,000); `scale.<env>=x` sets it for one env (e.g.
 `scale=0.02 scale.cartpole=1`); `envs=` keeps only some of the figure's panels;
@@ -49,6 +51,7 @@ from possjax.config import PROTOCOLS
 from possjax.experiments import thesis
 from possjax.experiments.thesis import CONTINUOUS, DISCRETE, SEEDS as THESIS_SEEDS
 
+EXPLORATION = ("deep_sea",)  # protocols beyond the thesis's figures (experiments/deep_sea.py)
 RUN_OVERRIDES = ("eval_every=0",)  # the thesis plots training returns; greedy evaluation would only cost time
 
 
@@ -500,7 +503,11 @@ def figure_scales(figure: Figure, scale: float, envs: list[str] | None, env_scal
 
 def reproduce(name: str, scale: float = 1.0, out: str | Path = "reproduce", envs: list[str] | None = None,
               env_scales: dict[str, float] | None = None, log=print, protocols=("paper",),
-              extra: tuple[str, ...] = (), seeds: int = THESIS_SEEDS) -> Path:
+              extra: tuple[str, ...] = (), seeds: int = THESIS_SEEDS, sizes: list[int] | None = None) -> Path:
+    if name in EXPLORATION:
+        from possjax.experiments import deep_sea
+
+        return deep_sea.run(name, Path(out), scale, seeds, sizes or deep_sea.SIZES, log=log, extra=extra)
     figure = FIGURES[name]
     out = Path(out)
     scales = figure_scales(figure, scale, envs, env_scales)
@@ -574,6 +581,17 @@ def _seeds(text: str) -> int:
     return int(text)
 
 
+def _sizes(text: str) -> list[int]:
+    from possjax.experiments import deep_sea
+
+    sizes = [int(t) for t in text.split(",") if t.strip().isdigit()]
+    if not sizes or len(sizes) != len(text.split(",")) or not set(sizes) <= set(deep_sea.SIZES):
+        raise argparse.ArgumentTypeError(f"sizes must be a comma list of DeepSea's protocol sizes "
+                                         f"({deep_sea.SIZES[0]}, {deep_sea.SIZES[1]}, ..., {deep_sea.SIZES[-1]}), "
+                                         f"got {text!r}")
+    return sizes
+
+
 def _protocols(text: str) -> tuple[str, ...]:
     if text not in (*PROTOCOLS, "both"):
         raise argparse.ArgumentTypeError(f"protocol must be one of {', '.join(PROTOCOLS)} or both, got {text!r}")
@@ -585,13 +603,15 @@ def parser() -> argparse.ArgumentParser:
     taken out before (`parse`)."""
     found = argparse.ArgumentParser(prog="python -m experiments.reproduce", description=__doc__.split("\n\n")[0],
                                     usage="%(prog)s FIGURE|all [scale=X] [scale.<env>=X] [envs=a,b] [seeds=N] "
-                                          "[out=DIR] [protocol=paper|thesis_code|both] [logger=...] "
+                                          "[out=DIR] [sizes=10,12,...] [protocol=paper|thesis_code|both] [logger=...] "
                                           "[compile_cache=DIR|null] [hydra/launcher=NAME hydra.launcher.KEY=VALUE ...]")
-    found.add_argument("figure", choices=[*FIGURES, "all"], metavar="FIGURE", help=f"{', '.join(FIGURES)} or all")
+    found.add_argument("figure", choices=[*FIGURES, "all", *EXPLORATION], metavar="FIGURE",
+                       help=f"{', '.join(FIGURES)} or all; or {', '.join(EXPLORATION)}")
     found.add_argument("--scale", type=_positive, default=1.0, help="fraction of the thesis's episode budget")
     found.add_argument("--envs", type=lambda text: text.split(","), default=None, help="only these of its envs")
     found.add_argument("--seeds", type=_seeds, default=THESIS_SEEDS, help="seeds per config (the thesis: 3)")
     found.add_argument("--out", default="reproduce", help="the reproduction's folder")
+    found.add_argument("--sizes", type=_sizes, default=None, help="deep_sea: only these sizes (10, 12, ..., 50)")
     found.add_argument("--protocol", dest="protocols", type=_protocols, default=("paper",))
     found.add_argument("--compile_cache", default=compose_defaults().compile_cache,
                        type=lambda text: None if text in ("", "null", "None") else text)
@@ -624,9 +644,14 @@ def parse(argv: list[str]) -> dict:
         raise SystemExit("error: hydra.* arguments configure a launcher: name it with hydra/launcher=joblib, "
                          "submitit_local or submitit_slurm")
     names = list(FIGURES) if known.figure == "all" else [known.figure]
+    if known.figure in EXPLORATION and hydra:
+        raise SystemExit(f"error: {known.figure} runs its runs in this process; hydra/launcher is for the thesis's "
+                         "figures")
+    if known.sizes and known.figure not in EXPLORATION:
+        raise SystemExit(f"error: sizes= is an option of {', '.join(EXPLORATION)}, not of {known.figure}")
     return {"names": names, "scale": known.scale, "out": known.out, "envs": known.envs, "env_scales": env_scales,
             "protocols": known.protocols, "extra": extra, "compile_cache": known.compile_cache, "hydra": hydra,
-            "seeds": known.seeds}
+            "seeds": known.seeds, "sizes": known.sizes}
 
 
 def main(argv=None) -> None:
@@ -663,7 +688,7 @@ def main(argv=None) -> None:
     try:
         for name in args["names"]:
             reproduce(name, args["scale"], args["out"], args["envs"], args["env_scales"], log=log,
-                      protocols=args["protocols"], extra=tuple(args["extra"]), seeds=args["seeds"])
+                      protocols=args["protocols"], extra=tuple(args["extra"]), seeds=args["seeds"], sizes=args["sizes"])
     except Preempted as err:
         where = ("before a run's training loop, with nothing to save" if err.step is None
                  else f"at env step {err.step} of a run, after its checkpoint")

@@ -1,0 +1,222 @@
+"""bsuite's DeepSea protocol and its scorer: `python -m experiments.reproduce deep_sea [seeds=N] [scale=X] [sizes=..]`.
+
+The protocol is bsuite 0.3.6's (its modules `bsuite.experiments.deep_sea.sweep` and `.analysis`), written
+here in possjax's own code:
+
+- sizes N = 10, 12, ..., 50 (21 settings), each for 10,000 episodes, the action mapping of mapping seed 42;
+- an episode is *bad* when the agent moves left on the diagonal (the one path to the treasure). In the
+  deterministic DeepSea that is exactly an episode that misses the treasure: its return is at most 0 where a
+  good one's is 0.99, so `bad_episodes` reads it from the returns (tests/test_deep_sea_protocol.py checks
+  this against bsuite's own `total_bad_episodes`);
+- bsuite logs an episode only at 10^k × (1, 1.2, 1.4, 1.7, 2, 2.5, 3, 4, 5, 6, 7, 8, 9) (`LOG_RATIOS`). A size
+  is *solved* at the first logged episode e at which the bad episodes so far are under 90 % of e;
+- a solved size *beats dithering* when e < 2^N + 100: ε-greedy needs about 2^N episodes;
+- the score is the fraction of the 21 sizes that beat dithering.
+
+bsuite runs one seed per size; here each size runs `seeds` seeds (the seeds of one run), each scored on its
+own, and the report gives each agent's score per seed. bsuite's analysis itself no longer runs on pandas 2
+(it calls `Series.append`), so the scorer is tested on hand-computed cases.
+
+Every agent trains with its possjax defaults (the thesis's settings) and `algo.lazy_rows=true`, which trains
+the first layer on the rows a batch reads (`possjax.lazy_rows`): one setting for all agents, so their
+comparison is fair; bsuite's own agents use other settings (a 50-50 MLP, batches of 32, ε = 0.05).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from possjax.experiments import reproduce
+from possjax.experiments.reproduce import Curve
+
+SIZES = tuple(range(10, 51, 2))
+EPISODES = 10_000
+LOG_RATIOS = (1.0, 1.2, 1.4, 1.7, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+SOLVED_BAD_FRACTION = 0.9  # analysis.find_solution's thresh
+FORGIVENESS = 100  # analysis.score: solved before episode 2^N + 100
+GOOD_RETURN = 0.5  # a good episode returns 1 - 0.01, a bad one at most 0
+ENVS = ("deep_sea",)
+
+DQN = Curve("DQN", ("algo=dqn",))
+POSSIBILISTIC = (
+    Curve("MV-PDQN mev", ("algo=pdqn", "algo.action_selection=mev")),
+    reproduce.ensemble("independent", "bayes", "mev"),
+    reproduce.ensemble("conservative", "bayes", "mev"),
+    reproduce.MV_ENSEMBLE,
+)
+AGENTS = (DQN, *POSSIBILISTIC)
+# Declared before any full-protocol run: each possibilistic agent's bsuite score above ε-greedy DQN's, paired by
+# seed, one Holm family per report. Judged only where both agents ran every size of the protocol.
+HYPOTHESES = tuple((f"{agent.label} explores more efficiently than ε-greedy DQN", agent.label, DQN.label, ">")
+                   for agent in POSSIBILISTIC)
+INTERVAL_REPS = 10_000
+
+
+def is_logged(episode: np.ndarray) -> np.ndarray:
+    """Whether bsuite logs each episode (numbered from 1): 10^k times one of `LOG_RATIOS`, in float arithmetic as
+    bsuite computes it."""
+    episode = np.asarray(episode)
+    exponent = np.floor(np.log10(np.maximum(1, episode)))
+    special = 10.0 ** exponent[..., None] * np.asarray(LOG_RATIOS)
+    return np.any(episode[..., None] == special, axis=-1)
+
+
+def bad_episodes(returns: np.ndarray) -> np.ndarray:
+    """Which episodes of the deterministic DeepSea were bad (missed the treasure), from their returns."""
+    return np.asarray(returns) < GOOD_RETURN
+
+
+def solved_episode(bad: np.ndarray, episodes: int = EPISODES) -> int | None:
+    """The first logged episode (of the first `episodes`) at which the bad episodes so far are under 90 % of it;
+    None if there is none."""
+    bad = np.asarray(bad, bool)[:episodes]
+    episode = np.arange(1, len(bad) + 1)
+    below = is_logged(episode) & (np.cumsum(bad) / episode < SOLVED_BAD_FRACTION)
+    return int(episode[below][0]) if below.any() else None
+
+
+def beats_dither(size: int, solved: int | None) -> bool:
+    return solved is not None and solved < 2 ** size + FORGIVENESS
+
+
+def score(solved: dict[int, int | None]) -> float:
+    """The fraction of sizes (keys) solved before 2^N + 100 episodes: bsuite's deep_sea score."""
+    return float(np.mean([beats_dither(size, e) for size, e in solved.items()]))
+
+
+def curve(agent: Curve, size: int) -> Curve:
+    """One agent at one size: its own config folder (`<agent>_N=<size>`)."""
+    return Curve(f"{agent.label} N={size}", (*agent.overrides, f"env.size={size}", "algo.lazy_rows=true"))
+
+
+def episodes_for(scale: float) -> int:
+    return max(1, math.ceil(EPISODES * scale))
+
+
+def run(name: str, out: Path, scale: float = 1.0, seeds: int = 3, sizes=SIZES, agents=AGENTS, log=print,
+        extra: tuple[str, ...] = ()) -> Path:
+    """Every agent at every size (each run reused, resumed or started as `reproduce.ensure_run` does), then the
+    scores, the table and the figure in `<out>/<name>[_<seeds>seeds]/`."""
+    out, episodes = Path(out), episodes_for(scale)
+    for size in sizes:
+        for agent in agents:
+            reproduce.ensure_run(out, name, curve(agent, size), episodes, log=log, extra=extra, seeds=seeds)
+    return render(name, out, episodes, seeds, sizes, agents)
+
+
+def solved_table(name: str, out: Path, episodes: int, seeds: int, sizes, agents) -> dict:
+    """{agent label: {size: [solved episode or None, per seed]}} from the runs there are (a missing size: absent)."""
+    table = {}
+    for agent in agents:
+        for size in sizes:
+            run_dir = reproduce.complete_run(out, name, curve(agent, size), episodes, seeds)
+            if run_dir is None:
+                continue
+            data = reproduce.load_run_data(run_dir, name, agent.label, episodes, seeds)
+            table.setdefault(agent.label, {})[size] = [solved_episode(bad_episodes(r), episodes) for r in data.returns]
+    return table
+
+
+def seed_scores(per_size: dict[int, list], seeds: int) -> np.ndarray:
+    """Each seed's bsuite score over the sizes run."""
+    return np.array([score({s: v[i] for s, v in per_size.items()}) for i in range(seeds)])
+
+
+def mean_interval(x: np.ndarray, reps: int = INTERVAL_REPS, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the mean over seeds."""
+    draws = np.random.default_rng(seed).integers(0, len(x), size=(reps, len(x)))
+    return tuple(float(q) for q in np.percentile(x[draws].mean(axis=1), [2.5, 97.5]))
+
+
+def verdicts(table: dict, seeds: int, sizes) -> list:
+    """The declared hypotheses, judged (paired t and sign-flip tests, each Holm-corrected over the family) where
+    both agents ran every size; else not measurable, and no hypothesis of the family."""
+    from possjax.experiments import judge
+
+    found = []
+    for name, a, b, expect in HYPOTHESES:
+        missing = [label for label in (a, b) if len(table.get(label, {})) < len(sizes)]
+        if missing:
+            found.append(judge.compare(name, np.full(seeds, np.nan), np.full(seeds, np.nan), expect,
+                                       reason=f"not every size run for {', '.join(missing)}"))
+            continue
+        va, vb = seed_scores(table[a], seeds), seed_scores(table[b], seeds)
+        verdict = judge.compare(name, va, vb, expect, reading="bsuite score per seed, paired by seed")
+        _, poi = judge.stratified_bootstrap([va], [vb])
+        found.append(dataclasses.replace(verdict, poi=judge.probability_of_improvement([va], [vb]),
+                                         poi_low=float(np.percentile(poi, 2.5)),
+                                         poi_high=float(np.percentile(poi, 97.5))))
+    return judge.judge(found)
+
+
+def render(name: str, out: Path, episodes: int, seeds: int, sizes=SIZES, agents=AGENTS) -> Path:
+    folder = out / (name if seeds == 3 else f"{name}_{seeds}seeds")
+    folder.mkdir(parents=True, exist_ok=True)
+    table = solved_table(name, out, episodes, seeds, sizes, agents)
+    (folder / "solved.json").write_text(json.dumps({a: {str(s): v for s, v in t.items()} for a, t in table.items()},
+                                                   indent=1))
+    lines = [f"# bsuite's DeepSea protocol: {name}", "",
+             f"Sizes {', '.join(map(str, sizes))}; {episodes:,} episodes per size and seed; {seeds} seeds. A size is "
+             "solved at the first logged episode at which under 90 % of the episodes so far were bad, and beats "
+             "dithering when that is before 2^N + 100 (experiments/deep_sea.py). The score is the fraction of the "
+             "sizes run that beat dithering; bsuite's own score is over all 21.", "",
+             "| agent | sizes run | score per seed | mean score [95 % bootstrap CI] | wall time | env steps |",
+             "|---|---|---|---|---|---|"]
+    for agent in agents:
+        if agent.label not in table:
+            continue
+        per_size = table[agent.label]
+        scores = seed_scores(per_size, seeds)
+        low, high = mean_interval(scores)
+        wall = sum(reproduce.wall_seconds(reproduce.run_base(out, name, curve(agent, s), "paper", seeds))
+                   for s in per_size)
+        steps = sum(seeds * s * episodes for s in per_size)
+        lines.append(f"| {agent.label} | {len(per_size)} of {len(sizes)} | {' '.join(f'{x:.2f}' for x in scores)} "
+                     f"| {scores.mean():.2f} [{low:.2f}, {high:.2f}] | {wall:,.0f} s | {steps:,} |")
+    lines += ["", "Wall time: the runs' own (reproduce's wall.json), compile included. Env steps: the protocol's, "
+              "episodes × N per size and seed.", "",
+              "| hypothesis | n | mean A − B [95 % t CI] | P(A > B) [95 % CI] | t test p (Holm) | sign-flip p (Holm) "
+              "| verdict |", "|---|---|---|---|---|---|---|"]
+    for v in verdicts(table, seeds, sizes):
+        if v.reason:
+            lines.append(f"| {v.name} | | | | | | not measurable: {v.reason} |")
+            continue
+        lines.append(f"| {v.name} | {v.n} | {v.diff:+.2f} [{v.low:+.2f}, {v.high:+.2f}] | {v.poi:.2f} "
+                     f"[{v.poi_low:.2f}, {v.poi_high:.2f}] | {v.p:.3g} ({v.p_adj:.3g}) | {v.p_flip:.3g} "
+                     f"({v.p_flip_adj:.3g}) | {v.verdict} |")
+    lines += ["", "Solved episode per seed (– : not solved in the budget):", "",
+              "| agent | " + " | ".join(f"N={s}" for s in sizes) + " |", "|---|" + "---|" * len(sizes)]
+    for label, per_size in table.items():
+        cells = [" ".join("–" if e is None else str(e) for e in per_size[s]) if s in per_size else "" for s in sizes]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    (folder / "scores.md").write_text("\n".join(lines) + "\n")
+    draw(table, sizes, episodes, folder / f"{name}.png", name)
+    return folder
+
+
+def draw(table: dict, sizes, episodes: int, path: Path, name: str) -> None:
+    """Solved episode against size per agent (median over seeds; unsolved seeds drawn at the budget), with 2^N."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.plot(sizes, [2.0 ** s for s in sizes], "k--", lw=1, label="2^N (dithering)")
+    for label, per_size in table.items():
+        xs = sorted(per_size)
+        ys = [np.median([episodes if e is None else e for e in per_size[s]]) for s in xs]
+        ax.plot(xs, ys, marker="o", lw=1.2, label=label)
+    ax.axhline(episodes, color="grey", lw=0.8, ls=":")
+    ax.set(yscale="log", xlabel="size N", ylabel="episode solved (median over seeds)", title=f"{name}: bsuite protocol",
+           ylim=(1, episodes * 3))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,102 @@
+"""The DeepSea protocol's scorer (experiments/deep_sea.py) against bsuite's own: which episodes are bad (bsuite's
+env counts them; the scorer reads them from our env's returns), the episodes bsuite logs, and the solved episode
+and score of bsuite's `analysis` on the same data, plus hand-computed cases."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from possjax import envs
+from possjax.experiments import deep_sea
+
+bsuite_deep_sea = pytest.importorskip("bsuite.environments.deep_sea", reason="pip install 'possjax[test]'")
+
+
+def bsuite_episodes(size: int, episodes: int, p_right: float, seed: int):
+    """bsuite's DeepSea played for `episodes` episodes, each step the right move with probability `p_right` (the
+    first episode always wrong: its return is 0, the highest a bad one has; the second always right): the actions
+    taken and bsuite's total_bad_episodes after each episode."""
+    env = bsuite_deep_sea.DeepSea(size=size, mapping_seed=42)
+    rng = np.random.default_rng(seed)
+    actions, total_bad = [], []
+    for episode in range(episodes):
+        p = (0.0, 1.0, p_right)[min(episode, 2)]
+        env.reset()
+        for _ in range(size):
+            right = env._action_mapping[env._row, env._column]
+            action = right if rng.random() < p else 1 - right
+            actions.append(action)
+            step = env.step(action)
+        assert step.last()
+        total_bad.append(env.bsuite_info()["total_bad_episodes"])
+    return np.array(actions), np.array(total_bad)
+
+
+def our_returns(size: int, actions: np.ndarray) -> np.ndarray:
+    """Our deep_sea stepped through `actions` (episodes of `size` steps): each episode's return."""
+    env, _ = envs.make("deep_sea", size=size)
+
+    def step(state, action):
+        _, state, reward, terminated, truncated, _ = env.step(jax.random.PRNGKey(0), state, action)
+        return state, (reward, terminated | truncated)
+
+    _, state = env.reset(jax.random.PRNGKey(0))
+    rewards, ends = jax.device_get(jax.lax.scan(step, state, jnp.asarray(actions, jnp.int32))[1])
+    assert np.array_equal(np.flatnonzero(ends) + 1, np.arange(size, len(actions) + 1, size))
+    return rewards.reshape(-1, size).sum(axis=1)
+
+
+@pytest.mark.parametrize("size,p_right", [(10, 0.97), (14, 0.99)])
+def test_bad_episodes_from_our_returns_are_bsuites(size, p_right):
+    actions, total_bad = bsuite_episodes(size, 150, p_right, seed=size)
+    bad = deep_sea.bad_episodes(our_returns(size, actions))
+    np.testing.assert_array_equal(np.cumsum(bad), total_bad)
+    assert 0 < bad.sum() < len(bad)  # both kinds of episode occur
+
+
+def test_logged_episodes_are_bsuites():
+    from bsuite.utils.wrappers import _logarithmic_logging
+
+    episode = np.arange(1, 10_001)
+    np.testing.assert_array_equal(deep_sea.is_logged(episode), [_logarithmic_logging(int(e)) for e in episode])
+    assert list(episode[deep_sea.is_logged(episode)][:14]) == [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 17, 20]
+
+
+def test_solved_episode_hand_computed():
+    # 100 bad then good: bad/e < 0.9 from e = 112 on; the first logged episode after that is 120
+    assert deep_sea.solved_episode(np.r_[np.ones(100), np.zeros(900)]) == 120
+    assert deep_sea.solved_episode(np.zeros(10)) == 1
+    assert deep_sea.solved_episode(np.ones(10_000)) is None
+    # the budget cuts: solved only at episode 1,200, unseen in the first 1,000
+    late = np.r_[np.ones(1_000), np.zeros(9_000)]
+    assert deep_sea.solved_episode(late) == 1_200 and deep_sea.solved_episode(late, episodes=1_000) is None
+    assert deep_sea.beats_dither(10, 1_123) and not deep_sea.beats_dither(10, 1_124)
+    assert not deep_sea.beats_dither(50, None)
+    assert deep_sea.score({10: 120, 12: None, 14: 20_000, 16: 1}) == 0.5
+
+
+def test_scorer_agrees_with_bsuites_analysis(monkeypatch):
+    """bsuite's find_solution and score on the rows its logger would write (logged episodes only). Its analysis
+    calls `Series.append`, which pandas 2 removed: the test puts back its meaning (concatenation)."""
+    pd = pytest.importorskip("pandas")
+    analysis = pytest.importorskip("bsuite.experiments.deep_sea.analysis")
+    monkeypatch.setattr(pd.Series, "append", lambda self, other: pd.concat([self, other]), raising=False)
+
+    rng = np.random.default_rng(0)
+    onsets = {10: 0, 12: 60, 14: 900, 16: 4_000, 18: 20_000, 20: 150}  # all bad until then, then 1 in 5 bad
+    bad = {size: np.r_[np.ones(min(onset, 10_000)), rng.random(max(0, 10_000 - onset)) < 0.2]
+           for size, onset in onsets.items()}
+    episode = np.arange(1, 10_001)
+    logged = deep_sea.is_logged(episode)
+    df = pd.concat([pd.DataFrame({"episode": episode[logged], "total_bad_episodes": np.cumsum(b)[logged],
+                                  "size": size}) for size, b in bad.items()], ignore_index=True)
+
+    theirs = analysis.find_solution(df, merge=False).set_index("size")
+    ours = {size: deep_sea.solved_episode(b) for size, b in bad.items()}
+    for size, solved in ours.items():
+        assert bool(theirs.loc[size, "solved"]) == (solved is not None)
+        if solved is not None:
+            assert int(theirs.loc[size, "episode"]) == solved
+    assert deep_sea.score(ours) == pytest.approx(analysis.score(df))
+    assert 0 < deep_sea.score(ours) < 1
