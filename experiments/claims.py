@@ -47,6 +47,75 @@ CODE_SPARSE_LL = ("thesis code: SparseLunarLander pays +1 while still awake (cra
 
 WINDOWS = {"final": judge.FINAL, "early": judge.EARLY}
 
+# --- the env's floor ------------------------------------------------------------------------------------------
+# An env's floor: what an agent that learned nothing ends at. Measured as the uniformly random policy's returns
+# (uniform over the discrete actions, uniform in the action box), the first episode of each of FLOOR_EPISODES
+# copies of the env as experiments.reproduce makes it (default options), keys split from PRNGKey(0):
+# `measure_floor(env)`. The band is that distribution's FLOOR_QUANTILE: an env is at its floor in a figure folder
+# where no config's final return (the mean over its seeds) is above the return that the random policy reaches in
+# 95 % of its episodes (`at_floor`); there no agent separates from what no learning gives, and every comparison
+# of returns in that env (return, spread, rise; across envs, any that includes it) is not measurable. The rule
+# was fixed before the floors were measured; FLOORS holds the measured values, from
+# `python -c "from possjax.experiments import claims; print(claims.measure_floors())"` on 2 cores, AMD EPYC,
+# 2026-12-22.
+FLOOR_EPISODES = 1000
+FLOOR_QUANTILE = 0.95
+FLOOR_STATISTICS = ("return", "spread", "rise")
+FLOORS: dict[str, dict[str, float]] = {  # env -> the random policy's mean, SD and 95th percentile of its return
+    "two_state": {"mean": 4.70, "sd": 2.61, "q95": 10.0},
+    "cartpole": {"mean": 22.5, "sd": 11.8, "q95": 46.05},
+    "stochastic_cartpole": {"mean": 22.7, "sd": 12.3, "q95": 49.0},
+    "lunar_lander": {"mean": -169.9, "sd": 110.9, "q95": -39.63},
+    "sparse_lunar_lander": {"mean": -7.10, "sd": 1.89, "q95": -4.703},
+}
+NOT_RUN = "not run"
+
+
+def measure_floor(env_name: str, episodes: int = FLOOR_EPISODES, seed: int = 0) -> dict[str, float]:
+    """The random policy's return in `env_name`: its mean, SD and FLOOR_QUANTILE over the first episode of each
+    of `episodes` copies (each run to its first termination or truncation)."""
+    import jax
+    import jax.numpy as jnp
+
+    from possjax import envs
+
+    env, params = envs.make(env_name)
+    spec = env.spec
+
+    def action(key):
+        if spec.discrete:
+            return jax.random.randint(key, (), 0, spec.num_actions)
+        low, high = (jnp.asarray(x, jnp.float32) for x in (spec.action_low, spec.action_high))
+        return jax.random.uniform(key, low.shape, jnp.float32, low, high)
+
+    def first_episode(key):
+        k_reset, k_run = jax.random.split(key)
+        _, state = env.reset(k_reset, params)
+
+        def body(carry):  # one step; the copies stepped together until every one's first episode has ended
+            state, total, done, t = carry
+            k_act, k_step = jax.random.split(jax.random.fold_in(k_run, t))
+            _, state, reward, terminated, truncated, _ = env.step(k_step, state, action(k_act), params)
+            total = total + jnp.where(done, 0.0, reward)
+            return state, total, done | terminated | truncated, t + 1
+
+        carry = (state, jnp.zeros(()), jnp.zeros((), bool), jnp.zeros((), jnp.int32))
+        _, total, done, _ = jax.lax.while_loop(lambda c: ~c[2] & (c[3] < spec.max_episode_steps), body, carry)
+        return total, done
+
+    run = jax.jit(jax.vmap(first_episode), compiler_options=env.xla_options)
+    totals, done = (np.asarray(x) for x in run(jax.random.split(jax.random.PRNGKey(seed), episodes)))
+    if not done.all():
+        raise RuntimeError(f"{env_name}: {int((~done).sum())} episodes did not end within the time limit")
+    return {"mean": float(np.mean(totals)), "sd": float(np.std(totals, ddof=1)),
+            "q95": float(np.quantile(totals, FLOOR_QUANTILE))}
+
+
+def measure_floors(names=("cartpole", "stochastic_cartpole", "lunar_lander", "sparse_lunar_lander", "hopper",
+                          "sparse_hopper", "walker2d", "sparse_walker2d", "two_state")) -> dict[str, dict[str, float]]:
+    return {name: measure_floor(name) for name in names}
+
+
 
 @dataclasses.dataclass(frozen=True)
 class Claim:
@@ -61,11 +130,28 @@ class Claim:
     window: str = "final"
     across: bool = False  # one comparison per pair across the envs, on per-env normalised scores
     each_config: bool = False  # split A into its configs, one comparison each
-    quorum: float = 1.0  # fraction of the parts that must hold (1: all of them)
+    quorum: float = 1.0  # fraction of the parts that must hold (1: all of them; 0: at least one), rounded down
     margin: float = 0.1  # "≈" / "≥": δ as this fraction of the larger |group mean| (across envs: judge.ACROSS_MARGIN)
     margin_of_return: bool = False  # δ as `margin` × |A's return| in the window (for statistics near 0, e.g. rise)
     reading: str = ""
     code_note: str = ""
+    # A difference of effects ("less pronounced than in …"): the effect of A over B in the claim's envs against
+    # the same effect in these envs, on per-env normalised final returns (`versus_parts`).
+    versus: tuple[str, ...] = ()
+    # A part in an env whose runs hold fewer episodes per seed than this is not measurable ("even after 5000
+    # episodes" says nothing of a curve at 1,500).
+    min_episodes: int = 0
+
+    @property
+    def all_envs(self) -> tuple[str, ...]:
+        """Every env the sentence is about (its envs, then those its effect is compared with)."""
+        return tuple(dict.fromkeys(self.envs + self.versus))
+
+    @property
+    def pooled(self) -> bool:
+        """One comparison over several envs (across envs, or a difference of effects): judged on part of its envs
+        it decides nothing."""
+        return self.across or bool(self.versus)
 
 
 ENS, DQN, MEV, PDQN = r"^ens ", r"^DQN$", r"^MV-PDQN mev$", r"^MV-PDQN"
@@ -74,14 +160,21 @@ BAYES, EMA, NO_UPDATE, UPDATED = r"^ens \S+ bayes ", r"^ens \S+ ema ", r"^ens \S
 CONSERVATIVE, INDEPENDENT = r"^ens conservative ", r"^ens independent "
 ZEROSTEP, ONESTEP, DDPG = r"^zerostep (gaussian|quantile)$", r"^onestep ", r"^DDPG$"
 SINGLE = (DQN, MEV, LOGVAR25, LOGVAR50)
+SINGLE_NETWORK = r"^(DQN|MV-PDQN)"
+SIGMAS = tuple(rf"sigma={s}$" for s in (r"0\.1", r"0\.5", r"1\.0", r"3\.0"))
 
 CLAIMS: tuple[Claim, ...] = (
     # --- §6.3 ---
     Claim("cartpole_converges_in_1000", ("fig7_1", "fig7_2"), "§6.3",
-          "CartPole-v1 is only tested for 1000 [episodes] as almost all agents were able to converge to an optimum "
+          "CartPole-v1 is only tested for 1000 steps as almost all agents were able to converge to an optimum "
           "policy in that time", ("cartpole",), ((r".", CARTPOLE_SOLVED),), ">", each_config=True, quorum=0.8,
-          reading="converged: the final return above CartPole-v1's solved threshold of 475; almost all: at least "
-                  "80 % of the figure's configs"),
+          reading="1000 steps: read as 1,000 episodes, the budget of the thesis's CartPole-v1 curves (the sentence "
+                  "before counts the budget in episodes, and 1,000 env steps are two episodes at CartPole-v1's "
+                  "maximum of 500); converged: the final return above CartPole-v1's solved threshold of 475; almost "
+                  "all: at least 80 % of the figure's configs rounded down, never all of them (3 of Figure 7.1's "
+                  "4, 10 of Figure 7.2's 13); the returns are those of the ε-greedy training episodes (ε = 0.1, "
+                  "§6.3): the runs keep no greedy evaluation, so an agent whose greedy policy is optimal can still "
+                  "end below 475 through its random actions"),
     # --- §7.1, Figure 7.1 ---
     Claim("mev_best_deterministic", ("fig7_1",), "§7.1",
           "In the three deterministic environments […] the max-expected action performs the best—except in CartPole-v1",
@@ -125,13 +218,15 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("ensemble_curves_still_rise", ("fig7_2",), "§7.2",
           "even after 5000 episodes, the curves continue to trend upward […] and show continued improvement, while the "
           "single-network curves plateau", ("lunar_lander", "stochastic_cartpole"), ((ENS, 0.0),), ">",
-          statistic="rise", reading="trend upward: the return in the last 10 % of the budget above that in the 10 % "
-                                    "before it"),
+          statistic="rise", min_episodes=5000,
+          reading="trend upward: the return in the last 10 % of the budget above that in the 10 % before it; even "
+                  "after 5000 episodes: not measurable on runs of fewer episodes per seed"),
     Claim("single_network_plateaus", ("fig7_2",), "§7.2", "while the single-network curves plateau",
           ("lunar_lander", "stochastic_cartpole"), ((DQN, 0.0),), "≈", statistic="rise", margin=0.05,
-          margin_of_return=True,
+          margin_of_return=True, min_episodes=5000,
           reading="plateau: the return in the last 10 % of the budget within 5 % of its own level of that in the "
-                  "10 % before it"),
+                  "10 % before it; after 5000 episodes (the sentence's): not measurable on runs of fewer episodes "
+                  "per seed"),
     Claim("update_beats_none", ("fig7_2",), "§7.2",
           "in CartPole and Lunar Lander, any update method performs better than no update",
           ("cartpole", "lunar_lander"), ((BAYES, NO_UPDATE), (EMA, NO_UPDATE)), ">",
@@ -146,8 +241,13 @@ CLAIMS: tuple[Claim, ...] = (
           ("lunar_lander",), ((EMA, BAYES),), ">", code_note=CODE_EMA),
     Claim("update_effect_small_elsewhere", ("fig7_2",), "§7.2",
           "In the other tasks, possibility updates have less pronounced effects",
-          ("stochastic_cartpole", "sparse_lunar_lander"), ((BAYES, NO_UPDATE), (EMA, NO_UPDATE)), "≈",
-          reading="less pronounced: each update method within 10 % of no update, in each of the two other envs",
+          ("stochastic_cartpole", "sparse_lunar_lander"), ((BAYES, NO_UPDATE), (EMA, NO_UPDATE)), "<",
+          versus=("cartpole", "lunar_lander"),
+          reading="a difference of effects: the effect of an update method, its final return minus no update's per "
+                  "seed on each env's min–max normalised scale, averaged over the other two tasks (e_other), "
+                  "against the same effect averaged over CartPole and LunarLander, where the sentences before put "
+                  "it (e_named); less pronounced: smaller in magnitude, |e_other| < e_named, which is two "
+                  "comparisons, e_named − e_other > 0 and e_named + e_other > 0; Bayes and EMA each",
           code_note=CODE_EMA),
     Claim("weights_collapse", ("fig7_2", "figB2"), "§7.2, Fig. B.2",
           "The quick filtering of the possibilities […] only one single network remains possible whereas the "
@@ -165,15 +265,31 @@ CLAIMS: tuple[Claim, ...] = (
           ("cartpole",), ((INDEPENDENT, CONSERVATIVE),), ">", code_note=CODE_CONSERVATIVE),
     Claim("conservative_better_harder", ("fig7_2",), "§7.2",
           "whereas in more challenging environments the robustness offered by the conservative update seems to perform "
-          "slightly better", ("lunar_lander", "sparse_lunar_lander"), ((CONSERVATIVE, INDEPENDENT),), ">",
-          reading="the more challenging envs: the two LunarLanders (the sentence names none; its next one leaves "
-                  "\"the other two\", which with CartPole would make five envs)", code_note=CODE_CONSERVATIVE),
+          "slightly better", ("lunar_lander",), ((CONSERVATIVE, INDEPENDENT),), ">",
+          reading="the more challenging environments: LunarLander-v3, the one env of Figure 7.2's four that CartPole "
+                  "and the next sentence's \"other two\" leave (those read as StochasticCartPole and "
+                  "SparseLunarLander, target_same_stochastic); the sentence's plural cannot be kept with four envs",
+          code_note=CODE_CONSERVATIVE),
     Claim("target_same_stochastic", ("fig7_2",), "§7.2", "In the other two environments, there is no substantial "
-          "difference", ("stochastic_cartpole",), ((CONSERVATIVE, INDEPENDENT),), "≈",
-          reading="the env left after CartPole and the two LunarLanders", code_note=CODE_CONSERVATIVE),
+          "difference", ("stochastic_cartpole", "sparse_lunar_lander"), ((CONSERVATIVE, INDEPENDENT),), "≈",
+          reading="the other two: StochasticCartPole and SparseLunarLander, the two of Figure 7.2's four envs that "
+                  "the paragraph before also sets apart from CartPole and LunarLander (\"in the other tasks\"); "
+                  "the sentence before's \"more challenging environments\" is then LunarLander-v3 "
+                  "(conservative_better_harder); no substantial difference: within 10 % of the larger mean, in each "
+                  "of the two", code_note=CODE_CONSERVATIVE),
     Claim("action_rule_little_difference", ("fig7_2",), "§7.2",
           "Both action selection methods seem to perform very similarly", DISCRETE, ((r" mev$", r" vote$"),), "≈",
           reading="in each env, within 10 %"),
+    Claim("updates_some_effect", ("fig7_2",), "§7.2", "Possibility updates seem to have some effect on performance",
+          DISCRETE, ((UPDATED, NO_UPDATE),), "≠", quorum=0.0,
+          reading="some effect: the eight ensembles with a Bayes or EMA update, pooled, differ in final return from "
+                  "the four without (≠, two-sided; contradicted where the two are shown within 10 % of each "
+                  "other), in at least one of the four envs", code_note=CODE_EMA),
+    Claim("dqn_worse_sparse_ll", ("fig7_2",), "§7.2", "DQN results are omitted for Sparse LunarLander, as its "
+          "performance was substantially worse and obscures the comparison", ("sparse_lunar_lander",),
+          ((DQN, ENS),), "<",
+          reading="worse: DQN's final return below the twelve ensembles' as one group; \"substantially\" is given "
+                  "no size (any difference both tests decide)", code_note=CODE_SPARSE_LL),
     # --- §4.1.2, §4.2 and Appendix B ---
     Claim("conservative_quicker_convergence", ("figB3",), "§4.1.2, Fig. B.3",
           "B demonstrates empirically that conservative update can lead to quicker convergence within the ensemble",
@@ -190,12 +306,19 @@ CLAIMS: tuple[Claim, ...] = (
           ("two_state",), ((r"sigma=3\.0$", r"sigma=0\.1$"),), "≠", statistic="metric:greedy_action_0",
           reading="the converged policy: the greedy action in state 0 over the last 10 % of the budget; "
                   "sensitivity: the two extreme widths differ"),
+    Claim("sigma_can_be_suboptimal", ("figB5",), "§3.1", "In Appendix B, we demonstrate that different "
+          "initializations of σ on a toy example can yield suboptimal policies", ("two_state",),
+          tuple((a, b) for i, a in enumerate(SIGMAS) for b in SIGMAS[i + 1:]), "≠", quorum=0.0,
+          reading="suboptimal: a width whose final return (Figure B.5's table) differs from another width's, so "
+                  "that one of the two policies is not the best this MDP allows; can yield: at least one of the six "
+                  "pairs of the four widths"),
     # --- §7.3, Figure 7.3, B.6 ---
     Claim("zerostep_below_ddpg", ("fig7_3",), "§7.3, Ch. 8",
           "In general, the possibilistic model based approaches underperform the DDPG baselines",
-          ("hopper", "walker2d", "sparse_walker2d"), ((ZEROSTEP, DDPG),), "<", across=True,
-          reading="in general: across the envs, leaving out SparseHopper, where the same section says zero-step "
-                  "\"performs well\" (zerostep_good_sparse_hopper)", code_note=CODE_MODEL_BASED),
+          CONTINUOUS, ((ZEROSTEP, DDPG),), "<", across=True,
+          reading="in general: across the four envs, SparseHopper included (Ch. 8: \"both underperformed the DDPG "
+                  "baseline\", no exception); §7.3's \"performs well for Sparse Hopper\" is a claim of its own "
+                  "(zerostep_good_sparse_hopper), and the two may disagree", code_note=CODE_MODEL_BASED),
     Claim("onestep_below_ddpg", ("fig7_3",), "§7.3, Ch. 8",
           "In general, the possibilistic model based approaches underperform the DDPG baselines", CONTINUOUS,
           ((ONESTEP, DDPG),), "<", across=True,
@@ -238,6 +361,29 @@ CLAIMS: tuple[Claim, ...] = (
           ((UPDATED, NO_UPDATE), (UPDATED, DQN)), ">", across=True,
           reading="the possibilistic approach: the eight ensembles with a possibility update; non-weighted: the four "
                   "without; across the four discrete envs", code_note=CODE_EMA),
+    Claim("mev_beats_logvar_and_dqn", ("conclusions",), "Ch. 8", "the tuning-free notion of maximum expected value "
+          "outperformed other parameterized measures, such as log-variance weighting, as well as the classic DQN "
+          "approach, particularly in environments lacking aleatoric uncertainty",
+          ("cartpole", "lunar_lander", "sparse_lunar_lander"), ((MEV, LOGVAR25), (MEV, LOGVAR50), (MEV, DQN)), ">",
+          across=True,
+          reading="particularly in environments lacking aleatoric uncertainty: across the three deterministic envs, "
+                  "where the sentence puts it (the next one has max-expected below DQN in the stochastic one); "
+                  "above each β of log-variance weighting and above DQN", code_note=CODE_MV_LOSS),
+    Claim("action_and_update_rules_no_shape", ("conclusions",), "Ch. 8", "The specific choices for action selection "
+          "and update rules did not appear to significantly shape performance", DISCRETE,
+          ((r"^ens .* mev$", r"^ens .* vote$"), (BAYES, EMA)), "≈", across=True,
+          reading="across the four discrete envs, within a tenth of each env's range: the six ensembles with the "
+                  "max-expected action against the six with voting, and the four with a Bayes update against the "
+                  "four with EMA (the update rules; the ensembles without an update are the \"common ensemble "
+                  "methods\" the sentence before compares them with)", code_note=CODE_EMA),
+    Claim("ensembles_more_demanding", ("conclusions",), "Ch. 8", "ensembles are more computationally demanding than "
+          "single-network approaches", DISCRETE, ((ENS, SINGLE_NETWORK),), ">", statistic="cost",
+          reading="computationally demanding: a config's wall seconds per env step (table.csv's wall_seconds over "
+                  "env_steps_per_seed × seeds: the command's own run of all its seeds, on its machine), on a log "
+                  "scale; per env, each of the twelve ensembles against the geometric mean of the single-network "
+                  "configs' (DQN and the three MV-PDQN), the ensembles as the samples; they share that baseline "
+                  "and the machine's load, so the tests speak of these runs, not of machines in general; in each "
+                  "env"),
     # --- Beyond the thesis: Chapter 8's future work, as the hypothesis that each idea helps ---
     Claim("mv_ensemble_beats_pdqn", ("beyond_uncertainty",), "Ch. 8",
           "maintaining an ensemble of mean–variance networks could be beneficial", ("stochastic_cartpole",),
@@ -365,6 +511,202 @@ class Result:
     parts: tuple[Part, ...]
     verdict_t: str = ""  # the claim's verdict under the t test alone
     verdict_flip: str = ""  # under the sign-flip test alone
+    missing: tuple[str, ...] = ()  # the claim's envs that the runs judged here do not hold
+
+
+@dataclasses.dataclass(frozen=True)
+class Kept:
+    """Per env and config what the claims built on final returns need (`finals_parts`): from a figure's runs
+    (`kept_from_runs`) or from a folder's table.csv (experiments/report.py, where the finals are rounded)."""
+
+    finals: dict[str, dict[str, np.ndarray]]  # env -> label -> per seed, the mean return of the final window
+    reasons: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)  # env -> label -> not measurable
+    episodes: dict[str, int] = dataclasses.field(default_factory=dict)  # env -> the fewest episodes a seed holds
+    costs: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)  # env -> label -> wall s / env step
+    slack: float = 0.0  # each per-seed final known within ± slack
+    note: str = ""  # how the per-seed values were obtained, where not from the runs
+
+
+def kept_from_runs(runs) -> Kept:
+    finals, reasons, episodes, costs = {}, {}, {}, {}
+    for r in runs:
+        config = as_config(r)
+        finals.setdefault(r.env, {})[r.label] = judge.window_means(config, judge.FINAL)
+        reasons.setdefault(r.env, {})[r.label] = judge.not_measurable(config, judge.FINAL)
+        held = min((len(x) for x in r.returns), default=0)
+        episodes[r.env] = min(episodes.get(r.env, held), held)
+        steps = float(sum(r.end_steps))
+        costs.setdefault(r.env, {})[r.label] = r.wall_seconds / steps if steps > 0 else math.nan
+    return Kept(finals, reasons, episodes, costs)
+
+
+def floor_reasons(kept: Kept, floors: dict[str, dict[str, float]] | None = None) -> dict[str, str]:
+    """The envs at their floor (see FLOORS): no config's final return, its mean over seeds, above the return that
+    the random policy reaches in FLOOR_QUANTILE of its episodes; per env, the reason its comparisons of returns are
+    not measurable."""
+    floors = FLOORS if floors is None else floors
+    out = {}
+    for env, configs in kept.finals.items():
+        if env not in floors or not configs:
+            continue
+        means = [float(np.nanmean(x)) for x in configs.values()]
+        band = floors[env]["q95"]
+        if max(means) <= band:
+            out[env] = (f"{env}: every config at the env's floor (final returns {min(means):.3g} to {max(means):.3g}, "
+                        f"mean over seeds; none above {band:.4g}, the return the random policy reaches in "
+                        f"{FLOOR_QUANTILE:.0%} of its episodes)")
+    return out
+
+
+def normalised_slack(delta: np.ndarray, slack: float, span: float, span_slack: float) -> np.ndarray:
+    """Per pair, the bound on |d* − d| for d = Δ / R, Δ known within ± slack and R within ± span_slack."""
+    delta = np.asarray(delta, float)
+    if not slack and not span_slack:
+        return np.zeros(delta.shape)
+    if not span > span_slack:
+        return np.full(delta.shape, math.inf)
+    corners = [(delta + e) / (span + r) for e in (-slack, slack) for r in (-span_slack, span_slack)]
+    return np.max([np.abs(c - delta / span) for c in corners], axis=0)
+
+
+def _kept_group(kept: Kept, env: str, pattern: str, statistic: str) -> tuple[np.ndarray, float, str]:
+    """Per seed the group's mean of the statistic (return or spread of the final window), its slack and why it
+    is not measurable ("" if it is)."""
+    labels = [label for label in kept.finals.get(env, {}) if re.search(pattern, label)]
+    rows = [kept.finals[env][label] for label in labels]
+    if statistic == "spread":
+        rows, slack = [judge.levene_deviation(x) for x in rows], 2 * kept.slack
+    else:
+        slack = kept.slack
+    reasons = [x for label in labels if (x := kept.reasons.get(env, {}).get(label, ""))]
+    return np.mean(rows, axis=0), slack, "; ".join(dict.fromkeys(reasons))
+
+
+def _every(kept: Kept, env: str, statistic: str) -> np.ndarray:
+    rows = kept.finals[env].values()
+    return np.concatenate([judge.levene_deviation(x) if statistic == "spread" else x for x in rows])
+
+
+def _kept_compare(kept: Kept, name: str, a: np.ndarray, b, expect: str, margin: float, reading: str,
+                  slack: float, reason: str = "") -> judge.Verdict:
+    v = judge.compare(name, a, b, expect, margin, reading, reason)
+    if slack and v.verdict == judge.PENDING:
+        x, y = judge.paired(a, b)
+        v = dataclasses.replace(v, **{**judge.paired_tests(x - y, expect, margin, slack=slack), "note": kept.note})
+    return v
+
+
+def finals_parts(claim: Claim, kept: Kept) -> list[Part]:
+    """The claim's comparisons, pending, from final returns (or their spread, or the runs' cost) per env and
+    config: per env, across envs, a difference of effects (`versus`) or the cost per env step."""
+    window = WINDOWS[claim.window]
+    if claim.window != "final" or claim.statistic not in ("return", "spread", "cost"):
+        raise ValueError(f"{claim.id}: {claim.statistic} in the {claim.window} window is not a statistic of the "
+                         "final returns")
+    reading = f"{window.describe()}; {claim.reading}".strip("; ") if claim.statistic != "cost" else claim.reading
+    have = lambda env, pattern: env in kept.finals and any(re.search(pattern, x) for x in kept.finals[env])
+    labels = list(dict.fromkeys(x for env in claim.all_envs for x in kept.finals.get(env, {})))
+    pairs = (list(claim.pairs) if not claim.each_config else
+             [(f"^{re.escape(x)}$", b) for a, b in claim.pairs for x in labels if re.search(a, x)])
+    parts = []
+    for a_pattern, b_pattern in pairs:
+        name = f"{claim.id}: {a_pattern} vs {b_pattern}"
+        constant = not isinstance(b_pattern, str)
+        envs = [e for e in claim.all_envs if have(e, a_pattern) and (constant or have(e, b_pattern))]
+        if claim.statistic == "cost":
+            for env in envs:
+                costs = kept.costs.get(env, {})
+                a = np.log([costs.get(x, math.nan) for x in kept.finals[env] if re.search(a_pattern, x)])
+                base = float(np.mean(np.log([costs.get(x, math.nan) for x in kept.finals[env]
+                                             if re.search(b_pattern, x)])))
+                v = judge.compare(name, a, base, claim.expect, math.nan, reading,
+                                  "" if np.all(np.isfinite(a)) and math.isfinite(base) else "no wall time kept")
+                parts.append(Part(claim.id, env, f"log cost {a_pattern}", f"log cost {b_pattern} (geometric mean)", v))
+            continue
+        if claim.versus:
+            named = [e for e in claim.versus if e in envs]
+            other = [e for e in claim.envs if e in envs]
+            if not named or not other:
+                continue
+            effects, slacks, reasons = {}, {}, []
+            for env in named + other:
+                a, slack_a, reason_a = _kept_group(kept, env, a_pattern, claim.statistic)
+                b, slack_b, reason_b = _kept_group(kept, env, b_pattern, claim.statistic)
+                every = _every(kept, env, claim.statistic)
+                span = float(np.max(every) - np.min(every))
+                effects[env] = (a - b) / span if span > 0 else np.zeros_like(a)
+                slacks[env] = normalised_slack(a - b, slack_a + slack_b, span, 2 * slack_a)
+                reasons += [f"{env}: {r}" for r in (reason_a, reason_b) if r]
+            n = min(len(x) for x in effects.values())
+            mean = lambda envs_, d: np.mean([d[e][:n] for e in envs_], axis=0)
+            e_named, e_other = mean(named, effects), mean(other, effects)
+            slack = mean(named, slacks) + mean(other, slacks)
+            text = (f"{reading}; effect: {a_pattern} minus {b_pattern} per seed, on each env's min–max normalised "
+                    f"scale; e_named over {', '.join(named)}, e_other over {', '.join(other)}")
+            for sign, b_text in ((1.0, "e_other"), (-1.0, "−e_other")):
+                v = judge.compare(f"{name}: e_named > {b_text}", e_named, sign * e_other, ">", math.nan, text,
+                                  "; ".join(reasons))
+                if np.any(slack) and v.verdict == judge.PENDING:
+                    x, y = judge.paired(e_named, sign * e_other)
+                    v = dataclasses.replace(v, **{**judge.paired_tests(x - y, ">", math.nan, slack=slack),
+                                                  "note": kept.note})
+                parts.append(Part(claim.id, f"{', '.join(other)} vs {', '.join(named)}",
+                                  f"e_named: {a_pattern} − {b_pattern}", b_text, v, tuple(named + other)))
+            continue
+        if claim.across:
+            if len(envs) < len([e for e in claim.envs if e in kept.finals]):
+                continue
+            norm_a, norm_b, slacks, reasons = [], [], [], []
+            for env in envs:
+                a, slack_a, reason_a = _kept_group(kept, env, a_pattern, claim.statistic)
+                b, slack_b, reason_b = _kept_group(kept, env, b_pattern, claim.statistic)
+                every = _every(kept, env, claim.statistic)
+                low, high = float(np.min(every)), float(np.max(every))
+                a, b = judge.paired(a, b)
+                norm_a.append(judge.normalise(a, (low, high)))
+                norm_b.append(judge.normalise(b, (low, high)))
+                slacks.append(normalised_slack(a - b, slack_a + slack_b, high - low, 2 * slack_a))
+                reasons += [f"{env}: {r}" for r in (reason_a, reason_b) if r]
+            slack = np.concatenate(slacks)
+            v = judge.across_normalised(name, norm_a, norm_b, claim.expect, envs, reading, "; ".join(reasons),
+                                        slack=slack if np.any(slack) else None)
+            if np.any(slack):
+                v = dataclasses.replace(v, note=f"{kept.note}; the label-swap p from those rounded values"
+                                        if claim.expect != "≈" else kept.note)
+            parts.append(Part(claim.id, "across envs", a_pattern, str(b_pattern), v, tuple(envs)))
+            continue
+        for env in envs:
+            a, slack_a, reason_a = _kept_group(kept, env, a_pattern, claim.statistic)
+            b, slack_b, reason_b = ((float(b_pattern), 0.0, "") if constant
+                                    else _kept_group(kept, env, b_pattern, claim.statistic))
+            margin = (judge.relative_margin(a, b, claim.margin) if claim.expect in ("≈", "≠", "≥") else math.nan)
+            v = _kept_compare(kept, name, a, b, claim.expect, margin, reading, slack_a + slack_b,
+                              "; ".join(r for r in (reason_a, reason_b) if r))
+            parts.append(Part(claim.id, env, a_pattern, str(b_pattern), v))
+    return parts
+
+
+def part_envs(part: Part) -> tuple[str, ...]:
+    return part.envs or (part.env,)
+
+
+def apply_rules(claim: Claim, parts: list[Part], kept: Kept) -> list[Part]:
+    """Parts that the kept runs cannot measure, whatever their numbers: in an env whose runs hold fewer episodes
+    per seed than the sentence speaks of (`Claim.min_episodes`), and, for statistics of returns, in an env at its
+    floor (`floor_reasons`; across envs or between effects, any such env)."""
+    floors = floor_reasons(kept) if claim.statistic in FLOOR_STATISTICS else {}
+    out = []
+    for p in parts:
+        why = [f"{env}: {kept.episodes[env]:,} episodes per seed, the sentence speaks of {claim.min_episodes:,}"
+               for env in part_envs(p) if claim.min_episodes and kept.episodes.get(env, math.inf) < claim.min_episodes]
+        why += [floors[env] for env in part_envs(p) if env in floors]
+        if why and p.verdict.verdict != judge.NOT_MEASURABLE:
+            reason = "; ".join(x for x in (p.verdict.reason, *why) if x)
+            p = dataclasses.replace(p, verdict=dataclasses.replace(
+                p.verdict, verdict=judge.NOT_MEASURABLE, reason=reason, verdict_t="", verdict_flip="",
+                p_adj=math.nan, p_flip_adj=math.nan))
+        out.append(p)
+    return out
 
 
 def matching(runs, pattern: str) -> list:
@@ -388,8 +730,16 @@ def margin_for(claim: Claim, a_runs, a: np.ndarray, b: np.ndarray | float, windo
     return judge.relative_margin(a, b, claim.margin)
 
 
-def pending_parts(claim: Claim, runs) -> list[Part]:
-    """The claim's comparisons on `runs`, not yet judged (`judge.judge` decides them, as one report)."""
+def pending_parts(claim: Claim, runs, kept: Kept | None = None) -> list[Part]:
+    """The claim's comparisons on `runs`, not yet judged (`judge.judge` decides them, as one report), with the
+    rules of `apply_rules` applied (`kept`: `kept_from_runs(runs)`, computed once per report)."""
+    kept = kept_from_runs(runs) if kept is None else kept
+    if claim.versus or claim.statistic == "cost":
+        return apply_rules(claim, finals_parts(claim, kept), kept)
+    return apply_rules(claim, _run_parts(claim, runs), kept)
+
+
+def _run_parts(claim: Claim, runs) -> list[Part]:
     window = WINDOWS[claim.window]
     parts = []
     envs = [e for e in claim.envs if any(r.env == e for r in runs)]
@@ -427,24 +777,48 @@ def pending_parts(claim: Claim, runs) -> list[Part]:
 
 def evaluate_all(claims: list[Claim], runs) -> list[Result]:
     """Every claim judged on `runs` (reproduce.RunData), all their parts one Holm family per test."""
-    return judge_parts(claims, {c.id: pending_parts(c, runs) for c in claims})
+    kept = kept_from_runs(runs)
+    return judge_parts(claims, {c.id: pending_parts(c, runs, kept) for c in claims}, {r.env for r in runs})
 
 
-def judge_parts(claims: list[Claim], pending: dict[str, list[Part]]) -> list[Result]:
+def _not_run(claim: Claim, env: str) -> judge.Verdict:
+    return judge.Verdict(f"{claim.id}: {env}", claim.expect, "", verdict=NOT_RUN, verdict_t=NOT_RUN,
+                         verdict_flip=NOT_RUN)
+
+
+def _undecided(verdict: str) -> str:
+    return judge.INCONCLUSIVE if verdict in judge.DECIDED else verdict
+
+
+def judge_parts(claims: list[Claim], pending: dict[str, list[Part]], envs_run=None) -> list[Result]:
     """The claims' pending parts (claim id -> its parts, in order) judged as one report, and each claim's verdict
-    under each test and both together."""
+    under each test and both together.
+
+    `envs_run`: the envs the report's runs hold (None: every env the claims name). A claim about envs the runs do
+    not hold is judged on the others as if each missing env's comparisons were there and undecided: a claim
+    about each env is then never supported (one missing env could fail it), a counterexample still contradicts
+    it, and "at least one" still holds where one env shows it; a comparison across envs or between effects
+    decides nothing on part of its envs (inconclusive)."""
     flat = [p for c in claims for p in pending[c.id]]
     judged = iter(judge.judge([p.verdict for p in flat]))
     results = []
     for c in claims:
         parts = tuple(dataclasses.replace(p, verdict=next(judged)) for p in pending[c.id])
+        missing = tuple(e for e in c.all_envs if envs_run is not None and e not in envs_run)
         if not parts:
-            results.append(Result(c, "not run", (), "not run", "not run"))
+            results.append(Result(c, NOT_RUN, (), NOT_RUN, NOT_RUN, missing))
         elif c.expect == "?":
-            results.append(Result(c, judge.REPORTED, parts, judge.REPORTED, judge.REPORTED))
+            results.append(Result(c, judge.REPORTED, parts, judge.REPORTED, judge.REPORTED, missing))
         else:
-            verdict_t, verdict_flip, verdict = judge.claim_verdicts([p.verdict for p in parts], c.quorum)
-            results.append(Result(c, verdict, parts, verdict_t, verdict_flip))
+            verdicts = [p.verdict for p in parts]
+            if missing and not c.pooled:
+                per_env = len({(p.a, p.b) for p in parts})
+                verdicts += [_not_run(c, env) for env in missing for _ in range(per_env)]
+            verdict_t, verdict_flip, verdict = judge.claim_verdicts(verdicts, c.quorum)
+            if missing and c.pooled:
+                verdict_t, verdict_flip = _undecided(verdict_t), _undecided(verdict_flip)
+                verdict = judge.agreed(verdict_t, verdict_flip)
+            results.append(Result(c, verdict, parts, verdict_t, verdict_flip, missing))
     return results
 
 
@@ -452,7 +826,7 @@ def judge_parts(claims: list[Claim], pending: dict[str, list[Part]]) -> list[Res
 
 
 VERDICTS = (judge.SUPPORTED, judge.CONTRADICTED, judge.FRAGILE, judge.INCONCLUSIVE, judge.NOT_MEASURABLE,
-            judge.REPORTED, "not run")
+            judge.REPORTED, NOT_RUN)
 
 
 def counts(results: list[Result]) -> dict[str, int]:
@@ -598,6 +972,11 @@ def markdown(results: list[Result], pairing: dict[str, float] | None = None) -> 
         lines += [f"### {c.id}", "", f"“{c.quote}” ({c.section}). **{r.verdict}**{tests}.", ""]
         if c.reading:
             lines += [f"Reading: {c.reading}.", ""]
+        if r.missing:
+            lines += [f"Not run here: {', '.join(r.missing)}. "
+                      + ("Judged on part of its envs, this comparison decides nothing (at most inconclusive)."
+                         if c.pooled else "Each missing env counts as an undecided part: the claim cannot be "
+                         "supported on the envs run alone where it is about each of them."), ""]
         if c.code_note:
             lines += [f"Where the thesis's code differs: {c.code_note}.", ""]
         if r.parts:

@@ -575,16 +575,18 @@ class Combined:
 def quorum_verdict(verdicts: Sequence[str], fraction: float = 1.0) -> str:
     """The verdict of a sentence from its parts' verdicts: `fraction` = 1, "each" (contradicted if any part is: one
     measured counterexample refutes "each"; else not measurable if any part is; supported if every part is; else
-    inconclusive); below 1, "almost all" (supported when at least `fraction` of the parts are, contradicted when
-    more than 1 − `fraction` are, not measurable when too many are to reach it, else inconclusive). A fragile part
-    decides nothing: it counts as inconclusive."""
+    inconclusive); below 1, "almost all" (supported when at least ⌊`fraction` · n⌋ of the n parts are, at least
+    one: rounded down, so that "almost all" of 2 to 4 parts never needs every one of them, and `fraction` = 0 is
+    "at least one"; contradicted when more than n minus that many are, not measurable when too many are to reach
+    it, else inconclusive). A fragile part decides nothing: it counts as inconclusive; so does any other verdict,
+    e.g. an env not run."""
     verdicts = list(verdicts)
     if PENDING in verdicts:
         raise ValueError("judge the report's comparisons before combining them")
     if fraction >= 1:
         return (CONTRADICTED if CONTRADICTED in verdicts else NOT_MEASURABLE if NOT_MEASURABLE in verdicts
                 else SUPPORTED if verdicts and all(v == SUPPORTED for v in verdicts) else INCONCLUSIVE)
-    need = math.ceil(fraction * len(verdicts) - 1e-9)
+    need = max(1, math.floor(fraction * len(verdicts) + 1e-9))  # rounded down: "almost all" of 4 is 3, not 4
     count = {v: verdicts.count(v) for v in (SUPPORTED, CONTRADICTED, NOT_MEASURABLE)}
     return (SUPPORTED if verdicts and count[SUPPORTED] >= need
             else CONTRADICTED if count[CONTRADICTED] > len(verdicts) - need

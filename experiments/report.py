@@ -63,14 +63,18 @@ def budget_text(folder: Path) -> str:
 
 def judged_in(result: dict) -> str:
     """The claim's envs that its verdict covers, and those not run (yet)."""
-    declared, across = result["claim"]["envs"], result["claim"]["across"]
-    # across envs, a part names the envs that had runs (a claims.json written before parts did: all declared ones)
-    covered = (p.get("envs") or declared if across else [p["env"]] for p in result["parts"])
+    c = result["claim"]
+    declared = list(dict.fromkeys(c["envs"] + c.get("versus", [])))
+    across, versus = c["across"], bool(c.get("versus"))
+    # across envs (or between effects), a part names the envs that had runs (a claims.json written before parts
+    # did: all declared ones)
+    covered = (p.get("envs") or (declared if across else [p["env"]]) for p in result["parts"])
     judged = list(dict.fromkeys(e for envs in covered for e in envs))
     missing = [e for e in declared if e not in judged]
     if not judged:
         return f"not run: {', '.join(missing)}" if missing else ""
-    return ("across " if across else "") + ", ".join(judged) + (f" (not run: {', '.join(missing)})" if missing else "")
+    where = ("across " if across else "effect in " if versus else "") + ", ".join(judged)
+    return where + (f" (not run: {', '.join(missing)})" if missing else "")
 
 
 # --- per-seed values a folder keeps --------------------------------------------------------------------------
@@ -96,6 +100,7 @@ def _claim(data: dict) -> claims_module.Claim:
     fields = {f.name for f in dataclasses.fields(claims_module.Claim)}
     c = {k: v for k, v in data.items() if k in fields}
     return claims_module.Claim(**{**c, "figures": tuple(c["figures"]), "envs": tuple(c["envs"]),
+                                  "versus": tuple(c.get("versus", ())),
                                   "pairs": tuple(tuple(pair) for pair in c["pairs"])})
 
 
@@ -174,12 +179,7 @@ def _per_env_again(claim: claims_module.Claim, part: dict, finals: dict) -> judg
                          p_flip_bounds=(floor, 1.0), flip_method="not computed", flip_floor=floor, note=NOT_KEPT)
 
 
-def _normalised_slack(delta: np.ndarray, slack: float, span: float, span_slack: float) -> np.ndarray:
-    """Per pair, the bound on |d* − d| for d = Δ / R, Δ known within ± slack and R within ± span_slack."""
-    if not span > span_slack:
-        return np.full(delta.shape, math.inf)
-    corners = [(delta + e) / (span + r) for e in (-slack, slack) for r in (-span_slack, span_slack)]
-    return np.max([np.abs(c - delta / span) for c in corners], axis=0)
+_normalised_slack = claims_module.normalised_slack
 
 
 def _across_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge.Verdict:
@@ -244,19 +244,87 @@ def _pending_again(claim: claims_module.Claim, part: dict, finals: dict) -> judg
     return (_across_again if claim.across else _per_env_again)(claim, part, finals)
 
 
+def kept_from_table(folder: Path) -> claims_module.Kept:
+    """What the folder's table.csv keeps per env and config for the claims built on final returns: the per-seed
+    finals (rounded to 0.1), the episodes per seed (budget_episodes, or episodes_reached where fewer; without the
+    columns, the thesis's budget times scales.json's fraction) and the wall seconds per env step."""
+    finals, episodes, costs = {}, {}, {}
+    scales = json.loads((folder / "scales.json").read_text()) if (folder / "scales.json").is_file() else {}
+    path = folder / "table.csv"
+    if path.is_file():
+        with path.open() as f:
+            for row in csv.DictReader(f):
+                env, label = row["env"], row["config"]
+                per_seed = np.array(row["per_seed"].split(), float)
+                finals.setdefault(env, {})[label] = per_seed
+                held = [int(float(row[k])) for k in ("budget_episodes", "episodes_reached") if row.get(k)]
+                if not held and env in scales:
+                    held = [max(1, round(thesis.episodes(env) * scales[env]))]
+                if held:
+                    episodes[env] = min(episodes.get(env, min(held)), min(held))
+                if row.get("wall_seconds") and row.get("env_steps_per_seed"):
+                    steps = float(row["env_steps_per_seed"]) * len(per_seed)
+                    costs.setdefault(env, {})[label] = float(row["wall_seconds"]) / steps if steps > 0 else math.nan
+    return claims_module.Kept(finals, {}, episodes, costs, slack=TABLE_ROUNDING, note=REREAD)
+
+
+DEFINITION = ("envs", "pairs", "expect", "statistic", "window", "across", "each_config", "margin", "margin_of_return",
+              "versus")
+
+
+def _same(kept: claims_module.Claim, current: claims_module.Claim, fields=DEFINITION) -> bool:
+    return all(getattr(kept, f) == getattr(current, f) for f in fields)
+
+
+def _parts_again(claim: claims_module.Claim, kept_claim: claims_module.Claim | None, kept_parts: list[dict],
+                 finals: dict, kept: claims_module.Kept) -> list[claims_module.Part]:
+    """A claim's parts, pending: the kept ones where the claim compares what it compared when the folder was
+    judged, those of envs it no longer names left out; the others built from the table's finals."""
+    def again(parts):
+        return [claims_module.Part(p["claim"], p["env"], p["a"], p["b"], _pending_again(kept_claim, p, finals),
+                                   tuple(p.get("envs", ()))) for p in parts]
+
+    if kept_claim is not None and _same(kept_claim, claim):
+        return again(kept_parts)
+    if (kept_claim is not None and not claim.pooled and not kept_claim.pooled
+            and _same(kept_claim, claim, tuple(f for f in DEFINITION if f != "envs"))):
+        parts = again([p for p in kept_parts if p["env"] in claim.envs])
+        new = tuple(e for e in claim.envs if e not in kept_claim.envs)
+        return parts + (claims_module.finals_parts(dataclasses.replace(claim, envs=new), kept) if new else [])
+    return claims_module.finals_parts(claim, kept)
+
+
 def rejudge(folder: Path) -> list[claims_module.Result]:
     """Judge the claims of a figure folder again from the per-seed values it keeps, and write its claims.json and
-    claims.md (the title and budget lines of claims.md kept)."""
-    kept = json.loads((folder / "claims.json").read_text())
+    claims.md (the title and budget lines of claims.md kept).
+
+    The claims are those experiments/claims.py declares now for the folder's figure: a claim that compares what it
+    compared when the folder was judged keeps its parts (judged again); one whose comparisons changed, or that is
+    new, is built from the table's per-seed finals (`claims.finals_parts`); a kept claim that claims.py does not
+    declare at all is judged again as kept. Then `claims.apply_rules` (the env's floor, the episodes a sentence
+    speaks of) and the claim-level rule for envs the folder did not run (`claims.judge_parts`)."""
+    kept_results = json.loads((folder / "claims.json").read_text())
     finals = table_finals(folder)
+    kept = kept_from_table(folder)
+    match = re.fullmatch(r"(.+?)(?:_(\d+)seeds)?", folder.name)
+    declared = claims_module.for_figure(match[1]) if match else []
+    by_id = {c.id: c for c in claims_module.CLAIMS}
+    scales = folder / "scales.json"
+    envs_run = set(json.loads(scales.read_text())) if scales.is_file() else set(finals)
     found, pending = [], {}
-    for result in kept:
-        claim = _claim(result["claim"])
+    for result in kept_results:
+        kept_claim = _claim(result["claim"])
+        claim = by_id.get(kept_claim.id, kept_claim)
+        if claim.id in by_id and claim not in declared:
+            continue  # no longer a claim of this figure
         found.append(claim)
-        pending[claim.id] = [claims_module.Part(p["claim"], p["env"], p["a"], p["b"],
-                                                _pending_again(claim, p, finals), tuple(p.get("envs", ())))
-                             for p in result["parts"]]
-    results = claims_module.judge_parts(found, pending)
+        pending[claim.id] = claims_module.apply_rules(
+            claim, _parts_again(claim, kept_claim, result["parts"], finals, kept), kept)
+    for claim in declared:
+        if claim.id not in pending and claim.window == "final" and claim.statistic in ("return", "spread", "cost"):
+            found.append(claim)
+            pending[claim.id] = claims_module.apply_rules(claim, claims_module.finals_parts(claim, kept), kept)
+    results = claims_module.judge_parts(found, pending, envs_run)
     header = "\n\n".join((folder / "claims.md").read_text().split("\n\n")[:2]) + "\n\n" \
         if (folder / "claims.md").is_file() else ""
     (folder / "claims.md").write_text(header + claims_module.markdown(results, pairing(folder)))

@@ -134,3 +134,37 @@ def test_the_summary_names_the_deciding_tests_and_the_measured_pairing(tmp_path)
     rho = np.corrcoef(*(np.round(r.final(), 1) for r in runs))[0, 1]
     assert f"| figB3_10seeds | cartpole | 10 | 2 | {rho:+.3f} |" in text
     assert "2 verdicts:" in text
+
+
+def test_a_claim_whose_reading_changed_is_built_again_from_the_table(tmp_path):
+    """claims.json holds target_same_stochastic as judged on StochasticCartPole alone; claims.py now names both
+    envs of its sentence: the kept part is judged again and the other env's is built from table.csv."""
+    current = {c.id: c for c in claims.CLAIMS}["target_same_stochastic"]
+    old = dataclasses.replace(current, envs=("stochastic_cartpole",))
+    shared = np.linspace(100.0, 300.0, 10)
+    jitter = np.array([0.3, -0.2, 0.1, -0.4, 0.2, 0.0, -0.1, 0.4, -0.3, 0.05])
+    values = {(env, label): shared + (jitter if "independent" in label else 0.0)
+              for env in ("stochastic_cartpole", "sparse_lunar_lander")
+              for label in ("ens conservative ema mev", "ens independent ema mev")}
+    runs = [run(env, label, x) for (env, label), x in values.items() if env == "stochastic_cartpole"]
+    folder = tmp_path / "fig7_2_10seeds"
+    folder.mkdir()
+    with (folder / "table.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, ["env", "config", "budget_episodes", "per_seed"])
+        writer.writeheader()
+        for (env, label), x in values.items():
+            writer.writerow({"env": env, "config": label, "budget_episodes": 200,
+                             "per_seed": " ".join(f"{v:.1f}" for v in x)})
+    kept = claims.evaluate_all([old], runs)
+    (folder / "claims.json").write_text(json.dumps([dataclasses.asdict(r) for r in kept], default=float))
+    (folder / "scales.json").write_text(json.dumps({"stochastic_cartpole": 1.0, "sparse_lunar_lander": 1.0}))
+    results = {r.claim.id: r for r in report.rejudge(folder)}
+    r = results["target_same_stochastic"]
+    assert r.claim == current and [p.env for p in r.parts] == ["stochastic_cartpole", "sparse_lunar_lander"]
+    assert r.parts[0].verdict.scores_a == kept[0].parts[0].verdict.scores_a  # the kept part, exact
+    assert r.parts[1].verdict.note == report.REREAD and r.parts[1].verdict.verdict_t
+    assert not r.missing
+    # declared claims of the figure the folder did not hold, built where its table allows
+    assert "dqn_worse_sparse_ll" in results and results["dqn_worse_sparse_ll"].verdict == "not run"
+    again = {r.claim.id: r.verdict for r in report.rejudge(folder)}
+    assert again == {k: v.verdict for k, v in results.items()}
