@@ -98,27 +98,61 @@ def episodes_for(scale: float) -> int:
     return max(1, math.ceil(EPISODES * scale))
 
 
+SEGMENTS = (1_000, 2_500)  # episodes after which a run stops if every seed has solved its size
+
+
+def budgets(episodes: int) -> tuple[int, ...]:
+    """The segments a run is trained in: it stops after the first one in which every seed solved, since later
+    episodes cannot move a first solved episode (nor the score); else it trains on to the protocol's budget."""
+    return (*(b for b in SEGMENTS if b < episodes), episodes)
+
+
+def solved_in(run_dir: Path, name: str, agent: Curve, budget: int, seeds: int) -> list[int | None]:
+    """Per seed, the episode at which the run solved its size within its first `budget` episodes."""
+    data = reproduce.load_run_data(run_dir, name, agent.label, budget, seeds)
+    return [solved_episode(bad_episodes(r), budget) for r in data.returns]
+
+
+def finished_run(out: Path, name: str, agent: Curve, size: int, episodes: int, seeds: int):
+    """(run, budget it was scored on, solved episode per seed) of a finished protocol run, or None: a run that
+    holds the whole budget, or one stopped after a segment in which every seed solved."""
+    for budget in reversed(budgets(episodes)):
+        run_dir = reproduce.complete_run(out, name, curve(agent, size), budget, seeds)
+        if run_dir is None:
+            continue
+        solved = solved_in(run_dir, name, agent, budget, seeds)
+        if budget == episodes or all(e is not None for e in solved):
+            return run_dir, budget, solved
+    return None
+
+
 def run(name: str, out: Path, scale: float = 1.0, seeds: int = 3, sizes=SIZES, agents=AGENTS, log=print,
         extra: tuple[str, ...] = ()) -> Path:
-    """Every agent at every size (each run reused, resumed or started as `reproduce.ensure_run` does), then the
-    scores, the table and the figure in `<out>/<name>[_<seeds>seeds]/`."""
+    """Every agent at every size, each run reused, resumed or started as `reproduce.ensure_run` does, segment by
+    segment (`budgets`); then the scores, the table and the figure in `<out>/<name>[_<seeds>seeds]/`."""
     out, episodes = Path(out), episodes_for(scale)
     for size in sizes:
         for agent in agents:
-            reproduce.ensure_run(out, name, curve(agent, size), episodes, log=log, extra=extra, seeds=seeds)
+            if finished_run(out, name, agent, size, episodes, seeds) is not None:
+                continue
+            for budget in budgets(episodes):
+                run_dir = reproduce.ensure_run(out, name, curve(agent, size), budget, log=log, extra=extra,
+                                               seeds=seeds)
+                if all(e is not None for e in solved_in(run_dir, name, agent, budget, seeds)):
+                    log(f"[{name} / {curve(agent, size).label}] every seed solved within {budget:,} episodes")
+                    break
     return render(name, out, episodes, seeds, sizes, agents)
 
 
 def solved_table(name: str, out: Path, episodes: int, seeds: int, sizes, agents) -> dict:
-    """{agent label: {size: [solved episode or None, per seed]}} from the runs there are (a missing size: absent)."""
+    """{agent label: {size: [solved episode or None, per seed]}} from the finished runs there are (a size without
+    one: absent)."""
     table = {}
     for agent in agents:
         for size in sizes:
-            run_dir = reproduce.complete_run(out, name, curve(agent, size), episodes, seeds)
-            if run_dir is None:
-                continue
-            data = reproduce.load_run_data(run_dir, name, agent.label, episodes, seeds)
-            table.setdefault(agent.label, {})[size] = [solved_episode(bad_episodes(r), episodes) for r in data.returns]
+            found = finished_run(out, name, agent, size, episodes, seeds)
+            if found is not None:
+                table.setdefault(agent.label, {})[size] = found[2]
     return table
 
 
@@ -173,13 +207,15 @@ def render(name: str, out: Path, episodes: int, seeds: int, sizes=SIZES, agents=
         per_size = table[agent.label]
         scores = seed_scores(per_size, seeds)
         low, high = mean_interval(scores)
-        wall = sum(reproduce.wall_seconds(reproduce.run_base(out, name, curve(agent, s), "paper", seeds))
-                   for s in per_size)
-        steps = sum(seeds * s * episodes for s in per_size)
+        found = {s: finished_run(out, name, agent, s, episodes, seeds) for s in per_size}
+        wall = sum(reproduce.wall_seconds(run_dir.parent) for run_dir, _, _ in found.values())
+        steps = sum(seeds * s * budget for s, (_, budget, _) in found.items())
         lines.append(f"| {agent.label} | {len(per_size)} of {len(sizes)} | {' '.join(f'{x:.2f}' for x in scores)} "
                      f"| {scores.mean():.2f} [{low:.2f}, {high:.2f}] | {wall:,.0f} s | {steps:,} |")
-    lines += ["", "Wall time: the runs' own (reproduce's wall.json), compile included. Env steps: the protocol's, "
-              "episodes × N per size and seed.", "",
+    lines += ["", "Wall time: the runs' own (reproduce's wall.json), compile included. Env steps: episodes × N per "
+              "size and seed, of the episodes trained: a run stops after the first of "
+              f"{', '.join(f'{b:,}' for b in SEGMENTS)} episodes by which every seed has solved its size (what "
+              "follows cannot change a first solved episode), else it trains the whole budget.", "",
               "| hypothesis | n | mean A − B [95 % t CI] | P(A > B) [95 % CI] | t test p (Holm) | sign-flip p (Holm) "
               "| verdict |", "|---|---|---|---|---|---|---|"]
     for v in verdicts(table, seeds, sizes):

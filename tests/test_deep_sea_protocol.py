@@ -100,3 +100,18 @@ def test_scorer_agrees_with_bsuites_analysis(monkeypatch):
             assert int(theirs.loc[size, "episode"]) == solved
     assert deep_sea.score(ours) == pytest.approx(analysis.score(df))
     assert 0 < deep_sea.score(ours) < 1
+
+
+def test_a_run_stopped_once_every_seed_solved_scores_as_the_whole_budget():
+    """A run trains in segments (`budgets`) and stops after the first in which every seed solved: the solved
+    episode seen within a segment is the one of the whole budget, for any sequence of bad episodes."""
+    assert deep_sea.budgets(10_000) == (1_000, 2_500, 10_000)
+    assert deep_sea.budgets(2_000) == (1_000, 2_000) and deep_sea.budgets(500) == (500,)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        onset = int(rng.integers(0, 4_000))
+        bad = np.r_[np.ones(onset), rng.random(10_000 - onset) < rng.uniform(0.5, 1.0)]
+        whole = deep_sea.solved_episode(bad)
+        for budget in deep_sea.budgets(10_000):
+            early = deep_sea.solved_episode(bad[:budget], budget)
+            assert early is None or early == whole
