@@ -44,7 +44,7 @@ def bench_collect(env: str, algo: str, steps: int, seeds: int, overrides: list[s
     training = importlib.import_module("possjax.train")  # the module, not the `train` function
     cfg = _config(env, algo, steps, seeds, overrides)
     programs = training.PROGRAMS.get(cfg, seeds)
-    schedule = training.Schedule.of(cfg, programs.plan_every)
+    schedule = training.Schedule.of(cfg)
     hp = jax.device_put(training._lane_inputs([cfg]), NamedSharding(training.seed_mesh(seeds), PartitionSpec("seed")))
     runner = programs.init(training.seed_keys(jax.random.PRNGKey(0), seeds), hp)
     blocks = schedule.chunk_blocks

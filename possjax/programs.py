@@ -1,8 +1,8 @@
 """The compiled programs of a training run: init, chunk and evaluate, and the one cache that shares them.
 
-Shape: `jit(shard_map(vmap(scan(block))))`. A block is `plan_every` iterations (or
-one, for agents that do not plan), an iteration is `train_every` env steps followed
-by one update. The lane axis (the seeds; in a sweep, variants × seeds, `possjax.sweep`)
+Shape: `jit(shard_map(vmap(scan(block))))`. A block is `plan_every` env steps
+(`train_every` for agents that do not plan), an iteration is `train_every` env steps
+followed by one update. The lane axis (the seeds; in a sweep, variants × seeds, `possjax.sweep`)
 is sharded across devices and vmapped within each; on CPU each device holds one lane,
 which the program indexes instead of vmapping (see `possjax.devices`). The numeric
 hyperparameters are an input of the program, one value per lane, so configs that
@@ -83,21 +83,25 @@ class Loop:
     env_params: Any
     algo: Any  # the agent module (possjax.agents.get)
     algo_cfg: dict
-    plan_every: int  # the agent's updates between planning updates (0: it never plans)
-    plans: bool
     eval_episodes: int
 
     @classmethod
     def of(cls, cfg: DictConfig) -> "Loop":
         env, env_params = envs.make(cfg.env.name, **envs.options(cfg.env))
-        algo = agents.get(cfg.algo.name)
         algo_cfg = agents.algo_dict(cfg)  # every key of the algo's dataclass (an old run's config may lack one)
-        shape = algo.make(env.spec, algo_cfg)  # only for its schedule and hooks: never traced, its values are one config's
-        return cls(env, env_params, algo, algo_cfg, shape.plan_every, shape.plan is not None, cfg.eval_episodes)
+        return cls(env, env_params, agents.get(cfg.algo.name), algo_cfg, cfg.eval_episodes)
+
+    @property
+    def plans(self) -> bool:
+        return agents.plan_every(self.algo_cfg) > 0
 
     @property
     def steps_per_block(self) -> int:
-        return self.algo_cfg["train_every"] * max(self.plan_every, 1)
+        return steps_per_block(self.algo_cfg)
+
+    @property
+    def iterations_per_block(self) -> int:
+        return self.steps_per_block // self.algo_cfg["train_every"]
 
     def agent_of(self, hp):
         """The agent of one lane: the config with its numeric hyperparameters replaced by the lane's traced inputs."""
@@ -156,9 +160,9 @@ class Loop:
         return runner, (episodes, metrics)
 
     def block(self, agent, runner, learn):
-        """`plan_every` iterations (one if the agent never plans), then one planning update."""
+        """`plan_every / train_every` iterations (one if the agent never plans), then one planning update."""
         runner, (episodes, metrics) = jax.lax.scan(
-            functools.partial(self.iteration, agent, learn=learn), runner, None, length=max(self.plan_every, 1))
+            functools.partial(self.iteration, agent, learn=learn), runner, None, length=self.iterations_per_block)
         metrics = jax.tree.map(lambda m: m.mean(0), metrics)
         if self.plans:
             runner, plan_metrics = when(learn, lambda r: self.learn_step(r, agent.plan), runner)
@@ -211,6 +215,12 @@ class Loop:
                               self.eval_keys(eval_key, step)[0], record=True)
 
 
+def steps_per_block(algo_cfg: dict) -> int:
+    """Env steps of one block of a complete algo config: `plan_every` if its agent plans, else `train_every`
+    (the one owner of the block's length: the loop's programs and its schedule, `possjax.train.Schedule`)."""
+    return agents.plan_every(algo_cfg) or algo_cfg["train_every"]
+
+
 def greedy_episode(env, env_params, act: Callable, key, record: bool = False):
     """One greedy episode from `key` as evaluation plays it, `act(obs, key) -> action`: its (return, length).
 
@@ -259,7 +269,7 @@ class Programs:
 
     def __init__(self, cfg: DictConfig, lanes: int):
         self.loop = Loop.of(cfg)
-        self.env, self.plan_every = self.loop.env, self.loop.plan_every
+        self.env = self.loop.env
         self._lanes, self._mesh = lanes, seed_mesh(lanes)
         self.init = self._per_lane(self.loop.init_seed, (P("seed"), P("seed")))
         self.evaluate = self._per_lane(self.loop.evaluate_seed, (P("seed"), P("seed"), P(), P("seed")))

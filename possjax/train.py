@@ -21,14 +21,13 @@ import numpy as np
 from jax.sharding import PartitionSpec as P
 from omegaconf import DictConfig, OmegaConf
 
-from possjax import envs
 from possjax import agents
 from possjax import checkpoint
 from possjax import sweep
 from possjax.types import ConfigError
 from possjax import memory
 from possjax import videos
-from possjax.programs import MAX_EVAL_STEPS, PROGRAMS, ProgramCache, Programs, Runner  # noqa: F401  (re-exported)
+from possjax.programs import MAX_EVAL_STEPS, PROGRAMS, ProgramCache, Programs, Runner, steps_per_block  # noqa: F401  (re-exported)
 from possjax.config import (check_config, check_known_keys, check_record, check_resumable, differing_keys, experiment,
                             experiment_digest, load_saved_config)
 from possjax.devices import check_devices, prepare_cpu, seed_mesh
@@ -63,24 +62,20 @@ class TrainResult:
 class Schedule:
     """Env-step arithmetic of a run, all per seed."""
 
-    steps_per_block: int  # train_every * plan_every
+    steps_per_block: int  # plan_every if the agent plans, else train_every (`possjax.programs.steps_per_block`)
     warmup_steps: int  # collected before the first update, a whole number of blocks
     chunk_steps: int  # env steps per compiled chunk
     total_steps: int
 
     @classmethod
-    def of(cls, cfg: DictConfig, plan_every: int) -> "Schedule":
-        block = cfg.algo.train_every * max(plan_every, 1)
+    def of(cls, cfg: DictConfig) -> "Schedule":
+        """The schedule a run of `cfg` follows: a function of its config alone (no env, no agent is built)."""
+        block = steps_per_block(agents.algo_dict(cfg))
         warmup = math.ceil(cfg.algo.learning_starts / block) * block
         chunk = max(block, cfg.log_every // block * block)
         return cls(block, warmup, chunk, cfg.total_steps)
 
-    @classmethod
-    def of_config(cls, cfg: DictConfig) -> "Schedule":
-        """The schedule a run of `cfg` follows (builds the agent's shape, nothing traced): for readers of its files."""
-        env, _ = envs.make(cfg.env.name, **envs.options(cfg.env))
-        shape = agents.get(cfg.algo.name).make(env.spec, agents.algo_dict(cfg))
-        return cls.of(cfg, shape.plan_every)
+    of_config = of  # the name experiments/reproduce.py reads it by
 
     @property
     def chunk_blocks(self) -> int:
@@ -211,7 +206,7 @@ class Training:
         self.mesh = seed_mesh(lanes)
         self.sharding = jax.sharding.NamedSharding(self.mesh, P("seed"))
         self.hp = jax.device_put(_lane_inputs(cfgs), self.sharding)
-        self.schedule = Schedule.of(self.cfg, programs.plan_every)
+        self.schedule = Schedule.of(self.cfg)
         self.budget = Budget.of(self.cfg)
         self.timing = {"compile_seconds": 0.0, "train_seconds": 0.0, "train_env_steps": 0}
         self.chunk = None

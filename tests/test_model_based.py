@@ -12,7 +12,7 @@ import pytest
 
 from possjax import ConfigError, compose_config, train
 from possjax.types import Transition
-from possjax import hyper
+from possjax import hyper, programs
 from possjax.agents import model_based, planners, state_models
 from possjax.agents.model_based import OneStepConfig, ZeroStepConfig
 from possjax.envs.core import EnvSpec
@@ -243,8 +243,9 @@ def test_state_models_fit_a_noisy_transition(state_model):
 
 
 def test_plan_every_is_counted_in_updates_and_checked():
-    assert model_based.make(Point.spec, algo_cfg("onestep")).plan_every == 5  # 50 env steps / train_every 10
-    assert model_based.make(Point.spec, algo_cfg("zerostep", plan_every=20, train_every=2)).plan_every == 10
+    assert model_based.plan_every(algo_cfg("onestep")) == 50  # env steps, as the config gives them
+    assert programs.steps_per_block(algo_cfg("zerostep", plan_every=20, train_every=2)) == 20
+    assert programs.steps_per_block(algo_cfg("onestep", plan_probability=0.1)) == 10  # no planning update: train_every
     with pytest.raises(ConfigError, match=r"algo.plan_every \(45\) must be a positive multiple of algo.train_every \(10\)"):
         train(None, compose_config(["env.name=point", "algo=onestep", "algo.plan_every=45"]), progress=False)
     with pytest.raises(ConfigError, match="algo.state_model must be one of gaussian, quantile"):

@@ -241,7 +241,7 @@ def test_onestep_as_the_code_computes_it():
     target = imagine(mb)(after._replace(ac=state.ac), batch, jax.random.split(keys[i])[1])[2]
     q = mb.ac.q(state.ac.critic, batch.obs, batch.action)
     np.testing.assert_allclose(metrics["loss"][i], jnp.mean((q - target) ** 2), rtol=1e-5)
-    assert mb.agent.plan is None and mb.agent.plan_every == 0  # no separate planning update
+    assert mb.agent.plan is None  # no separate planning update (model_based.plan_every is 0: test_model_based)
 
 
 def test_state_model_with_its_own_layers_and_activation():

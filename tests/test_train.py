@@ -98,7 +98,7 @@ def test_warm_up_learning_and_a_short_last_chunk_run_one_compiled_program():
     programs = train_module.PROGRAMS.get(cfg, 3)  # shared with other tests' runs of this config (other log_every)
     before = set(programs.compiled_names())
     result = train(jax.random.PRNGKey(3), cfg, progress=False)
-    blocks = train_module.Schedule.of(cfg, programs.plan_every)
+    blocks = train_module.Schedule.of(cfg)
     assert ("chunk", blocks.chunk_blocks) in programs.compiled_names()
     assert {k for k in programs.compiled_names() if k[0] == "chunk"} - before <= {("chunk", blocks.chunk_blocks)}
     assert result.summary["env_steps_per_seed"] == 2500

@@ -11,7 +11,7 @@ from possjax import hyper
 from possjax.agents.base import Agent
 from possjax.types import ConfigError
 
-__all__ = ["Agent", "algo_dict", "complete", "config_class", "get", "names", "write_yaml"]
+__all__ = ["Agent", "algo_dict", "complete", "config_class", "get", "names", "plan_every", "write_yaml"]
 
 _REGISTRY = {
     "dqn": "possjax.agents.dqn",
@@ -43,6 +43,13 @@ def config_class(name: str) -> type:
     if name not in _REGISTRY:
         raise ConfigError(f"Unknown algo {name!r}. Registered algos: {', '.join(names())}.")
     return importlib.import_module(_REGISTRY[name]).CONFIGS[name]
+
+
+def plan_every(algo_cfg: dict) -> int:
+    """Env steps between the planning updates of a complete algo config (0: its agent never plans), from its
+    module's `plan_every(cfg)` (`possjax.agents.base`)."""
+    module = get(algo_cfg["name"])
+    return module.plan_every(algo_cfg) if hasattr(module, "plan_every") else 0
 
 
 def algo_dict(cfg) -> dict:

@@ -7,9 +7,13 @@ functions are pure and act on ONE seed (the loop vmaps them over seeds):
     state            = agent.init(key)
     action           = agent.act(state, obs, key, explore)      # obs unbatched; explore static
     state, metrics   = agent.update(state, batch, key)          # batch: possjax.types.Transition of [B, ...]
-    state, metrics   = agent.plan(state, batch, key)            # optional, every `plan_every` updates
+    state, metrics   = agent.plan(state, batch, key)            # optional, every `plan_every(cfg)` env steps
     metrics          = agent.diagnose(state, buffer, key, window) # optional, once per logged chunk
     state            = agent.episode_end(state)                  # optional, after an update whose env steps ended an episode
+
+A module whose agent plans also exposes `plan_every(cfg) -> int`, the env steps between planning updates
+(0: no planning update), a function of the config alone: the loop's schedule (`possjax.train.Schedule`)
+is known before any agent is built.
 
 `metrics` is a flat dict of float32 scalars or small vectors (e.g. one weight per
 ensemble member); it must contain "loss", which the loop checks for NaN/inf.
@@ -55,6 +59,5 @@ class Agent(NamedTuple):
     act: Callable[..., jax.Array]
     update: Callable[..., tuple[Any, dict]]
     plan: Callable[..., tuple[Any, dict]] | None = None
-    plan_every: int = 0  # updates between planning steps (0: never plan)
     diagnose: Callable[..., dict] | None = None  # (state, buffer, key, window) -> metrics, once per chunk
     episode_end: Callable[[Any], Any] | None = None  # applied once per iteration in which an episode ended (None: never)

@@ -138,9 +138,10 @@ class MBState(NamedTuple):
     reward_opt: optax.OptState
 
 
-def plan_every_updates(cfg) -> int:
-    """`plan_every` is given in env steps; the loop counts it in updates (train_every env steps each)."""
-    return int(cfg["plan_every"]) // int(cfg["train_every"])
+def plan_every(cfg) -> int:
+    """Env steps between planning updates, as the loop's schedule reads them (`possjax.agents.plan_every`):
+    `plan_every`, or 0 with `plan_probability` set (the imagined targets are then used inside `update`)."""
+    return int(cfg["plan_every"]) if cfg["plan_probability"] is None else 0
 
 
 def check(spec, cfg) -> None:
@@ -385,10 +386,9 @@ def build(spec, cfg) -> ModelBased:
     ac = parts.ac
     bound = lambda fn: functools.partial(fn, parts)  # noqa: E731
     episode_end = None if ac.episode_end is None else (lambda state: state._replace(ac=ac.episode_end(state.ac)))
-    planning = parts.plan_probability is None  # else the imagined targets are used inside `update` (real_or_imagined)
+    planning = plan_every(cfg) > 0  # else the imagined targets are used inside `update` (real_or_imagined)
     agent = Agent(init=bound(init), act=bound(act), update=bound(update), plan=bound(plan) if planning else None,
-                  plan_every=plan_every_updates(cfg) if planning else 0, diagnose=bound(diagnose),
-                  episode_end=episode_end)
+                  diagnose=bound(diagnose), episode_end=episode_end)
     return ModelBased(ac, parts.model, parts.reward_fn, bound(imagine), agent, agent.diagnose)
 
 

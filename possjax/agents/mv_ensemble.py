@@ -68,9 +68,8 @@ from possjax.agents.base import Agent
 from possjax.types import Transition
 from possjax.hyper import hyper
 from possjax.networks import mlp
-from possjax.rules import RATE, Choice, Real
+from possjax.rules import Choice, Real
 
-TARGETS = ("independent", "conservative")
 ACTION_SELECTIONS = ("disagreement", "mean")
 
 
@@ -80,7 +79,7 @@ class MVEnsembleConfig(ensemble.EnsembleConfig):
     Ensemble keys (size, possibility_update, alpha, max_grad_norm) as ensemble's, the network as dqn's."""
 
     name: ClassVar[str] = "mv_ensemble"
-    target: str = hyper("independent", Choice(TARGETS),
+    target: str = hyper("independent", Choice(ensemble.TARGETS),
                         doc="independent: each member its own MV-PDQN target; conservative: μ_tgt = r + γ min_j "
                             "μ_j⁻(s', a'), a' = argmax min_j μ_j⁻")
     conservative_target: str = hyper("max_min", Choice(("max_min",), "min_max is the thesis code's ensemble target; "
@@ -91,8 +90,7 @@ class MVEnsembleConfig(ensemble.EnsembleConfig):
                                   doc="disagreement: argmax_a m + κ d (p-weighted mean and spread of the members' μ); "
                                       "mean: argmax_a m")
     loss: str = hyper("kl", Choice(pdqn.LOSSES), doc="MV-PDQN loss of each member: kl (thesis) or w2")
-    var_floor: float = hyper(1.0e-2, RATE, traced=True,
-                             doc="floor of the target variance (it is 0 at terminal transitions)")
+    var_floor: float = pdqn.var_floor_field()
     kappa: float = hyper(1.0, Real(), traced=True,
                          doc="weight κ of the members' disagreement d (epistemic) in the action rule; negative "
                              "values (pessimism) are meaningful")

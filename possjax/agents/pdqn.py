@@ -32,6 +32,11 @@ ACTION_RULES = ("mev", "logvar", "greedy", "mev_sup", "mev_sup_relative", "std")
 LOSSES = ("kl", "w2", "mse_var", "nll")
 
 
+def var_floor_field():
+    """The `var_floor` config field of an agent with MV-PDQN's target variance (pdqn's, mv_ensemble's)."""
+    return hyper(1.0e-2, RATE, traced=True, doc="floor of the target variance (it is 0 at terminal transitions)")
+
+
 @dataclass(frozen=True)
 class PDQNConfig(dqn.DQNConfig):
     """Mean–Variance Possibilistic DQN (thesis Section 3.2, Algorithm 1); shares DQN's loop settings."""
@@ -49,8 +54,7 @@ class PDQNConfig(dqn.DQNConfig):
     beta: float = hyper(0.25, Real(), traced=True,
                         doc="weight of log σ² (logvar) or σ (std) (thesis: 0.25, 0.5; its code also ran -0.25 and "
                             "0); negative values (pessimism) are meaningful")
-    var_floor: float = hyper(1.0e-2, RATE, traced=True,
-                             doc="floor of the target variance (it is 0 at terminal transitions)")
+    var_floor: float = var_floor_field()
     variance_scaling: str = pseudo_counts.variance_scaling_field()
     count_bits: int = pseudo_counts.count_bits_field()
 
