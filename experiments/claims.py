@@ -63,10 +63,14 @@ FLOOR_QUANTILE = 0.95
 FLOOR_STATISTICS = ("return", "spread", "rise")
 FLOORS: dict[str, dict[str, float]] = {  # env -> the random policy's mean, SD and 95th percentile of its return
     "two_state": {"mean": 4.70, "sd": 2.61, "q95": 10.0},
-    "cartpole": {"mean": 22.5, "sd": 11.8, "q95": 46.05},
+    "cartpole": {"mean": 22.50, "sd": 11.78, "q95": 46.05},
     "stochastic_cartpole": {"mean": 22.7, "sd": 12.3, "q95": 49.0},
     "lunar_lander": {"mean": -169.9, "sd": 110.9, "q95": -39.63},
     "sparse_lunar_lander": {"mean": -7.10, "sd": 1.89, "q95": -4.703},
+    "hopper": {"mean": 16.57, "sd": 14.60, "q95": 42.06},
+    "sparse_hopper": {"mean": -3.886, "sd": 7.772, "q95": 5.813},
+    "walker2d": {"mean": 1.558, "sd": 6.261, "q95": 11.90},
+    "sparse_walker2d": {"mean": -18.60, "sd": 7.121, "q95": -10.08},
 }
 NOT_RUN = "not run"
 
@@ -650,7 +654,7 @@ def finals_parts(claim: Claim, kept: Kept) -> list[Part]:
                     x, y = judge.paired(e_named, sign * e_other)
                     v = dataclasses.replace(v, **{**judge.paired_tests(x - y, ">", math.nan, slack=slack),
                                                   "note": kept.note})
-                parts.append(Part(claim.id, f"{', '.join(other)} vs {', '.join(named)}",
+                parts.append(Part(claim.id, f"effect in {', '.join(other)} vs in {', '.join(named)}",
                                   f"e_named: {a_pattern} − {b_pattern}", b_text, v, tuple(named + other)))
             continue
         if claim.across:
