@@ -690,8 +690,14 @@ def finals_parts(claim: Claim, kept: Kept) -> list[Part]:
     return parts
 
 
-def part_envs(part: Part) -> tuple[str, ...]:
-    return part.envs or (part.env,)
+def part_envs(part: Part, claim: Claim | None = None, kept: Kept | None = None) -> tuple[str, ...]:
+    """The envs a part compares: its own; an across-env part judged before parts named theirs, the claim's envs
+    that the runs hold."""
+    if part.envs:
+        return part.envs
+    if part.env == "across envs" and claim is not None:
+        return tuple(e for e in claim.all_envs if kept is None or e in kept.finals)
+    return (part.env,)
 
 
 def apply_rules(claim: Claim, parts: list[Part], kept: Kept) -> list[Part]:
@@ -701,9 +707,10 @@ def apply_rules(claim: Claim, parts: list[Part], kept: Kept) -> list[Part]:
     floors = floor_reasons(kept) if claim.statistic in FLOOR_STATISTICS else {}
     out = []
     for p in parts:
+        envs = part_envs(p, claim, kept)
         why = [f"{env}: {kept.episodes[env]:,} episodes per seed, the sentence speaks of {claim.min_episodes:,}"
-               for env in part_envs(p) if claim.min_episodes and kept.episodes.get(env, math.inf) < claim.min_episodes]
-        why += [floors[env] for env in part_envs(p) if env in floors]
+               for env in envs if claim.min_episodes and kept.episodes.get(env, math.inf) < claim.min_episodes]
+        why += [floors[env] for env in envs if env in floors]
         if why and p.verdict.verdict != judge.NOT_MEASURABLE:
             reason = "; ".join(x for x in (p.verdict.reason, *why) if x)
             p = dataclasses.replace(p, verdict=dataclasses.replace(

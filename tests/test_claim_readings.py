@@ -213,3 +213,14 @@ def test_the_new_declarations_name_the_thesis_sentences_envs():
     assert BY_ID["mev_beats_logvar_and_dqn"].envs == ("cartpole", "lunar_lander", "sparse_lunar_lander")
     assert len(BY_ID["sigma_can_be_suboptimal"].pairs) == 6 and BY_ID["sigma_can_be_suboptimal"].quorum == 0.0
     assert BY_ID["sigma_can_be_suboptimal"].figures == ("figB5",)
+
+
+def test_an_across_env_part_that_names_no_envs_is_checked_on_the_claims_envs():
+    """A part kept from a claims.json written before parts named their envs still meets the floor rule."""
+    floor = claims.FLOORS["sparse_lunar_lander"]["q95"]
+    kept = claims.Kept({"cartpole": {"A": np.array([300.0, 400.0]), "B": np.array([310.0, 390.0])},
+                        "sparse_lunar_lander": {"A": np.array([floor - 1] * 2), "B": np.array([floor - 1.5] * 2)}})
+    c = claim(envs=("cartpole", "sparse_lunar_lander"), across=True)
+    old = claims.Part(c.id, "across envs", "^A", "^B", judge.Verdict("x", ">", ""))
+    (part,) = claims.apply_rules(c, [old], kept)
+    assert part.verdict.verdict == judge.NOT_MEASURABLE and "sparse_lunar_lander" in part.verdict.reason
