@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from possjax.config import PROTOCOLS
+from possjax.experiments.conf import PROTOCOLS
 from possjax.experiments import thesis
 from possjax.experiments.thesis import CONTINUOUS, DISCRETE, SEEDS as THESIS_SEEDS
 
@@ -321,7 +321,7 @@ def load_run_data(run: Path, env: str, label: str, episodes: int, seeds: int | N
         # the rows up to the chunk in which the last counted episode ended (a longer run's later rows do not count)
         cutoff = updates["step"][updates["step"] >= last].min()
         updates = {k: v[updates["step"] <= cutoff] for k, v in updates.items()}
-    schedule = Schedule.of_config(cfg)
+    schedule = Schedule.of(cfg)
     return RunData(env, label, episodes, returns, ends, updates, wall_seconds(run.parent), schedule.warmup_steps,
                    int(cfg.algo.train_every), seeds_run)
 
@@ -405,6 +405,59 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
     plt.close(fig)
 
 
+BAND_REPS = 2_000  # seed resamples of a curve's bootstrap band
+
+
+def bootstrap_band(curves: np.ndarray, reps: int = BAND_REPS, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """95 % percentile-bootstrap band of the mean curve over seeds (axis 0): seeds resampled with replacement,
+    whole curves at a time. With 3 seeds there are only 10 distinct resamples, so the band is coarse."""
+    draws = np.random.default_rng(seed).integers(0, len(curves), size=(reps, len(curves)))
+    means = curves[draws].mean(axis=1)
+    return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+
+
+def draw_seeds(figure: Figure, data: list[RunData], path: Path) -> None:
+    """The learning curves one config per row and one env per column: each seed's own curve, their mean and its
+    95 % bootstrap band, on one y scale per env, so a claim about a curve's shape (slower learning, still
+    rising, a plateau) can be checked seed by seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from possjax.experiments.plot import moving_average
+
+    envs = list(dict.fromkeys(d.env for d in data))
+    labels = list(dict.fromkeys(d.label for d in data))
+    height = 1.9 * len(labels) + 0.9  # 0.9 in for the title
+    fig, grid = plt.subplots(len(labels), len(envs), figsize=(3.6 * len(envs), height), squeeze=False,
+                             sharex="col", sharey="col")
+    for col, env in enumerate(envs):
+        for row, label in enumerate(labels):
+            ax = grid[row, col]
+            found = [d for d in data if d.env == env and d.label == label]
+            n = min((len(r) for r in found[0].returns), default=0) if found else 0
+            if n == 0:
+                ax.set_axis_off()
+                continue
+            window = smoothing_window(found[0].episodes)
+            curves = np.array([moving_average(r[:n], window) for r in found[0].returns])
+            x = np.arange(1, n + 1)
+            for curve in curves:
+                ax.plot(x, curve, lw=0.5, color="grey", alpha=0.7)
+            low, high = bootstrap_band(curves)
+            ax.fill_between(x, low, high, color="C0", alpha=0.3, lw=0)
+            ax.plot(x, curves.mean(0), color="C0", lw=1.2)
+            ax.set_title(f"{env}: {label}", fontsize=7)
+            ax.tick_params(labelsize=6)
+            ax.grid(alpha=0.3)
+    fig.suptitle(textwrap.fill(f"{figure.title} — each seed (grey), their mean and its 95 % bootstrap band "
+                               f"(moving averages of returns)", 55 + 40 * (len(envs) - 1)), fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.75 / height))
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def _metric_columns(updates: dict, metric: str) -> list[str]:
     return [c for c in updates if c == metric or re.fullmatch(re.escape(metric) + r"_\d+", c)]
 
@@ -467,6 +520,7 @@ def render(out: Path, figure: Figure, scales: dict[str, float], protocol: str = 
     if not data:
         raise SystemExit(f"error: {out} holds no {protocol} run of {figure.name}")
     draw(figure, data, folder / f"{figure.name}.png")
+    draw_seeds(figure, data, folder / f"{figure.name}_seeds.png")
     write_table(table_rows(data), folder)
     results = claims.evaluate_all(claims.for_figure(figure.name), data)
     header = (f"# Claims of {figure.name}" + ("" if protocol == "paper" else f" (protocol={protocol})")

@@ -15,7 +15,6 @@ from possjax.types import ConfigError, PairingError
 from possjax.sweep import SWEEP_CONFIG, hydra_override
 
 CONFIG_DIR = conf.DIR  # the library's config defaults (an application's groups are added there: possjax.conf)
-PROTOCOLS = ("paper", "thesis_code")  # read by experiments/reproduce.py (the experiments own them: possjax.experiments.conf)
 
 # Keys a resumed run may change; everything else must match the run it continues. (`logger` and `eval_video` are
 # where the metrics also go and what is shown of them, not what is computed: a resumed run may pick others.)

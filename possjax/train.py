@@ -75,8 +75,6 @@ class Schedule:
         chunk = max(block, cfg.log_every // block * block)
         return cls(block, warmup, chunk, cfg.total_steps)
 
-    of_config = of  # the name experiments/reproduce.py reads it by
-
     @property
     def chunk_blocks(self) -> int:
         """Blocks per chunk: the size of the run's one compiled chunk program (`Programs.chunk`)."""

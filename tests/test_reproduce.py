@@ -98,7 +98,7 @@ def small_out(tmp_path_factory):
 
 def test_small_figure_end_to_end(small_out):
     out, folder = small_out
-    for name in ("figB5.png", "table.md", "table.csv", "claims.md"):
+    for name in ("figB5.png", "figB5_seeds.png", "table.md", "table.csv", "claims.md"):
         assert (folder / name).is_file(), name
     assert "atomic sigma=0.1" in (folder / "table.md").read_text()
     assert "mean ± sample SD over seeds" in (folder / "table.md").read_text()
@@ -229,7 +229,8 @@ def test_the_report_summary_lists_each_claim_with_its_verdict(small_out, tmp_pat
     shutil.copytree(folder, tmp_path / "figB2_10seeds")  # a figure an earlier reproduction left in `to`
     shutil.copytree(folder, tmp_path / "beyond_resample")  # beyond the thesis: copied, not a thesis claim
     report.main([f"out={out}", f"to={tmp_path}"])
-    (result,) = json.loads((folder / "claims.json").read_text())
+    result = next(r for r in json.loads((folder / "claims.json").read_text())
+                  if r["claim"]["id"] == "atomic_policy_depends_on_sigma")
     lines = (tmp_path / "summary.md").read_text().splitlines()
     assert any("| figB2 |" in line and "(10)" in line for line in lines), "the earlier figure keeps its rows"
     assert not any("| beyond_resample |" in line for line in lines), "a hypothesis beyond the thesis is not its claim"
@@ -244,3 +245,16 @@ def test_the_report_summary_lists_each_claim_with_its_verdict(small_out, tmp_pat
     assert (tmp_path / "figB5" / "figB5.png").is_file() and (tmp_path / "figB5" / "claims.md").is_file()
     with pytest.raises(SystemExit, match="unknown argument"):
         report.main(["where=x"])
+
+
+def test_bootstrap_band_brackets_the_mean_curve():
+    """The band of the seeds-figure: a resample mean of identical seeds is the curve itself; otherwise the band
+    holds the mean and stays within the seeds' range."""
+    curve = np.linspace(-100, 200, 50)
+    low, high = reproduce.bootstrap_band(np.stack([curve] * 3))
+    np.testing.assert_allclose(low, curve)
+    np.testing.assert_allclose(high, curve)
+    curves = np.random.default_rng(0).normal(size=(5, 40)).cumsum(axis=1)
+    low, high = reproduce.bootstrap_band(curves)
+    assert np.all(low <= curves.mean(0) + 1e-12) and np.all(curves.mean(0) <= high + 1e-12)
+    assert np.all(curves.min(0) <= low) and np.all(high <= curves.max(0)) and np.any(high - low > 0.1)
