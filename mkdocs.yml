@@ -71,6 +71,7 @@ nav:
       - Python API: guides/python-api.md
       - Keep and run a trained policy: guides/policies.md
       - Sweeps: guides/sweeps.md
+      - Tuning: guides/tuning.md
       - Resume and its guarantees: guides/resume.md
       - Loggers: guides/loggers.md
       - Launchers and Slurm: guides/launchers.md
