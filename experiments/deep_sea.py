@@ -225,11 +225,13 @@ def render(name: str, out: Path, episodes: int, seeds: int, sizes=SIZES, agents=
         lines.append(f"| {v.name} | {v.n} | {v.diff:+.2f} [{v.low:+.2f}, {v.high:+.2f}] | {v.poi:.2f} "
                      f"[{v.poi_low:.2f}, {v.poi_high:.2f}] | {v.p:.3g} ({v.p_adj:.3g}) | {v.p_flip:.3g} "
                      f"({v.p_flip_adj:.3g}) | {v.verdict} |")
-    lines += ["", "Solved episode per seed (– : not solved in the budget):", "",
-              "| agent | " + " | ".join(f"N={s}" for s in sizes) + " |", "|---|" + "---|" * len(sizes)]
-    for label, per_size in table.items():
-        cells = [" ".join("–" if e is None else str(e) for e in per_size[s]) if s in per_size else "" for s in sizes]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    labels = list(table)
+    lines += ["", "Solved episode per seed (– : not solved in the budget; empty: not run yet):", "",
+              "| N | 2^N + 100 | " + " | ".join(labels) + " |", "|---|---|" + "---|" * len(labels)]
+    for size in sizes:
+        cells = [" ".join("–" if e is None else str(e) for e in table[label][size]) if size in table[label] else ""
+                 for label in labels]
+        lines.append(f"| {size} | {2 ** size + FORGIVENESS:,} | " + " | ".join(cells) + " |")
     (folder / "scores.md").write_text("\n".join(lines) + "\n")
     draw(table, sizes, episodes, folder / f"{name}.png", name)
     return folder
