@@ -5,7 +5,11 @@ comparisons: pairs (A, B) of label patterns (regular expressions over experiment
 B may be a constant). A pattern that matches several configs is a group, averaged within each seed before the
 comparison (`judge.group_scores`). Each pair is judged in every env of the claim (or once across the envs, on
 normalised scores, for a sentence about the tasks "in general"), and the claim's verdict is the intersection of
-its parts ("each", "all", "any": every part must hold; `judge.all_of`), or a quorum for "almost all".
+its parts ("each", "all", "any": every part must hold; `judge.all_of`), or a quorum for "almost all" (rounded
+down) or "some" (at least one). A comparative sentence ("less pronounced than in …") is a difference of effects
+(`Claim.versus`). A part is not measurable in an env at its floor (FLOORS, `floor_reasons`) or on runs shorter
+than the sentence speaks of (`Claim.min_episodes`; `apply_rules`); an env the runs do not hold counts as an
+undecided part (`judge_parts`).
 
 Directions: ">" / "<" A above / below B; "≈" within ±margin (TOST); "≠" differs; "≥" not below B by more than
 the margin ("performs well" against a baseline); "?" no direction stated (numbers only, no verdict).

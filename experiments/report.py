@@ -2,7 +2,7 @@
 
 Copies every figure folder that `experiments.reproduce` wrote under `out` (figure, table, claims; the 3-seed
 folders and the `_<N>seeds` ones) to `to`, judges every figure folder `to` then holds again from the per-seed
-values it keeps (`rejudge`: no training), and writes `to/summary.md` from them, those of earlier reproductions too:
+values it keeps, with the claims as experiments/claims.py declares them now (`rejudge`: no training), and writes `to/summary.md` from them, those of earlier reproductions too:
 one row per thesis claim and figure, with its verdict from the largest seed set that ran the claim (a smaller set
 may cover more of its envs), which of the two tests decided it, the budget it was judged at (a fraction of the
 thesis's is marked), and the verdict on seeds 0–2 alone beside it (the same runs' first seeds, not an independent
