@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -46,11 +47,14 @@ def add(buffer: ReplayBuffer, transition: Transition) -> ReplayBuffer:
     leaves, tree = jax.tree.flatten(transition)
     if buffer.packed:
         leaves = [jnp.packbits(x, axis=-1) if n else x for x, n in zip(leaves, buffer.packed)]
-    data = jax.tree.map(
-        lambda store, x: jax.lax.dynamic_update_index_in_dim(store, jnp.asarray(x, store.dtype), buffer.position, 0),
-        buffer.data,
-        jax.tree.unflatten(tree, leaves),
-    )
+
+    def write(store, x):
+        x = jnp.asarray(x, store.dtype)
+        # A leaf shaped unlike the buffer's example fails here, while tracing, not deep in the slice update.
+        chex.assert_shape(x, store.shape[1:])
+        return jax.lax.dynamic_update_index_in_dim(store, x, buffer.position, 0)
+
+    data = jax.tree.map(write, buffer.data, jax.tree.unflatten(tree, leaves))
     return buffer.replace(data=data, position=(buffer.position + 1) % capacity,
                           size=jnp.minimum(buffer.size + 1, capacity))
 

@@ -25,6 +25,7 @@ import time
 from collections import OrderedDict
 from typing import Any, Callable, NamedTuple
 
+import chex
 import jax
 import jax.numpy as jnp
 from jax.extend.core import jaxpr_as_fun
@@ -123,6 +124,9 @@ class Loop:
         action = agent.act(runner.agent, runner.obs, k_act, True)
         obs, env_state, reward, terminated, truncated, info = self.env.step(k_env, runner.env_state, action,
                                                                             self.env_params)
+        # What the agent reads next: shaped as the spec says (checked while tracing, so free in the program).
+        chex.assert_shape([obs, info["final_obs"]], self.env.spec.obs_shape)
+        chex.assert_rank([reward, terminated, truncated], 0)
         transition = Transition(runner.obs, action, reward, info["final_obs"], terminated, truncated)
         done = terminated | truncated
         ep_return, ep_length = runner.episode_return + reward, runner.episode_length + 1

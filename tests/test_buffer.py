@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from possjax import buffer
 from possjax.types import Transition
@@ -33,6 +34,13 @@ def test_sample_draws_only_filled_slots_uniformly():
     assert counts[0] == 0 and set(np.flatnonzero(counts)) == {1, 2, 3}
     assert np.all(np.abs(counts[1:] / 3000 - 1 / 3) < 0.04)
     np.testing.assert_array_equal(batch.reward, batch.action.astype(np.float32))  # rows stay whole
+
+
+def test_a_transition_shaped_unlike_the_example_is_refused_while_tracing():
+    buf = buffer.init(transition(0), capacity=4)
+    wrong = transition(1)._replace(obs=jnp.zeros((3,)))
+    with pytest.raises(AssertionError, match=r"shape \(3,\) but expected \(2\)"):
+        jax.jit(buffer.add)(buf, wrong)
 
 
 def step(reward, terminated=False, truncated=False):
