@@ -5,6 +5,7 @@ Compiles are few: each agent function is jitted once per config and reused acros
 
 import math
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -63,8 +64,7 @@ def test_size_one_is_dqn():
     key = jax.random.PRNGKey(3)
     sd, se = jax.jit(d.init)(key), jax.jit(e.init)(key)
     single = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731
-    for a, b in zip(leaves(sd.params), leaves(single(se.params))):
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal(sd.params, single(se.params), strict=True)
 
     acts = {name: jax.jit(jax.vmap(agent.act, in_axes=(None, 0, 0, None)), static_argnums=3)
             for name, agent in (("dqn", d), ("ens", e))}
@@ -80,8 +80,7 @@ def test_size_one_is_dqn():
         se, me = upd_e(se, batch, k_update)
         np.testing.assert_allclose(md["loss"], me["loss"], rtol=1e-6)
         for tree_d, tree_e in ((sd.params, se.params), (sd.target_params, se.target_params)):
-            for a, b in zip(leaves(tree_d), leaves(single(tree_e))):
-                np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-8)
+            chex.assert_trees_all_close(tree_d, single(tree_e), rtol=1e-5, atol=1e-8)
     assert float(me["disagreement"]) == 0.0 and np.all(np.asarray(me["weight"]) == 1.0)
     # The params did move (the comparison was not of two frozen networks).
     assert not np.array_equal(leaves(sd.params)[0], leaves(jax.jit(d.init)(key).params)[0])
@@ -103,8 +102,7 @@ def test_ensemble_q_is_each_member_s_own_network():
     grads = jax.grad(lambda p: (ensemble.ensemble_q(net, p, x) * weights).sum())(params)
     for i in range(4):
         own = jax.grad(lambda p: (net.apply(p, x) * weights[:, i]).sum())(member(i))
-        for a, b in zip(leaves(jax.tree.map(lambda g: g[i], grads)), leaves(own)):
-            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+        chex.assert_trees_all_close(jax.tree.map(lambda g: g[i], grads), own, rtol=1e-4, atol=1e-5)
 
 
 # ------------------------------------------------------------------- possibilities

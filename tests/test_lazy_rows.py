@@ -5,6 +5,7 @@ not index put back as they were (lazy Adam changes nothing there), and the targe
 from those online weights. The lazy agent's target, with every row brought up to date, must be that target.
 """
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -73,7 +74,7 @@ def test_lazy_rows_is_lazy_adam_with_the_exact_polyak_target(name, changes):
         np.testing.assert_allclose(lazy_metrics["loss"], ref_metrics["loss"], rtol=2e-5)
     for got, want in [(lazy_state.params, ref_state.params), (lazy_state.opt_state, ref_state.opt_state),
                       (up_to_date(lazy_state, tau), ref_state.target_params)]:
-        jax.tree.map(lambda g, w: np.testing.assert_allclose(g, w, rtol=2e-5, atol=1e-6), got, want)
+        chex.assert_trees_all_close(got, want, rtol=2e-5, atol=1e-6)
     assert kernel_paths(lazy_state.params)  # the test did reach a one-hot kernel
     # No batch observes rows 12..: lazy Adam never moved them.
     first = agents.get(name).make(SPEC, algo_cfg(name, lazy_rows=True, **changes)).init(jax.random.PRNGKey(0))

@@ -1,5 +1,6 @@
 """The MLP's hand-written matmul backward pass equals autodiff of a plain x @ w."""
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -38,6 +39,5 @@ def test_mlp_gradient_matches_plain_flax_maths():
 
     loss = lambda f: lambda p: jnp.sum(f(p, x) ** 2)
     np.testing.assert_allclose(net.apply(params, x), plain(params, x), rtol=1e-6, atol=1e-6)
-    for a, b in zip(jax.tree.leaves(jax.jit(jax.grad(loss(net.apply)))(params)),
-                    jax.tree.leaves(jax.grad(loss(plain))(params))):
-        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    chex.assert_trees_all_close(jax.jit(jax.grad(loss(net.apply)))(params), jax.grad(loss(plain))(params),
+                                rtol=1e-5, atol=1e-5)

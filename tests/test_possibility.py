@@ -4,6 +4,7 @@ Random cases are drawn with a fixed numpy seed and checked in one vectorised cal
 each, so the whole file runs in a few seconds without hypothesis.
 """
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -134,11 +135,16 @@ def test_bayes_update_axis_argument_and_prior():
     np.testing.assert_allclose(poss.possibilistic_bayes(log_prior, small), direct, rtol=1e-5, atol=1e-6)
 
 
-def test_bayes_update_degenerate_inputs_never_nan():
-    p = poss.possibilistic_bayes(jnp.array([0.0, -jnp.inf, 0.0]), jnp.array([jnp.inf, 1.0, 3.0]))
-    np.testing.assert_allclose(p, [0.0, 0.0, 1.0])
-    # everything ruled out: back to ignorance rather than 0/0
-    np.testing.assert_array_equal(poss.possibilistic_bayes(jnp.zeros(3), jnp.full(3, jnp.inf)), 1.0)
+class TestBayesUpdateDegenerateInputs(chex.TestCase):
+    """Jitted and plain alike: XLA may fuse the inf arithmetic differently from op-by-op dispatch."""
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_never_nan(self):
+        bayes = self.variant(poss.possibilistic_bayes)
+        p = bayes(jnp.array([0.0, -jnp.inf, 0.0]), jnp.array([jnp.inf, 1.0, 3.0]))
+        np.testing.assert_allclose(p, [0.0, 0.0, 1.0])
+        # everything ruled out: back to ignorance rather than 0/0
+        np.testing.assert_array_equal(bayes(jnp.zeros(3), jnp.full(3, jnp.inf)), 1.0)
 
 
 # -------------------------------------------------------------------------- EMA

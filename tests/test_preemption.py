@@ -16,8 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import numpy as np
+import chex
 import pytest
 
 from possjax import checkpoint, compose_config, train
@@ -63,8 +62,7 @@ def assert_same_run(run_dir: Path, alone: Path, alone_state):
         assert not (alone / name).exists() or filecmp.cmp(run_dir / name, alone / name, shallow=False), name
     _, path = checkpoint.latest(run_dir)
     restored = checkpoint.restore(path, alone_state)
-    for x, y in zip(jax.tree.leaves(jax.device_get(alone_state)), jax.tree.leaves(restored), strict=True):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    chex.assert_trees_all_equal(alone_state, restored, strict=True)
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -58,10 +59,6 @@ def state_at(run_dir, step):
     return [np.asarray(saved[k]) for k in sorted(saved)]
 
 
-def leaves(tree):
-    return [np.asarray(x) for x in jax.tree.leaves(jax.device_get(tree))]
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """The sweep (stopped at 2000 steps) and each learning rate run alone (3000 steps)."""
@@ -80,8 +77,7 @@ def test_each_variant_is_its_run_alone(runs):
         assert result.variant == {"algo.lr": lr}
         for file in ("metrics.csv", "updates.csv"):
             assert read(variant / file) == rows_upto(alone / file, 2000), (name, file)
-        for a, b in zip(state_at(variant, 2000), state_at(alone, 2000), strict=True):
-            np.testing.assert_array_equal(a, b)
+        chex.assert_trees_all_equal(state_at(variant, 2000), state_at(alone, 2000), strict=True)
     # the lanes really trained with different rates
     assert read(base / "sweep" / NAMES[0] / "updates.csv") != read(base / "sweep" / NAMES[1] / "updates.csv")
 
@@ -117,8 +113,7 @@ def test_resume_the_whole_sweep_or_one_variant(runs, tmp_path):
     cases = [(resumed[0], tmp_path / "all" / NAMES[0], 0), (resumed[1], tmp_path / "all" / NAMES[1], 1),
              (one, tmp_path / "one", 1)]
     for result, run, rate in cases:
-        for a, b in zip(leaves(result.state), leaves(alone[rate].state), strict=True):
-            np.testing.assert_array_equal(a, b)
+        chex.assert_trees_all_equal(result.state, alone[rate].state, strict=True)
         for file in ("metrics.csv", "updates.csv"):
             assert read(run / file) == read(base / f"alone_{RATES[rate]}" / file), (run, file)
     assert OmegaConf.load(tmp_path / "all" / NAMES[0] / "config.yaml").resume == str(base / "sweep" / NAMES[0])

@@ -4,6 +4,7 @@ Direct function tests on tiny inputs; the one training run is DDPG on test_ddpg'
 once-per-episode target update.
 """
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -150,9 +151,9 @@ def test_linear_actor_and_once_per_episode_target_update_by_hand():
     batch = Transition(f32([1.0], [0.0]), f32([0.2], [-0.4]), f32(1.0, 0.0), f32([0.5], [0.25]),
                        jnp.zeros(2, bool), jnp.zeros(2, bool))
     after, _ = jax.jit(ac.update)(state, batch, None)
-    for a, b in zip(jax.tree.leaves((after.target_actor, after.target_critic)),
-                    jax.tree.leaves((state.target_actor, state.target_critic))):
-        np.testing.assert_array_equal(a, b)  # no Polyak step in the update
+    # no Polyak step in the update
+    chex.assert_trees_all_equal((after.target_actor, after.target_critic), (state.target_actor, state.target_critic),
+                                strict=True)
     ended = ac.episode_end(after)  # target ← 0.1 online + 0.9 target
     for new, online, old in ((ended.target_critic, after.critic, state.target_critic),
                              (ended.target_actor, after.actor, state.target_actor)):
@@ -169,12 +170,11 @@ def test_the_loop_updates_targets_exactly_when_an_episode_ends():
                     "algo.layers=0", "algo.batch_size=8"]  # no warm-up chunk: one compile, of linear networks
     ends = train(jax.random.PRNGKey(0), compose_config(base + ["total_steps=12"]), progress=False).state.agent
     later = train(jax.random.PRNGKey(0), compose_config(base + ["total_steps=13"]), progress=False).state.agent
-    for a, b in zip(jax.tree.leaves(ends.actor), jax.tree.leaves(ends.target_actor)):
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal(ends.actor, ends.target_actor, strict=True)
     assert not all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(later.critic),
                                                          jax.tree.leaves(later.target_critic)))
-    for a, b in zip(jax.tree.leaves(later.target_critic), jax.tree.leaves(ends.target_critic)):
-        np.testing.assert_array_equal(a, b)  # no episode ended in step 13: the target did not move
+    # no episode ended in step 13: the target did not move
+    chex.assert_trees_all_equal(later.target_critic, ends.target_critic, strict=True)
 
 
 # ------------------------------------------------------------------ model-based

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import chex
 import jax
 import numpy as np
 import pytest
@@ -27,10 +28,6 @@ def small(*overrides):
     return compose_config(SMALL + list(overrides))
 
 
-def leaves(tree):
-    return [np.asarray(x) for x in jax.tree.leaves(jax.device_get(tree))]
-
-
 def read(path):
     with open(path) as f:
         return list(csv.reader(f))
@@ -47,8 +44,7 @@ def full_run(tmp_path_factory):
 def test_same_key_same_numbers_and_seeds_differ(full_run):
     _, result = full_run
     again = train(jax.random.PRNGKey(7), small("total_steps=6000"), progress=False)
-    for a, b in zip(leaves(result.state.agent), leaves(again.state.agent)):
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal(result.state.agent, again.state.agent, strict=True)
     np.testing.assert_array_equal(result.episodes["episode_return"], again.episodes["episode_return"])
 
     per_seed = [result.returns(s) for s in range(3)]
@@ -112,8 +108,7 @@ def test_resume_is_bit_identical(full_run, tmp_path):
     train(jax.random.PRNGKey(7), small("total_steps=3000", "checkpoint_every=2000"), half, progress=False)
     resumed_cfg = compose_config(SMALL + [f"resume={half}", "total_steps=6000", "checkpoint_every=2000"])
     resumed = train(jax.random.PRNGKey(123), resumed_cfg, tmp_path / "resumed", progress=False)  # key unused
-    for a, b in zip(leaves(result.state), leaves(resumed.state)):
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal(result.state, resumed.state, strict=True)
     for name in ("metrics.csv", "eval.csv", "updates.csv"):
         assert read(run_dir / name) == read(tmp_path / "resumed" / name), name
     assert (half / "metrics.csv").is_file()  # the earlier run is left as it was
@@ -135,8 +130,7 @@ def test_killed_run_loses_only_steps_since_last_checkpoint(full_run, tmp_path, m
     monkeypatch.setattr(possjax.logs.RunLog, "progress", original)
     assert checkpoint.latest(tmp_path / "killed")[0] == 4000
     resumed = train(None, compose_config([f"resume={tmp_path / 'killed'}"]), tmp_path / "again", progress=False)
-    for a, b in zip(leaves(result.state), leaves(resumed.state)):
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal(result.state, resumed.state, strict=True)
     assert read(run_dir / "metrics.csv") == read(tmp_path / "again" / "metrics.csv")
 
 
@@ -145,7 +139,7 @@ def test_nan_stops_the_run_naming_step_and_seed_and_keeps_last_checkpoint(tmp_pa
     with pytest.raises(TrainingDiverged, match=r"NaN/inf in the loss or parameters at env step \d+ of seed \d.*last good checkpoint is"):
         train(jax.random.PRNGKey(0), cfg, tmp_path, progress=False)
     _, step, restored, _ = train_module.load_run(tmp_path)
-    assert all(np.all(np.isfinite(x)) for x in leaves(restored.agent))
+    chex.assert_tree_all_finite(restored.agent)
     assert step < 20000
 
 

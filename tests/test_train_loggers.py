@@ -15,6 +15,7 @@ import urllib.parse
 import urllib.request
 from pathlib import Path
 
+import chex
 import jax
 import numpy as np
 import pytest
@@ -58,10 +59,6 @@ def as_float32(series):
     return {k: [(s, float(np.float32(v))) for s, v in points] for k, points in series.items()}
 
 
-def leaves(tree):
-    return [np.asarray(x) for x in jax.tree.leaves(jax.device_get(tree))]
-
-
 @pytest.fixture(scope="module")
 def tensorboard_runs(tmp_path_factory):
     """3000 steps in one go with logger=tensorboard; and 2000 steps with csv, resumed to 3000 with tensorboard."""
@@ -77,8 +74,7 @@ def tensorboard_runs(tmp_path_factory):
 
 def test_tensorboard_events_equal_the_csv_rows_and_resume_stays_bit_exact(tensorboard_runs):
     root, full, resumed = tensorboard_runs
-    for a, b in zip(leaves(full.state), leaves(resumed.state)):  # a logger changes nothing of the run
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal(full.state, resumed.state, strict=True)  # a logger changes nothing of the run
     for name in TABLES.values():
         assert (root / "full" / name).read_text() == (root / "resumed" / name).read_text(), name
     assert not (root / "half" / "tensorboard").exists()  # logger=csv: the CSVs only
