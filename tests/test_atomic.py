@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from possjax import envs
+from possjax import conf as possjax_conf, envs
 from possjax.envs import two_state
 from possjax.envs.core import EnvSpec
 from possjax import possibility as poss
@@ -19,7 +19,7 @@ from possjax.types import ConfigError, Transition
 from possjax.agents import atomic
 from possjax.hyper import as_dict
 
-CONF = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "conf"
+CONF = pathlib.Path(possjax_conf.DIR)  # the library's config defaults
 
 
 def _cfg(**overrides):

@@ -226,13 +226,15 @@ def test_the_report_summary_lists_each_claim_with_its_verdict(small_out, tmp_pat
     from possjax.experiments import report
 
     out, folder = small_out
-    shutil.copytree(folder, tmp_path / "figB2_10seeds")  # a figure an earlier reproduction left in `to`
+    shutil.copytree(folder, tmp_path / "figB5_10seeds")  # a seed set an earlier reproduction left in `to`
     shutil.copytree(folder, tmp_path / "beyond_resample")  # beyond the thesis: copied, not a thesis claim
     report.main([f"out={out}", f"to={tmp_path}"])
     result = next(r for r in json.loads((folder / "claims.json").read_text())
                   if r["claim"]["id"] == "atomic_policy_depends_on_sigma")
     lines = (tmp_path / "summary.md").read_text().splitlines()
-    assert any("| figB2 |" in line and "(10)" in line for line in lines), "the earlier figure keeps its rows"
+    assert any("| figB5 |" in line and "(10)" in line for line in lines), "the earlier seed set keeps its rows"
+    shutil.rmtree(tmp_path / "figB5_10seeds")
+    lines = report.summary(tmp_path).splitlines()
     assert not any("| beyond_resample |" in line for line in lines), "a hypothesis beyond the thesis is not its claim"
     larger = tmp_path / "figB5_10seeds"  # a larger seed set that did not run the claim's env: the 3 seeds judge it
     shutil.copytree(folder, larger)
