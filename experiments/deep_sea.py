@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from possjax.experiments import reproduce
+from possjax.experiments import judge, reproduce
 from possjax.experiments.reproduce import Curve
 
 SIZES = tuple(range(10, 51, 2))
@@ -40,7 +40,6 @@ LOG_RATIOS = (1.0, 1.2, 1.4, 1.7, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 1
 SOLVED_BAD_FRACTION = 0.9  # analysis.find_solution's thresh
 FORGIVENESS = 100  # analysis.score: solved before episode 2^N + 100
 GOOD_RETURN = 0.5  # a good episode returns 1 - 0.01, a bad one at most 0
-ENVS = ("deep_sea",)
 
 DQN = Curve("DQN", ("algo=dqn",))
 POSSIBILISTIC = (
@@ -54,7 +53,6 @@ AGENTS = (DQN, *POSSIBILISTIC)
 # seed, one Holm family per report. Judged only where both agents ran every size of the protocol.
 HYPOTHESES = tuple((f"{agent.label} explores more efficiently than ε-greedy DQN", agent.label, DQN.label, ">")
                    for agent in POSSIBILISTIC)
-INTERVAL_REPS = 10_000
 
 
 def is_logged(episode: np.ndarray) -> np.ndarray:
@@ -144,16 +142,16 @@ def run(name: str, out: Path, scale: float = 1.0, seeds: int = 3, sizes=SIZES, a
     return render(name, out, episodes, seeds, sizes, agents)
 
 
-def solved_table(name: str, out: Path, episodes: int, seeds: int, sizes, agents) -> dict:
-    """{agent label: {size: [solved episode or None, per seed]}} from the finished runs there are (a size without
-    one: absent)."""
-    table = {}
+def finished_runs(name: str, out: Path, episodes: int, seeds: int, sizes, agents) -> dict:
+    """{agent label: {size: `finished_run`'s (run, budget, solved per seed)}} for the finished runs there are (a
+    size without one: absent)."""
+    found = {}
     for agent in agents:
         for size in sizes:
-            found = finished_run(out, name, agent, size, episodes, seeds)
-            if found is not None:
-                table.setdefault(agent.label, {})[size] = found[2]
-    return table
+            run = finished_run(out, name, agent, size, episodes, seeds)
+            if run is not None:
+                found.setdefault(agent.label, {})[size] = run
+    return found
 
 
 def seed_scores(per_size: dict[int, list], seeds: int) -> np.ndarray:
@@ -161,17 +159,9 @@ def seed_scores(per_size: dict[int, list], seeds: int) -> np.ndarray:
     return np.array([score({s: v[i] for s, v in per_size.items()}) for i in range(seeds)])
 
 
-def mean_interval(x: np.ndarray, reps: int = INTERVAL_REPS, seed: int = 0) -> tuple[float, float]:
-    """95 % percentile-bootstrap interval of the mean over seeds."""
-    draws = np.random.default_rng(seed).integers(0, len(x), size=(reps, len(x)))
-    return tuple(float(q) for q in np.percentile(x[draws].mean(axis=1), [2.5, 97.5]))
-
-
 def verdicts(table: dict, seeds: int, sizes) -> list:
     """The declared hypotheses, judged (paired t and sign-flip tests, each Holm-corrected over the family) where
     both agents ran every size; else not measurable, and no hypothesis of the family."""
-    from possjax.experiments import judge
-
     found = []
     for name, a, b, expect in HYPOTHESES:
         missing = [label for label in (a, b) if len(table.get(label, {})) < len(sizes)]
@@ -191,7 +181,8 @@ def verdicts(table: dict, seeds: int, sizes) -> list:
 def render(name: str, out: Path, episodes: int, seeds: int, sizes=SIZES, agents=AGENTS) -> Path:
     folder = out / (name if seeds == 3 else f"{name}_{seeds}seeds")
     folder.mkdir(parents=True, exist_ok=True)
-    table = solved_table(name, out, episodes, seeds, sizes, agents)
+    runs = finished_runs(name, out, episodes, seeds, sizes, agents)
+    table = {label: {size: solved for size, (_, _, solved) in per_size.items()} for label, per_size in runs.items()}
     (folder / "solved.json").write_text(json.dumps({a: {str(s): v for s, v in t.items()} for a, t in table.items()},
                                                    indent=1))
     lines = [f"# bsuite's DeepSea protocol: {name}", "",
@@ -206,10 +197,9 @@ def render(name: str, out: Path, episodes: int, seeds: int, sizes=SIZES, agents=
             continue
         per_size = table[agent.label]
         scores = seed_scores(per_size, seeds)
-        low, high = mean_interval(scores)
-        found = {s: finished_run(out, name, agent, s, episodes, seeds) for s in per_size}
-        wall = sum(reproduce.wall_seconds(run_dir.parent) for run_dir, _, _ in found.values())
-        steps = sum(seeds * s * budget for s, (_, budget, _) in found.items())
+        low, high = reproduce.bootstrap_band(scores, reps=judge.BOOTSTRAP_REPS)
+        wall = sum(reproduce.wall_seconds(run_dir.parent) for run_dir, _, _ in runs[agent.label].values())
+        steps = sum(seeds * s * budget for s, (_, budget, _) in runs[agent.label].items())
         lines.append(f"| {agent.label} | {len(per_size)} of {len(sizes)} | {' '.join(f'{x:.2f}' for x in scores)} "
                      f"| {scores.mean():.2f} [{low:.2f}, {high:.2f}] | {wall:,.0f} s | {steps:,} |")
     lines += ["", "Wall time: the runs' own (reproduce's wall.json), compile included. Env steps: episodes × N per "

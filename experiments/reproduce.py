@@ -409,8 +409,9 @@ BAND_REPS = 2_000  # seed resamples of a curve's bootstrap band
 
 
 def bootstrap_band(curves: np.ndarray, reps: int = BAND_REPS, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """95 % percentile-bootstrap band of the mean curve over seeds (axis 0): seeds resampled with replacement,
-    whole curves at a time. With 3 seeds there are only 10 distinct resamples, so the band is coarse."""
+    """95 % percentile-bootstrap interval of the mean over seeds (axis 0), of one value per seed or of a whole
+    curve per seed (a band): seeds resampled with replacement, whole curves at a time. With 3 seeds there are only
+    10 distinct resamples, so the band is coarse."""
     draws = np.random.default_rng(seed).integers(0, len(curves), size=(reps, len(curves)))
     means = curves[draws].mean(axis=1)
     return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
