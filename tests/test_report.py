@@ -82,12 +82,17 @@ def test_a_folder_without_per_seed_values_is_judged_again_from_its_table(tmp_pat
     assert "sign-flip: p / Holm" in text and "Pairing: " in text
 
 
-def test_judging_a_folder_again_changes_nothing(tmp_path):
+def two_claims_folder(tmp_path) -> tuple["Path", list]:
+    """A figure folder of `two_claims` judged on two ensembles' returns and disagreements (10 seeds), and the runs."""
     runs = [run("cartpole", "ens conservative none mev", 480 + 10 * np.sin(np.arange(10)),
                 metrics={"disagreement": CONSERVATIVE}),
             run("cartpole", "ens independent none mev", 450 + 12 * np.cos(np.arange(10)),
                 metrics={"disagreement": INDEPENDENT})]
-    folder = figure_folder(tmp_path, {r.label: r.final() for r in runs}, claims.evaluate_all(two_claims(), runs))
+    return figure_folder(tmp_path, {r.label: r.final() for r in runs}, claims.evaluate_all(two_claims(), runs)), runs
+
+
+def test_judging_a_folder_again_changes_nothing(tmp_path):
+    folder, _ = two_claims_folder(tmp_path)
     report.rejudge(folder)
     first = {name: (folder / name).read_text() for name in ("claims.json", "claims.md")}
     report.rejudge(folder)
@@ -120,11 +125,7 @@ def test_a_kept_difference_without_variance_is_judged_exactly(tmp_path):
 
 
 def test_the_summary_names_the_deciding_tests_and_the_measured_pairing(tmp_path):
-    runs = [run("cartpole", "ens conservative none mev", 480 + 10 * np.sin(np.arange(10)),
-                metrics={"disagreement": CONSERVATIVE}),
-            run("cartpole", "ens independent none mev", 450 + 12 * np.cos(np.arange(10)),
-                metrics={"disagreement": INDEPENDENT})]
-    folder = figure_folder(tmp_path, {r.label: r.final() for r in runs}, claims.evaluate_all(two_claims(), runs))
+    folder, runs = two_claims_folder(tmp_path)
     report.rejudge(folder)
     text = report.summary(tmp_path)
     assert "| decided by | on seeds 0–2 alone (a subset of the same runs, not a replication) |" in text
