@@ -88,6 +88,13 @@ def moving_average(x: np.ndarray, window: int) -> np.ndarray:
     return (c[n] - c[lo]) / (n - lo)
 
 
+def episode_curves(returns, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Episode 1, 2, ... up to the fewest any seed has, and [seeds, episodes] moving averages of each seed's
+    returns (`returns`: one array per seed)."""
+    n = min(len(r) for r in returns)
+    return np.arange(1, n + 1), np.array([moving_average(r[:n], window) for r in returns])
+
+
 def return_curves(run: Path, x: str = "steps", window: int = WINDOW,
                   episodes: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """x grid and [seeds, grid] moving-average training return (last `window` episodes).
@@ -99,8 +106,7 @@ def return_curves(run: Path, x: str = "steps", window: int = WINDOW,
     seeds = np.unique(m["seed"]).astype(int)
     per_seed = [(m["step"][m["seed"] == s][:episodes], m["episode_return"][m["seed"] == s][:episodes]) for s in seeds]
     if x == "episodes":
-        n = min(len(r) for _, r in per_seed)
-        return np.arange(1, n + 1), np.array([moving_average(r[:n], window) for _, r in per_seed])
+        return episode_curves([r for _, r in per_seed], window)
     grid = np.linspace(min(st.min() for st, _ in per_seed), max(st.max() for st, _ in per_seed), GRID_POINTS)
     return grid, np.array([np.interp(grid, st, moving_average(r, window)) for st, r in per_seed])
 

@@ -354,7 +354,7 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from possjax.experiments.plot import moving_average
+    from possjax.experiments.plot import episode_curves
 
     envs = list(dict.fromkeys(d.env for d in data))
     rows, cols = 1 + len(figure.metrics), len(envs)
@@ -369,11 +369,9 @@ def draw(figure: Figure, data: list[RunData], path: Path) -> None:
         runs = [d for d in data if d.env == env]
         window = smoothing_window(runs[0].episodes)
         for d in runs:
-            n = min(len(r) for r in d.returns)
-            if n == 0:
+            x, curves = episode_curves(d.returns, window)
+            if len(x) == 0:
                 continue
-            curves = np.array([moving_average(r[:n], window) for r in d.returns])
-            x = np.arange(1, n + 1)
             (line,) = ax.plot(x, curves.mean(0), label=d.label, lw=1.2)
             ax.fill_between(x, curves.mean(0) - sample_std(curves), curves.mean(0) + sample_std(curves),
                             color=line.get_color(), alpha=0.15)
@@ -426,7 +424,7 @@ def draw_seeds(figure: Figure, data: list[RunData], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from possjax.experiments.plot import moving_average
+    from possjax.experiments.plot import episode_curves
 
     envs = list(dict.fromkeys(d.env for d in data))
     labels = list(dict.fromkeys(d.label for d in data))
@@ -437,13 +435,10 @@ def draw_seeds(figure: Figure, data: list[RunData], path: Path) -> None:
         for row, label in enumerate(labels):
             ax = grid[row, col]
             found = [d for d in data if d.env == env and d.label == label]
-            n = min((len(r) for r in found[0].returns), default=0) if found else 0
-            if n == 0:
+            x, curves = episode_curves(found[0].returns, smoothing_window(found[0].episodes)) if found else ((), ())
+            if len(x) == 0:
                 ax.set_axis_off()
                 continue
-            window = smoothing_window(found[0].episodes)
-            curves = np.array([moving_average(r[:n], window) for r in found[0].returns])
-            x = np.arange(1, n + 1)
             for curve in curves:
                 ax.plot(x, curve, lw=0.5, color="grey", alpha=0.7)
             low, high = bootstrap_band(curves)
