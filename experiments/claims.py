@@ -596,9 +596,11 @@ def _every(kept: Kept, env: str, statistic: str) -> np.ndarray:
 
 
 def _kept_compare(kept: Kept, name: str, a: np.ndarray, b, expect: str, margin: float, reading: str,
-                  slack: float, reason: str = "") -> judge.Verdict:
+                  slack: float | np.ndarray, reason: str = "") -> judge.Verdict:
+    """`judge.compare`, its tests redone with each difference known within ± `slack` (per pair or one for all)
+    where the kept values are rounded."""
     v = judge.compare(name, a, b, expect, margin, reading, reason)
-    if slack and v.verdict == judge.PENDING:
+    if np.any(slack) and v.verdict == judge.PENDING:
         x, y = judge.paired(a, b)
         v = dataclasses.replace(v, **{**judge.paired_tests(x - y, expect, margin, slack=slack), "note": kept.note})
     return v
@@ -652,12 +654,8 @@ def finals_parts(claim: Claim, kept: Kept) -> list[Part]:
             text = (f"{reading}; effect: {a_pattern} minus {b_pattern} per seed, on each env's min–max normalised "
                     f"scale; e_named over {', '.join(named)}, e_other over {', '.join(other)}")
             for sign, b_text in ((1.0, "e_other"), (-1.0, "−e_other")):
-                v = judge.compare(f"{name}: e_named > {b_text}", e_named, sign * e_other, ">", math.nan, text,
-                                  "; ".join(reasons))
-                if np.any(slack) and v.verdict == judge.PENDING:
-                    x, y = judge.paired(e_named, sign * e_other)
-                    v = dataclasses.replace(v, **{**judge.paired_tests(x - y, ">", math.nan, slack=slack),
-                                                  "note": kept.note})
+                v = _kept_compare(kept, f"{name}: e_named > {b_text}", e_named, sign * e_other, ">", math.nan, text,
+                                  slack, "; ".join(reasons))
                 parts.append(Part(claim.id, f"effect in {', '.join(other)} vs in {', '.join(named)}",
                                   f"e_named: {a_pattern} − {b_pattern}", b_text, v, tuple(named + other)))
             continue
