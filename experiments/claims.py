@@ -615,11 +615,8 @@ def finals_parts(claim: Claim, kept: Kept) -> list[Part]:
                          "final returns")
     reading = f"{window.describe()}; {claim.reading}".strip("; ") if claim.statistic != "cost" else claim.reading
     have = lambda env, pattern: env in kept.finals and any(re.search(pattern, x) for x in kept.finals[env])
-    labels = list(dict.fromkeys(x for env in claim.all_envs for x in kept.finals.get(env, {})))
-    pairs = (list(claim.pairs) if not claim.each_config else
-             [(f"^{re.escape(x)}$", b) for a, b in claim.pairs for x in labels if re.search(a, x)])
     parts = []
-    for a_pattern, b_pattern in pairs:
+    for a_pattern, b_pattern in split_pairs(claim, (x for env in claim.all_envs for x in kept.finals.get(env, {}))):
         name = f"{claim.id}: {a_pattern} vs {b_pattern}"
         constant = not isinstance(b_pattern, str)
         envs = [e for e in claim.all_envs if have(e, a_pattern) and (constant or have(e, b_pattern))]
@@ -726,11 +723,11 @@ def matching(runs, pattern: str) -> list:
     return [r for r in runs if re.search(pattern, r.label)]
 
 
-def split_pairs(claim: Claim, runs) -> list[tuple[str, str | float]]:
-    """The claim's pairs, A split into its configs (exact label patterns) when `each_config`."""
+def split_pairs(claim: Claim, labels) -> list[tuple[str, str | float]]:
+    """The claim's pairs, A split into its configs among `labels` (exact label patterns) when `each_config`."""
     if not claim.each_config:
         return list(claim.pairs)
-    labels = list(dict.fromkeys(r.label for r in runs))
+    labels = list(dict.fromkeys(labels))
     return [(f"^{re.escape(label)}$", b) for a, b in claim.pairs for label in labels if re.search(a, label)]
 
 
@@ -756,7 +753,7 @@ def _run_parts(claim: Claim, runs) -> list[Part]:
     window = WINDOWS[claim.window]
     parts = []
     envs = [e for e in claim.envs if any(r.env == e for r in runs)]
-    for a_pattern, b_pattern in split_pairs(claim, runs):
+    for a_pattern, b_pattern in split_pairs(claim, (r.label for r in runs)):
         name = f"{claim.id}: {a_pattern} vs {b_pattern}"
         constant = not isinstance(b_pattern, str)
         groups = {}
