@@ -577,10 +577,12 @@ def normalised_slack(delta: np.ndarray, slack: float, span: float, span_slack: f
     return np.max([np.abs(c - delta / span) for c in corners], axis=0)
 
 
-def _kept_group(kept: Kept, env: str, pattern: str, statistic: str) -> tuple[np.ndarray, float, str]:
+def kept_group(kept: Kept, env: str, pattern: str, statistic: str) -> tuple[np.ndarray, float, str]:
     """Per seed the group's mean of the statistic (return or spread of the final window), its slack and why it
     is not measurable ("" if it is)."""
     labels = [label for label in kept.finals.get(env, {}) if re.search(pattern, label)]
+    if not labels:
+        raise ValueError(f"no config of the table matches {pattern!r}")
     rows = [kept.finals[env][label] for label in labels]
     if statistic == "spread":
         rows, slack = [judge.levene_deviation(x) for x in rows], 2 * kept.slack
@@ -590,7 +592,8 @@ def _kept_group(kept: Kept, env: str, pattern: str, statistic: str) -> tuple[np.
     return np.mean(rows, axis=0), slack, "; ".join(dict.fromkeys(reasons))
 
 
-def _every(kept: Kept, env: str, statistic: str) -> np.ndarray:
+def kept_every(kept: Kept, env: str, statistic: str) -> np.ndarray:
+    """The statistic's per-seed values of every config of `env`, the range an env's scores are normalised by."""
     rows = kept.finals[env].values()
     return np.concatenate([judge.levene_deviation(x) if statistic == "spread" else x for x in rows])
 
@@ -637,9 +640,9 @@ def finals_parts(claim: Claim, kept: Kept) -> list[Part]:
                 continue
             effects, slacks, reasons = {}, {}, []
             for env in named + other:
-                a, slack_a, reason_a = _kept_group(kept, env, a_pattern, claim.statistic)
-                b, slack_b, reason_b = _kept_group(kept, env, b_pattern, claim.statistic)
-                every = _every(kept, env, claim.statistic)
+                a, slack_a, reason_a = kept_group(kept, env, a_pattern, claim.statistic)
+                b, slack_b, reason_b = kept_group(kept, env, b_pattern, claim.statistic)
+                every = kept_every(kept, env, claim.statistic)
                 span = float(np.max(every) - np.min(every))
                 effects[env] = (a - b) / span if span > 0 else np.zeros_like(a)
                 slacks[env] = normalised_slack(a - b, slack_a + slack_b, span, 2 * slack_a)
@@ -661,9 +664,9 @@ def finals_parts(claim: Claim, kept: Kept) -> list[Part]:
                 continue
             norm_a, norm_b, slacks, reasons = [], [], [], []
             for env in envs:
-                a, slack_a, reason_a = _kept_group(kept, env, a_pattern, claim.statistic)
-                b, slack_b, reason_b = _kept_group(kept, env, b_pattern, claim.statistic)
-                every = _every(kept, env, claim.statistic)
+                a, slack_a, reason_a = kept_group(kept, env, a_pattern, claim.statistic)
+                b, slack_b, reason_b = kept_group(kept, env, b_pattern, claim.statistic)
+                every = kept_every(kept, env, claim.statistic)
                 low, high = float(np.min(every)), float(np.max(every))
                 a, b = judge.paired(a, b)
                 norm_a.append(judge.normalise(a, (low, high)))
@@ -679,9 +682,9 @@ def finals_parts(claim: Claim, kept: Kept) -> list[Part]:
             parts.append(Part(claim.id, "across envs", a_pattern, str(b_pattern), v, tuple(envs)))
             continue
         for env in envs:
-            a, slack_a, reason_a = _kept_group(kept, env, a_pattern, claim.statistic)
+            a, slack_a, reason_a = kept_group(kept, env, a_pattern, claim.statistic)
             b, slack_b, reason_b = ((float(b_pattern), 0.0, "") if constant
-                                    else _kept_group(kept, env, b_pattern, claim.statistic))
+                                    else kept_group(kept, env, b_pattern, claim.statistic))
             margin = (judge.relative_margin(a, b, claim.margin) if claim.expect in ("≈", "≠", "≥") else math.nan)
             v = _kept_compare(kept, name, a, b, claim.expect, margin, reading, slack_a + slack_b,
                               "; ".join(r for r in (reason_a, reason_b) if r))

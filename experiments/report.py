@@ -116,16 +116,6 @@ def _constant_b(claim: claims_module.Claim, b: str) -> float | None:
     return None
 
 
-def _group(finals: dict[str, np.ndarray], pattern: str, statistic: str) -> tuple[np.ndarray, float]:
-    """Per seed the group's mean over its configs of the statistic, and the bound on its rounding error."""
-    rows = [x for label, x in finals.items() if re.search(pattern, label)]
-    if not rows:
-        raise ValueError(f"no config of the table matches {pattern!r}")
-    if statistic == "spread":
-        return np.mean([judge.levene_deviation(x) for x in rows], axis=0), 2 * TABLE_ROUNDING
-    return np.mean(rows, axis=0), TABLE_ROUNDING
-
-
 def _check(what: str, kept: float, again: float, slack: float) -> None:
     if math.isfinite(kept) and not abs(kept - again) <= slack + 1e-9 * max(1.0, abs(kept)):
         raise ValueError(f"{what}: claims.json holds {kept!r}, table.csv gives {again!r} (± {slack:g})")
@@ -145,7 +135,7 @@ def _kept_label_swaps(n: int) -> tuple[float, str]:
     return 1 / 20_001, "Monte Carlo: 20,000 random label swaps of the IQM difference (seed 0; computed from the runs)"
 
 
-def _per_env_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge.Verdict:
+def _per_env_again(claim: claims_module.Claim, part: dict, kept: claims_module.Kept) -> judge.Verdict:
     """A per-env comparison of a folder written before claims.json kept per-seed values, pending."""
     v = part["verdict"]
     n, diff, sd = v["n"], v["diff"], _summary_sd(v)
@@ -157,11 +147,11 @@ def _per_env_again(claim: claims_module.Claim, part: dict, finals: dict) -> judg
     if constant:  # every difference is the mean: the per-seed differences are known exactly
         d = np.full(n, diff)
         return judge.Verdict(**common, **judge.paired_tests(d, v["expect"], v["margin"], t_summary=summary))
-    if claim.window == "final" and claim.statistic in ("return", "spread") and part["env"] in finals:
-        env_finals = finals[part["env"]]
-        a, slack_a = _group(env_finals, part["a"], claim.statistic)
+    if claim.window == "final" and claim.statistic in ("return", "spread") and part["env"] in kept.finals:
+        a, slack_a, _ = claims_module.kept_group(kept, part["env"], part["a"], claim.statistic)
         constant_b = _constant_b(claim, part["b"])
-        b, slack_b = (constant_b, 0.0) if constant_b is not None else _group(env_finals, part["b"], claim.statistic)
+        b, slack_b = ((constant_b, 0.0) if constant_b is not None
+                      else claims_module.kept_group(kept, part["env"], part["b"], claim.statistic)[:2])
         a, b = judge.paired(a, b)
         if len(a) != n:
             raise ValueError(f"{v['name']}: {n} paired seeds in claims.json, {len(a)} in table.csv")
@@ -179,16 +169,14 @@ def _per_env_again(claim: claims_module.Claim, part: dict, finals: dict) -> judg
                          p_flip_bounds=(floor, 1.0), flip_method="not computed", flip_floor=floor, note=NOT_KEPT)
 
 
-_normalised_slack = claims_module.normalised_slack
-
-
-def _across_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge.Verdict:
+def _across_again(claim: claims_module.Claim, part: dict, kept: claims_module.Kept) -> judge.Verdict:
     """An across-env comparison of a folder written before claims.json kept per-seed values, pending."""
     v = part["verdict"]
     envs = part.get("envs") or list(claim.envs)
     n, expect = v["n"], v["expect"]
     kept_floor, kept_method = _kept_label_swaps(n)
-    if claim.window != "final" or claim.statistic not in ("return", "spread") or any(e not in finals for e in envs):
+    if (claim.window != "final" or claim.statistic not in ("return", "spread")
+            or any(e not in kept.finals for e in envs)):
         # nothing per seed: the label-swap p is the one kept; the t test's p anywhere in [0, 1]
         decides = "" if v["diff"] == 0 else (judge.SUPPORTED if (v["diff"] > 0) == (expect == ">")
                                              else judge.CONTRADICTED)
@@ -201,16 +189,14 @@ def _across_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge
                  "differences is not computed")
     norm_a, norm_b, slacks, value_slack = [], [], [], 0.0
     for env in envs:
-        env_finals = finals[env]
-        a, slack_a = _group(env_finals, part["a"], claim.statistic)
-        b, slack_b = _group(env_finals, part["b"], claim.statistic)
-        every = np.concatenate([judge.levene_deviation(x) if claim.statistic == "spread" else x
-                                for x in env_finals.values()])
+        a, slack_a, _ = claims_module.kept_group(kept, env, part["a"], claim.statistic)
+        b, slack_b, _ = claims_module.kept_group(kept, env, part["b"], claim.statistic)
+        every = claims_module.kept_every(kept, env, claim.statistic)
         low, high = float(np.min(every)), float(np.max(every))
         a, b = judge.paired(a, b)
         norm_a.append(judge.normalise(a, (low, high)))
         norm_b.append(judge.normalise(b, (low, high)))
-        slacks.append(_normalised_slack(a - b, slack_a + slack_b, high - low, 2 * slack_a))
+        slacks.append(claims_module.normalised_slack(a - b, slack_a + slack_b, high - low, 2 * slack_a))
         # a normalised value (x − low) / (high − low) in [0, 1], with x, low within ± slack_a and the span ± 2 slack_a
         value_slack = max(value_slack, 4 * slack_a / (high - low - 2 * slack_a) if high - low > 2 * slack_a
                           else math.inf)
@@ -232,16 +218,16 @@ def _across_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge
     return again
 
 
-def _pending_again(claim: claims_module.Claim, part: dict, finals: dict) -> judge.Verdict:
+def _pending_again(claim: claims_module.Claim, part: dict, kept: claims_module.Kept) -> judge.Verdict:
     v = part["verdict"]
     if "p_flip" in v:  # kept by this judge: only Holm's correction and the verdicts are worked out again
-        kept = _verdict(v)
-        if not kept.verdict_t:  # no hypothesis: not measurable, reported or untestable
-            return kept
-        return dataclasses.replace(kept, verdict=judge.PENDING, verdict_t="", verdict_flip="")
+        judged = _verdict(v)
+        if not judged.verdict_t:  # no hypothesis: not measurable, reported or untestable
+            return judged
+        return dataclasses.replace(judged, verdict=judge.PENDING, verdict_t="", verdict_flip="")
     if v["verdict"] in (judge.NOT_MEASURABLE, judge.REPORTED) or not math.isfinite(v["p"]):
         return _verdict(v)
-    return (_across_again if claim.across else _per_env_again)(claim, part, finals)
+    return (_across_again if claim.across else _per_env_again)(claim, part, kept)
 
 
 def kept_from_table(folder: Path) -> claims_module.Kept:
@@ -277,11 +263,11 @@ def _same(kept: claims_module.Claim, current: claims_module.Claim, fields=DEFINI
 
 
 def _parts_again(claim: claims_module.Claim, kept_claim: claims_module.Claim | None, kept_parts: list[dict],
-                 finals: dict, kept: claims_module.Kept) -> list[claims_module.Part]:
+                 kept: claims_module.Kept) -> list[claims_module.Part]:
     """A claim's parts, pending: the kept ones where the claim compares what it compared when the folder was
     judged, those of envs it no longer names left out; the others built from the table's finals."""
     def again(parts):
-        return [claims_module.Part(p["claim"], p["env"], p["a"], p["b"], _pending_again(kept_claim, p, finals),
+        return [claims_module.Part(p["claim"], p["env"], p["a"], p["b"], _pending_again(kept_claim, p, kept),
                                    tuple(p.get("envs", ()))) for p in parts]
 
     if kept_claim is not None and _same(kept_claim, claim):
@@ -319,7 +305,7 @@ def rejudge(folder: Path) -> list[claims_module.Result]:
             continue  # no longer a claim of this figure
         found.append(claim)
         pending[claim.id] = claims_module.apply_rules(
-            claim, _parts_again(claim, kept_claim, result["parts"], finals, kept), kept)
+            claim, _parts_again(claim, kept_claim, result["parts"], kept), kept)
     for claim in declared:
         if claim.id not in pending and claim.window == "final" and claim.statistic in ("return", "spread", "cost"):
             found.append(claim)
