@@ -91,9 +91,10 @@ def table_finals(folder: Path) -> dict[str, dict[str, np.ndarray]]:
     return found
 
 
-def pairing(folder: Path) -> dict[str, float]:
-    """Per env: the mean over pairs of configs of the correlation across seeds of their per-seed final returns."""
-    return {env: judge.seed_correlation(list(configs.values())) for env, configs in table_finals(folder).items()}
+def pairing(finals: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
+    """Per env of `finals` (`table_finals`): the mean over pairs of configs of the correlation across seeds of
+    their per-seed final returns."""
+    return {env: judge.seed_correlation(list(configs.values())) for env, configs in finals.items()}
 
 
 def _claim(data: dict) -> claims_module.Claim:
@@ -290,13 +291,12 @@ def rejudge(folder: Path) -> list[claims_module.Result]:
     declare at all is judged again as kept. Then `claims.apply_rules` (the env's floor, the episodes a sentence
     speaks of) and the claim-level rule for envs the folder did not run (`claims.judge_parts`)."""
     kept_results = json.loads((folder / "claims.json").read_text())
-    finals = table_finals(folder)
     kept = kept_from_table(folder)
     match = re.fullmatch(r"(.+?)(?:_(\d+)seeds)?", folder.name)
     declared = claims_module.for_figure(match[1]) if match else []
     by_id = {c.id: c for c in claims_module.CLAIMS}
     scales = folder / "scales.json"
-    envs_run = set(json.loads(scales.read_text())) if scales.is_file() else set(finals)
+    envs_run = set(json.loads(scales.read_text())) if scales.is_file() else set(kept.finals)
     found, pending = [], {}
     for result in kept_results:
         kept_claim = _claim(result["claim"])
@@ -313,7 +313,7 @@ def rejudge(folder: Path) -> list[claims_module.Result]:
     results = claims_module.judge_parts(found, pending, envs_run)
     header = "\n\n".join((folder / "claims.md").read_text().split("\n\n")[:2]) + "\n\n" \
         if (folder / "claims.md").is_file() else ""
-    (folder / "claims.md").write_text(header + claims_module.markdown(results, pairing(folder)))
+    (folder / "claims.md").write_text(header + claims_module.markdown(results, pairing(kept.finals)))
     (folder / "claims.json").write_text(json.dumps([dataclasses.asdict(r) for r in results], indent=1,
                                                    default=float))
     return results
@@ -352,9 +352,9 @@ def summary(out: Path) -> str:
                         f"| {name} | {judged_in(r)} | {budget_text(by_seeds[most])} | **{r['verdict']}** ({most}) "
                         f"| {by} | {other} |")
         for n, folder in sorted(by_seeds.items()):
-            for env, configs in table_finals(folder).items():
-                rho = judge.seed_correlation(list(configs.values()))
-                correlations.append(f"| {folder.name} | {env} | {n} | {len(configs)} | "
+            finals = table_finals(folder)
+            for env, rho in pairing(finals).items():
+                correlations.append(f"| {folder.name} | {env} | {n} | {len(finals[env])} | "
                                     + ("–" if not math.isfinite(rho) else f"{rho:+.3f}") + " |")
     counted = ", ".join(f"{tally[v]} {v}" for v in claims_module.VERDICTS if v in tally)
     text = "\n".join(rows) + "\n"
