@@ -444,11 +444,6 @@ def train_group(folder: Path, trials: list, cfg, space: list[Param]) -> None:
     training._train(None, variants, folder, False, sweep_cfg=record)
 
 
-def read_csv(path: Path) -> list[dict]:
-    with open(path, newline="", encoding="utf-8") as handle:
-        return list(csv.DictReader(handle))
-
-
 def finished(folder: Path, trials: list) -> bool:
     return all((folder / trial_name(t.number) / "summary.json").is_file() for t in trials)
 
@@ -463,25 +458,27 @@ def diverged_trial(message: str, trials: list):
 
 def score(run_dir: Path, cfg, objective: Objective) -> float:
     """The trial's objective from its run directory's files: each seed's mean in the window, then their mean."""
+    from possjax.experiments.plot import read_csv
+
     seeds = range(cfg.num_seeds)
     if objective.metric == "eval":
-        rows = read_csv(run_dir / "eval.csv")
+        m = read_csv(run_dir / "eval.csv")
         start = (1 - objective.window) * cfg.total_steps
-        per_seed = [[float(r["mean_return"]) for r in rows if int(r["seed"]) == s and start <= float(r["step"])
-                     <= cfg.total_steps] for s in seeds]
+        per_seed = [m["mean_return"][(m["seed"] == s) & (start <= m["step"]) & (m["step"] <= cfg.total_steps)]
+                    for s in seeds]
     else:
-        rows = read_csv(run_dir / "metrics.csv")
+        m = read_csv(run_dir / "metrics.csv")
         per_seed = []
         for s in seeds:
-            returns = [(float(r["step"]), float(r["episode_return"])) for r in rows if int(r["seed"]) == s]
+            steps, returns = m["step"][m["seed"] == s], m["episode_return"][m["seed"] == s]
             if cfg.get("total_episodes"):
                 returns = returns[:cfg.total_episodes]
                 keep = max(1, math.ceil(objective.window * len(returns)))
-                per_seed.append([ret for _, ret in returns[len(returns) - keep:]] if returns else [])
+                per_seed.append(returns[len(returns) - keep:])
             else:
                 start = (1 - objective.window) * cfg.total_steps
-                per_seed.append([ret for step, ret in returns if start < step <= cfg.total_steps])
-    empty = [s for s, values in zip(seeds, per_seed) if not values]
+                per_seed.append(returns[(start < steps) & (steps <= cfg.total_steps)])
+    empty = [s for s, values in zip(seeds, per_seed) if not len(values)]
     if empty:
         raise TuneError(f"seed {empty[0]} of {run_dir} has no {METRICS[objective.metric].removeprefix('mean ')} in the "
                         f"objective's window")
