@@ -981,7 +981,7 @@ def markdown(results: list[Result], pairing: dict[str, float] | None = None) -> 
     for r in results:
         c = r.claim
         tests = (f" (t test: {r.verdict_t}; sign-flip: {r.verdict_flip})"
-                 if r.verdict_t and r.verdict_t != "not run" and r.verdict != judge.REPORTED else "")
+                 if r.verdict_t and r.verdict_t != NOT_RUN and r.verdict != judge.REPORTED else "")
         lines += [f"### {c.id}", "", f"“{c.quote}” ({c.section}). **{r.verdict}**{tests}.", ""]
         if c.reading:
             lines += [f"Reading: {c.reading}.", ""]

@@ -340,13 +340,13 @@ def summary(out: Path) -> str:
         for claim_id in results[max(by_seeds)]:
             # the verdict of the largest seed set that ran the claim (a smaller set may hold more of its envs)
             ran = [n for n in sorted(by_seeds, reverse=True)
-                   if claim_id in results[n] and results[n][claim_id]["verdict"] != "not run"]
+                   if claim_id in results[n] and results[n][claim_id]["verdict"] != claims_module.NOT_RUN]
             most = ran[0] if ran else max(by_seeds)
             r = results[most][claim_id]
             c = r["claim"]
             other = "(the same)" if most == thesis.SEEDS else three.get(claim_id, {}).get("verdict", "–")
             by = (claims_module.tests_text(r["verdict_t"], r["verdict_flip"])
-                  if r.get("verdict_t") and r["verdict"] not in ("not run", judge.REPORTED) else "–")
+                  if r.get("verdict_t") and r["verdict"] not in (claims_module.NOT_RUN, judge.REPORTED) else "–")
             tally[r["verdict"]] = tally.get(r["verdict"], 0) + 1
             rows.append(f"| [{claim_id}]({by_seeds[most].name}/claims.md#{claim_id}) | “{c['quote']}” ({c['section']}) "
                         f"| {name} | {judged_in(r)} | {budget_text(by_seeds[most])} | **{r['verdict']}** ({most}) "
