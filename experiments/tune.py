@@ -518,7 +518,7 @@ def run_batch(study, members: list, options: Options, cfg, space: list[Param], b
                 run_dir = folder / trial_name(trial.number)
                 study._storage.set_trial_user_attr(trial._trial_id, RUN_DIR, str(run_dir.relative_to(options.folder)))
                 try:
-                    value = score(run_dir, trial_config(cfg, space, trial.params), options.objective)
+                    value = score(run_dir, cfg, options.objective)  # the budget and seeds: the space has none
                 except TuneError as err:
                     fail(study, trial.number, str(err), bar)
                     continue
