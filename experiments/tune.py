@@ -56,7 +56,7 @@ import json
 import math
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 USAGE = ("usage: python -m experiments.tune name=NAME space.algo.KEY=SPEC [...] [trials=64] [lanes=8] "
@@ -121,6 +121,9 @@ class Objective:
                 f"{cfg.num_seeds} tuning seeds of seed={cfg.seed}")
 
 
+DEFAULT_OBJECTIVE = Objective("eval", 0.1)  # objective=eval:0.1 (a window left out: its 0.1)
+
+
 @dataclass
 class Options:
     name: str
@@ -128,7 +131,7 @@ class Options:
     overrides: list[str]
     trials: int = 64
     lanes: int = 8
-    objective: Objective = field(default_factory=lambda: Objective("eval", 0.1))
+    objective: Objective = DEFAULT_OBJECTIVE
     storage: str | None = None
     out: str = "tune"
     sampler_seed: int = 0
@@ -203,7 +206,7 @@ def _objective(text: str) -> Objective:
         raise TuneError(f"objective={text}: the metric is one of {', '.join(METRICS)} ({'; '.join(f'{k}: {v}' for k, v in METRICS.items())}), "
                         "e.g. objective=eval:0.1.")
     try:
-        fraction = float(window) if window else 0.1
+        fraction = float(window) if window else DEFAULT_OBJECTIVE.window
     except ValueError:
         raise TuneError(f"objective={text}: the window is a fraction of the budget in (0, 1], e.g. eval:0.1.") from None
     if not 0 < fraction <= 1:

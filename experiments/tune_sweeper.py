@@ -20,8 +20,6 @@ from omegaconf import DictConfig
 
 from possjax.experiments import conf as _conf  # noqa: F401  (registers the experiments' config groups)
 
-WINDOW = 0.1  # the objective's window: the tuner's default, objective=eval:0.1
-
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float:
@@ -29,13 +27,13 @@ def main(cfg: DictConfig) -> float:
 
     from possjax import train
     from possjax.experiments import cli
-    from possjax.experiments.tune import Objective, score
+    from possjax.experiments.tune import DEFAULT_OBJECTIVE, score
 
     cli.quiet_libraries()
     cli.use_compile_cache(cfg.get("compile_cache"))
     run_dir = HydraConfig.get().runtime.output_dir
     train(None, cfg, run_dir=run_dir, progress=False)  # as experiments.run trains a job
-    return score(Path(run_dir), cfg, Objective("eval", WINDOW))
+    return score(Path(run_dir), cfg, DEFAULT_OBJECTIVE)  # the tuner's default, objective=eval:0.1
 
 
 if __name__ == "__main__":
