@@ -56,7 +56,7 @@ import json
 import math
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 USAGE = ("usage: python -m experiments.tune name=NAME space.algo.KEY=SPEC [...] [trials=64] [lanes=8] "
@@ -280,8 +280,8 @@ def check_space(options: Options, cfg) -> list[Param]:
         if traced and param.kind != "choice" and keys[param.name] == "int32":
             if param.low != int(param.low) or param.high != int(param.high):
                 raise TuneError(f"{where}: {param.name} is an integer: give whole-number ends.")
-            param = Param(param.key, "int", int(param.low), int(param.high), param.log)
-        param = Param(param.key, param.kind, param.low, param.high, param.log, param.choices, traced)
+            param = replace(param, kind="int", low=int(param.low), high=int(param.high))
+        param = replace(param, traced=traced)
         values = param.choices if param.kind == "choice" else (param.low, param.high)
         for value in values:
             probe = copy.deepcopy(cfg)
