@@ -140,7 +140,7 @@ def swept(cfg: DictConfig) -> dict[str, list]:
             else:
                 out[f"{prefix}{key}"] = value
 
-    walk(OmegaConf.to_container(cfg.get("sweep") or {}, resolve=True), "")
+    walk(OmegaConf.to_container(cfg.sweep, resolve=True) if cfg.get("sweep") else {}, "")  # an empty node: {}
     return out
 
 

@@ -145,6 +145,7 @@ def test_a_killed_study_continues_to_the_same_trials_and_scores(study, tmp_path,
     (["space.algo.lr=log:1e-4:1e-2", "sweep.algo.tau=[0.1]"], "sweep.* and resume= are the tuner's to set"),
     (["space.algo.lr=log:1e-4:1e-2", "lanes=0"], "lanes=0: at least 1"),
     (["space.algo.lr=log:1e-4:1e-2", "storage=notadatabase"], "storage=notadatabase: not a database Optuna can open"),
+    (["algo=ensemble", "space.algo.resample_patience=2:6"], "reads resample_patience only with algo.resample_below set"),
 ])
 def test_refusals_say_why(args, message, tmp_path):
     argv = ["name=refused", f"out={tmp_path}", "progress=false", "lanes=2", *RUN, *args]
