@@ -636,9 +636,7 @@ def plots(study, folder: Path, complete: int) -> dict[str, Path]:
 
 def tune(options: Options, command: str = "") -> dict:
     """Run (or continue) the study to `options.trials` trials; {"best": (number, value, params), "paths": ...}."""
-    import fcntl
-
-    from possjax import ConfigError, compose_config
+    from possjax import ConfigError, compose_config, rundir
     from possjax.devices import prepare_cpu
     from possjax.preemption import guarded
 
@@ -667,16 +665,11 @@ def tune(options: Options, command: str = "") -> dict:
 
         cli.use_compile_cache(options.compile_cache)
     options.folder.mkdir(parents=True, exist_ok=True)
-    lock = os.open(options.folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(lock, 32, 0).decode(errors="replace").strip() or "unknown"
-        os.close(lock)
-        raise TuneError(f"study {options.folder} is being tuned by process {holder}: one tuner per study (its lanes "
-                        "are the parallelism).") from None
-    os.ftruncate(lock, 0)
-    os.pwrite(lock, str(os.getpid()).encode(), 0)
+        lock = rundir.hold(options.folder / rundir.LOCK)
+    except rundir.InUse as err:
+        raise TuneError(f"study {options.folder} is being tuned by process {err.holder}: one tuner per study (its "
+                        "lanes are the parallelism).") from None
     try:
         study = open_study(options, study_record(options, space, cfg))
         bar = None

@@ -32,6 +32,29 @@ def refuse_if_taken(path: str | Path) -> None:
                           "choose a new directory (resume= reads the old one and writes a new one).")
 
 
+class InUse(Exception):
+    """The lock is held by another process, `holder` (its pid as it wrote it, or "unknown")."""
+
+    def __init__(self, holder: str):
+        super().__init__(holder)
+        self.holder = holder
+
+
+def hold(path: str | Path) -> int:
+    """An exclusive `flock` on the file `path` (created if missing), with this process's pid written in it for the
+    next one to name: its descriptor, whose closing (or the process's end) releases it. Raises `InUse`."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise InUse(holder) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    return fd
+
+
 class RunDir:
     """An exclusively held run directory; `release()` (or process exit) gives it back. With `continuing`, the
     directory may hold the run being continued in it (`possjax.train.unfinished_run` checked it is that run)."""
@@ -40,15 +63,11 @@ class RunDir:
         self.path = Path(path)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            self._fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+            self._fd = hold(self.path / LOCK)
         except OSError as err:
             raise ConfigError(f"Cannot create the run directory {self.path}: {err.strerror}.") from None
-        try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(self._fd, 32, 0).decode(errors="replace").strip() or "unknown"
-            os.close(self._fd)
-            raise ConfigError(f"Run directory {self.path} is in use by another run (process {holder}); "
+        except InUse as err:
+            raise ConfigError(f"Run directory {self.path} is in use by another run (process {err.holder}); "
                               "choose another directory.") from None
         try:
             if not continuing:
@@ -56,8 +75,6 @@ class RunDir:
         except ConfigError:
             self.release()
             raise
-        os.ftruncate(self._fd, 0)
-        os.pwrite(self._fd, str(os.getpid()).encode(), 0)
 
     def release(self) -> None:
         if self._fd is not None:
