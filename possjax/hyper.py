@@ -29,6 +29,12 @@ def hyper(default, rule, traced: bool = False, doc: str = ""):
     return dataclasses.field(default=default, metadata={"rule": rule, "traced": traced, "doc": doc})
 
 
+def hyper_default(config_class, key: str, default):
+    """`key`'s field of `config_class` with another default (its rule, doc and tracing kept): for an algo whose
+    config is another's with other defaults (e.g. `boot_dqn`'s of `ensemble`)."""
+    return dataclasses.field(default=default, metadata=fields(config_class)[key].metadata)
+
+
 def fields(config_class) -> dict[str, dataclasses.Field]:
     """The hyperparameters of a config dataclass, in their order (the yaml file's)."""
     return {f.name: f for f in dataclasses.fields(config_class)}

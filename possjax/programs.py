@@ -41,6 +41,9 @@ from possjax.types import Transition
 from possjax.devices import seed_mesh
 
 DIAGNOSE_KEY = 0x6D6E  # folded into a chunk's final key for `agent.diagnose`, leaving the training keys alone
+# Folded into an env step's action key for the agent's optional `replay_mask` and `new_episode`: an agent without
+# them draws exactly the keys it always did.
+MASK_KEY, EPISODE_KEY = 0x6D61, 0x6570
 # A greedy evaluation episode is cut here: an env without a time limit (env.time_limit=0) could run forever.
 MAX_EVAL_STEPS = 10_000
 
@@ -114,7 +117,8 @@ class Loop:
         agent_state = agent.init(k_agent)
         obs, env_state = self.env.reset(k_env, self.env_params)
         example_action = agent.act(agent_state, obs, k_loop, False)
-        example = Transition(obs, example_action, jnp.float32(0), obs, jnp.bool_(False), jnp.bool_(False))
+        mask = None if agent.replay_mask is None else agent.replay_mask(k_loop)
+        example = Transition(obs, example_action, jnp.float32(0), obs, jnp.bool_(False), jnp.bool_(False), mask)
         return Runner(agent_state, replay.init(example, self.algo_cfg["buffer_size"]), env_state, obs, k_loop, k_eval,
                       jnp.float32(0), jnp.int32(0))
 
@@ -127,11 +131,16 @@ class Loop:
         # What the agent reads next: shaped as the spec says (checked while tracing, so free in the program).
         chex.assert_shape([obs, info["final_obs"]], self.env.spec.obs_shape)
         chex.assert_rank([reward, terminated, truncated], 0)
-        transition = Transition(runner.obs, action, reward, info["final_obs"], terminated, truncated)
+        mask = None if agent.replay_mask is None else agent.replay_mask(jax.random.fold_in(k_act, MASK_KEY))
+        transition = Transition(runner.obs, action, reward, info["final_obs"], terminated, truncated, mask)
         done = terminated | truncated
         ep_return, ep_length = runner.episode_return + reward, runner.episode_length + 1
+        agent_state = runner.agent
+        if agent.new_episode is not None:
+            after = agent.new_episode(agent_state, jax.random.fold_in(k_act, EPISODE_KEY))
+            agent_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), after, agent_state)
         runner = runner._replace(
-            buffer=replay.add(runner.buffer, transition), env_state=env_state, obs=obs,
+            agent=agent_state, buffer=replay.add(runner.buffer, transition), env_state=env_state, obs=obs,
             episode_return=jnp.where(done, 0.0, ep_return), episode_length=jnp.where(done, 0, ep_length))
         return runner, (done, ep_return, ep_length)
 

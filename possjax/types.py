@@ -27,3 +27,6 @@ class Transition(NamedTuple):
     next_obs: jax.Array  # the true next observation, also when the episode ended
     terminated: jax.Array  # bool: no bootstrapping past this transition
     truncated: jax.Array  # bool: time limit hit; bootstrap from next_obs
+    # Bootstrap masks, [members] bool, drawn when the transition is stored, for an agent that asks for them
+    # (`Agent.replay_mask`); None, no leaf at all, for every other agent.
+    mask: jax.Array | None = None

@@ -18,6 +18,7 @@ _REGISTRY = {
     "pdqn": "possjax.agents.pdqn",
     "atomic": "possjax.agents.atomic",
     "ensemble": "possjax.agents.ensemble",
+    "boot_dqn": "possjax.agents.ensemble",
     "mv_ensemble": "possjax.agents.mv_ensemble",
     "ddpg": "possjax.agents.ddpg",
     "zerostep": "possjax.agents.model_based",

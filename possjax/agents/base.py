@@ -10,6 +10,8 @@ functions are pure and act on ONE seed (the loop vmaps them over seeds):
     state, metrics   = agent.plan(state, batch, key)            # optional, every `plan_every(cfg)` env steps
     metrics          = agent.diagnose(state, buffer, key, window) # optional, once per logged chunk
     state            = agent.episode_end(state)                  # optional, after an update whose env steps ended an episode
+    state            = agent.new_episode(state, key)             # optional, after every env step that ended an episode
+    mask             = agent.replay_mask(key)                    # optional, drawn for every transition stored
 
 A module whose agent plans also exposes `plan_every(cfg) -> int`, the env steps between planning updates
 (0: no planning update), a function of the config alone: the loop's schedule (`possjax.train.Schedule`)
@@ -61,3 +63,7 @@ class Agent(NamedTuple):
     plan: Callable[..., tuple[Any, dict]] | None = None
     diagnose: Callable[..., dict] | None = None  # (state, buffer, key, window) -> metrics, once per chunk
     episode_end: Callable[[Any], Any] | None = None  # applied once per iteration in which an episode ended (None: never)
+    # After every env step that ended an episode, warm-up included (e.g. Thompson sampling's next acting member).
+    new_episode: Callable[[Any, jax.Array], Any] | None = None
+    # key -> the bootstrap masks stored with each transition (`Transition.mask`; None: no masks).
+    replay_mask: Callable[[jax.Array], jax.Array] | None = None

@@ -36,6 +36,14 @@ Options (`EnsembleConfig`, from which `possjax/conf/algo/ensemble.yaml` is gener
   whose possibility stays below θ for `resample_patience` consecutive updates is
   replaced by the most possible member plus noise, with its weight reset to 1
   (`resample_members` says why); `resamples` and `members_alive` are logged.
+* Bootstrapped DQN with randomized prior functions (Osband et al. 2016, 2018), as three options:
+  `prior_scale` β (null: off): member i's Q-values are f_i(s) + β g_i(s), g_i a network of the same shape
+  that is initialised once and never trained, shared by the member and its target;
+  `mask_prob` (null: off): each stored transition carries a Bernoulli(mask_prob) mask per member, and member
+  i's loss is mean_B(m_i (y_i - Q_i)²), its bootstrap sample of the replay;
+  `action_selection: thompson`: one member acts greedily for a whole episode, drawn at each episode's start
+  with probability p_i / Σ_j p_j (uniform without a possibility update: Bootstrapped DQN's own rule).
+  `algo=boot_dqn` is this agent with bsuite's baseline settings (`BootDQNConfig`).
 
 An ensemble of size 1 with `possibility_update=none`, `action_selection=mev`
 is DQN: its member is initialised from the agent key itself, exactly as `dqn`
@@ -57,7 +65,7 @@ from possjax import possibility as poss
 from possjax.agents import dqn
 from possjax.agents.base import SET, Agent
 from possjax.types import ConfigError, Transition
-from possjax.hyper import hyper
+from possjax.hyper import hyper, hyper_default
 from possjax.networks import mlp
 from possjax.rules import OPTIONAL_RATE, POSITIVE, Choice, Flag, Real
 
@@ -66,14 +74,14 @@ POSSIBILITY_UPDATES = ("bayes", "ema", "none", "avg_likelihood_ema")
 CONSERVATIVE_TARGETS = ("max_min", "min_max")
 NORMALISATIONS = ("max", "sum")
 AVG_EMA_FLOOR = 0.1  # avg_likelihood_ema keeps every weight >= 0.1 (the code's constant)
-ACTION_SELECTIONS = ("mev", "vote")
+ACTION_SELECTIONS = ("mev", "vote", "thompson")
+PRIOR_KEY = 0x7072  # folded into the agent key for the prior networks: the members' keys stay as they were
 
 
 @dataclass(frozen=True)
-class EnsembleConfig(dqn.DQNConfig):
-    """Possibilistic Q-ensembles (thesis Chapter 4, Algorithm 2). Network, optimiser and schedule as dqn's."""
+class EnsembleKeys(dqn.DQNConfig):
+    """The keys of a possibilistic ensemble, shared with mv_ensemble. Network, optimiser and schedule as dqn's."""
 
-    name: ClassVar[str] = "ensemble"
     max_grad_norm: float | None = hyper(None, OPTIONAL_RATE, traced=True,
                                         doc="clip each member's gradient norm before Adam (null: no clipping)")
     size: int = hyper(5, POSITIVE, doc="ensemble members N, each with its own init, target network and Adam state")
@@ -100,7 +108,7 @@ class EnsembleConfig(dqn.DQNConfig):
                          doc="EMA floor: no weight falls by more than a factor α per update (1 would freeze them)")
     action_selection: str = hyper("mev", Choice(ACTION_SELECTIONS),
                                   doc="mev: argmax_a max_i p_i Q_i(s,a) (4.3.1); vote: p-weighted majority vote "
-                                      "(4.3.2)")
+                                      "(4.3.2); thompson: one member, drawn ∝ p_i each episode, acts greedily")
     resample_below: float | None = hyper(None, Real(0.0, 1.0, low_open=True, nullable=True), traced=True,
                                          doc="θ: a member whose possibility stays below θ ...")
     resample_patience: int = hyper(100, POSITIVE, traced=True,
@@ -110,7 +118,45 @@ class EnsembleConfig(dqn.DQNConfig):
                                   doc="std of that noise, relative to each parameter array's RMS (0: an exact copy)")
 
 
-CONFIGS = {"ensemble": EnsembleConfig}
+@dataclass(frozen=True)
+class EnsembleConfig(EnsembleKeys):
+    """Possibilistic Q-ensembles (thesis Chapter 4, Algorithm 2). Network, optimiser and schedule as dqn's."""
+
+    name: ClassVar[str] = "ensemble"
+    prior_scale: float | None = hyper(None, Real(0.0, nullable=True), traced=True,
+                                      doc="β: Q_i = f_i + β g_i, g_i a fixed random network per member (randomized "
+                                          "prior functions); null: no prior network")
+    mask_prob: float | None = hyper(None, Real(0.0, 1.0, low_open=True, nullable=True), traced=True,
+                                    doc="bootstrap masks: each transition trains member i with this probability "
+                                        "(drawn when stored); null: every member trains on every transition")
+
+
+@dataclass(frozen=True)
+class BootDQNConfig(EnsembleConfig):
+    """Bootstrapped DQN with randomized prior functions: the ensemble agent with bsuite 0.3.6's `boot_dqn`
+    baseline settings (its JAX `boot_dqn` agent, `default_agent`): 20 members, prior scale 5,
+    two hidden layers of 50, Adam 1e-3, batches of 128, an update every env step from 128 transitions on, a
+    replay of 10,000, γ 0.99, no ε, mask probability 1 (so no masks), a new acting member each episode.
+    bsuite copies each target every 4 updates; here the target follows by Polyak averaging at τ = 1/4 per
+    update (the lazy-rows path, possjax/lazy_rows.py, follows a constant rate exactly)."""
+
+    name: ClassVar[str] = "boot_dqn"
+    hidden: int = hyper_default(EnsembleConfig, "hidden", 50)
+    layers: int = hyper_default(EnsembleConfig, "layers", 2)
+    batch_size: int = hyper_default(EnsembleConfig, "batch_size", 128)
+    epsilon: float = hyper_default(EnsembleConfig, "epsilon", 0.0)
+    tau: float = hyper_default(EnsembleConfig, "tau", 0.25)
+    train_every: int = hyper_default(EnsembleConfig, "train_every", 1)
+    learning_starts: int = hyper_default(EnsembleConfig, "learning_starts", 128)
+    buffer_size: int = hyper_default(EnsembleConfig, "buffer_size", 10000)
+    size: int = hyper_default(EnsembleConfig, "size", 20)
+    target: str = hyper_default(EnsembleConfig, "target", "independent")
+    possibility_update: str = hyper_default(EnsembleConfig, "possibility_update", "none")
+    action_selection: str = hyper_default(EnsembleConfig, "action_selection", "thompson")
+    prior_scale: float | None = hyper_default(EnsembleConfig, "prior_scale", 5.0)
+
+
+CONFIGS = {"ensemble": EnsembleConfig, "boot_dqn": BootDQNConfig}
 
 # The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
 # α is the EMA of those two weight rules (`update_log_possibility`); the patience and the noise exist
@@ -133,6 +179,12 @@ class Resampling(NamedTuple):
     count: jax.Array  # () int32: members re-initialised so far
 
 
+class Thompson(NamedTuple):
+    """Which member acts this episode (`action_selection=thompson`)."""
+
+    member: jax.Array  # () int32
+
+
 class EnsembleState(NamedTuple):
     params: dict  # flax params, every leaf [N, ...]
     target_params: dict  # same shape
@@ -140,6 +192,8 @@ class EnsembleState(NamedTuple):
     log_p: jax.Array  # [N] log possibility weights, max 0
     resampling: Resampling | None = None  # with resample_below set, else None (the state as it always was)
     rows: lazy_rows.RowClock | None = None  # with lazy_rows, else None
+    prior: dict | None = None  # with prior_scale set: the prior networks' params, leaves [N, ...], never trained
+    acting: Thompson | None = None  # with action_selection=thompson, else None
 
 
 def check(spec, cfg) -> None:
@@ -336,32 +390,48 @@ def make(spec, cfg) -> Agent:
     target_rule, possibility_rule = cfg["target"], cfg["possibility_update"]
     action_rule, alpha = cfg["action_selection"], cfg["alpha"]
     order, weights = cfg["conservative_target"], weight_options(cfg)
+    prior_scale, mask_prob = cfg["prior_scale"], cfg["mask_prob"]
+    thompson = action_rule == "thompson"
 
     optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)
     resample = resampler(cfg, size)
     rows = lazy_rows.of(spec, cfg)
 
-    def q_values(params, x):
-        return ensemble_q(net, params, x)
+    def q_values(state, params, x):
+        """[..., N, A]: the members' networks `params`, plus β times their prior networks with priors on."""
+        q = ensemble_q(net, params, x)
+        return q if prior_scale is None else q + prior_scale * ensemble_q(net, state.prior, x)
+
+    def draw_member(log_p, key):
+        return Thompson(jax.random.categorical(key, log_p).astype(jnp.int32))
 
     def init(key):
         params = init_members(net, spec, key, size)
-        return EnsembleState(params, params, optimiser_init(params), jnp.zeros((size,), jnp.float32),
-                             None if resample is None else resample[0], rows.init())
+        log_p = jnp.zeros((size,), jnp.float32)
+        prior = None if prior_scale is None else init_members(net, spec, jax.random.fold_in(key, PRIOR_KEY), size)
+        acting = draw_member(log_p, jax.random.fold_in(key, PRIOR_KEY + 1)) if thompson else None
+        return EnsembleState(params, params, optimiser_init(params), log_p,
+                             None if resample is None else resample[0], rows.init(), prior, acting)
 
     def act(state, obs, key, explore):
-        greedy = greedy_action(q_values(state.params, obs), jnp.exp(state.log_p), action_rule)
+        q = q_values(state, state.params, obs)
+        if thompson:
+            greedy = jnp.argmax(q[state.acting.member]).astype(jnp.int32)
+        else:
+            greedy = greedy_action(q, jnp.exp(state.log_p), action_rule)
         return dqn.epsilon_greedy(key, greedy, spec.num_actions, epsilon) if explore else greedy
 
     def update(state, batch: Transition, key):
-        next_q = q_values(rows.target(state, batch, tau), batch.next_obs)  # [B, N, A]
+        next_q = q_values(state, rows.target(state, batch, tau), batch.next_obs)  # [B, N, A]
         target = jax.lax.stop_gradient(ensemble_target(next_q, batch.reward, batch.terminated, gamma, target_rule,
                                                        order))
 
         def loss_fn(params):
-            q = q_values(params, batch.obs)  # [B, N, A]
+            q = q_values(state, params, batch.obs)  # [B, N, A]
             q_taken = jnp.take_along_axis(q, batch.action[:, None, None].astype(jnp.int32), axis=-1)[..., 0]
-            losses = jnp.mean((q_taken - target) ** 2, axis=0)  # [N]: L_i
+            squared = (q_taken - target) ** 2  # [B, N]
+            # L_i; with masks, over member i's bootstrap sample (bsuite's form: the mean over the whole batch).
+            losses = jnp.mean(squared if mask_prob is None else batch.mask * squared, axis=0)
             # Members' params are disjoint, so the gradient of the sum is each member's own ∇L_i.
             return losses.sum(), (losses, q, q_taken)
 
@@ -375,4 +445,7 @@ def make(spec, cfg) -> Agent:
         })
         return state, metrics
 
-    return Agent(init=init, act=act, update=update)
+    # A new acting member at the start of each episode, drawn ∝ p (uniform when p = 1).
+    new_episode = (lambda state, key: state._replace(acting=draw_member(state.log_p, key))) if thompson else None
+    replay_mask = None if mask_prob is None else (lambda key: jax.random.bernoulli(key, mask_prob, (size,)))
+    return Agent(init=init, act=act, update=update, new_episode=new_episode, replay_mask=replay_mask)

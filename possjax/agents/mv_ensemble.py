@@ -74,7 +74,7 @@ ACTION_SELECTIONS = ("disagreement", "mean")
 
 
 @dataclass(frozen=True)
-class MVEnsembleConfig(ensemble.EnsembleConfig):
+class MVEnsembleConfig(ensemble.EnsembleKeys):
     """Possibilistic ensemble of mean–variance networks (thesis Ch. 8 future work; possjax/agents/mv_ensemble.py).
     Ensemble keys (size, possibility_update, alpha, max_grad_norm) as ensemble's, the network as dqn's."""
 

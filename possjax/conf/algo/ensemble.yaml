@@ -22,7 +22,9 @@ ema_prior: true               # possibility_update=ema: true, max(α p_i_old, p_
 weight_floor: 0.0             # [sweepable] every weight is raised to at least this after each update (the thesis code: 0.001); 0: no floor (1 would pin every weight at 1)
 weight_normalisation: max     # after each update the weights are divided by their max (max p = 1, Ch. 4) or by their sum (sum; the thesis code's normalise option)
 alpha: 0.9                    # [sweepable] EMA floor: no weight falls by more than a factor α per update (1 would freeze them)
-action_selection: mev         # mev: argmax_a max_i p_i Q_i(s,a) (4.3.1); vote: p-weighted majority vote (4.3.2)
+action_selection: mev         # mev: argmax_a max_i p_i Q_i(s,a) (4.3.1); vote: p-weighted majority vote (4.3.2); thompson: one member, drawn ∝ p_i each episode, acts greedily
 resample_below: null          # [sweepable] θ: a member whose possibility stays below θ ...
 resample_patience: 100        # [sweepable] ... for this many consecutive updates is replaced by the best member + noise, weight reset to 1 (null θ: off)
 resample_noise: 0.01          # [sweepable] std of that noise, relative to each parameter array's RMS (0: an exact copy)
+prior_scale: null             # [sweepable] β: Q_i = f_i + β g_i, g_i a fixed random network per member (randomized prior functions); null: no prior network
+mask_prob: null               # [sweepable] bootstrap masks: each transition trains member i with this probability (drawn when stored); null: every member trains on every transition
