@@ -18,8 +18,10 @@ own, and the report gives each agent's score per seed. bsuite's analysis itself 
 (it calls `Series.append`), so the scorer is tested on hand-computed cases.
 
 Every agent trains with its possjax defaults (the thesis's settings) and `algo.lazy_rows=true`, which trains
-the first layer on the rows a batch reads (`possjax.lazy_rows`): one setting for all agents, so their
-comparison is fair; bsuite's own agents use other settings (a 50-50 MLP, batches of 32, ε = 0.05).
+the first layer on the rows a batch reads (`possjax.lazy_rows`): one setting for the thesis's agents, so their
+comparison is fair. Bootstrapped DQN with prior functions (`algo=boot_dqn`) runs at bsuite's settings for it (a
+50-50 MLP, 20 members, an update every step), so that it is the baseline bsuite published; its possibilistic
+variant differs from it only in the weights.
 """
 
 from __future__ import annotations
@@ -42,17 +44,22 @@ FORGIVENESS = 100  # analysis.score: solved before episode 2^N + 100
 GOOD_RETURN = 0.5  # a good episode returns 1 - 0.01, a bad one at most 0
 
 DQN = Curve("DQN", ("algo=dqn",))
+# Bootstrapped DQN with randomized prior functions at bsuite's own settings (possjax.agents.ensemble.BootDQNConfig).
+BOOT_DQN = Curve("Boot DQN + prior", ("algo=boot_dqn",))
+BASELINES = ((DQN, "ε-greedy DQN"), (BOOT_DQN, "Bootstrapped DQN with prior functions"))
 POSSIBILISTIC = (
     Curve("MV-PDQN mev", ("algo=pdqn", "algo.action_selection=mev")),
     reproduce.ensemble("independent", "bayes", "mev"),
     reproduce.ensemble("conservative", "bayes", "mev"),
     reproduce.MV_ENSEMBLE,
+    # The prior functions with possibility weights: Bayes-updated weights, the acting member drawn ∝ p.
+    Curve("Boot DQN + prior, bayes", ("algo=boot_dqn", "algo.possibility_update=bayes")),
 )
-AGENTS = (DQN, *POSSIBILISTIC)
-# Declared before any full-protocol run: each possibilistic agent's bsuite score above ε-greedy DQN's, paired by
-# seed, one Holm family per report. Judged only where both agents ran every size of the protocol.
-HYPOTHESES = tuple((f"{agent.label} explores more efficiently than ε-greedy DQN", agent.label, DQN.label, ">")
-                   for agent in POSSIBILISTIC)
+AGENTS = (DQN, BOOT_DQN, *POSSIBILISTIC)
+# Declared before any full-protocol run: each possibilistic agent's bsuite score above each baseline's, paired
+# by seed, one Holm family per report. Judged only where both agents ran every size of the protocol.
+HYPOTHESES = tuple((f"{agent.label} explores more efficiently than {name}", agent.label, base.label, ">")
+                   for base, name in BASELINES for agent in POSSIBILISTIC)
 
 
 def is_logged(episode: np.ndarray) -> np.ndarray:
