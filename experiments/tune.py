@@ -652,12 +652,21 @@ def tune(options: Options, command: str = "") -> dict:
                         "first total_episodes episodes).")
     if options.objective.metric == "eval" and not cfg.eval_every:
         raise TuneError("objective=eval needs evaluations: eval_every=0 makes none (or use objective=train).")
+    from possjax.config import check_config, check_known_keys
+    from possjax.validation import check_values
+
+    try:  # the run's own checks, as train makes them, before any study is opened
+        check_known_keys(cfg)
+        check_values(cfg)
+    except ConfigError as err:
+        raise TuneError(str(err)) from None
     space = check_space(options, cfg)
     prepare_cpu(options.lanes * cfg.num_seeds, strict=False)  # before JAX starts: one CPU device per lane
     from possjax.devices import check_devices
 
     try:
         check_devices(options.lanes * cfg.num_seeds, f"lanes={options.lanes} × num_seeds={cfg.num_seeds}")
+        check_config(cfg)  # the env and the algo can run together (this builds the env, so JAX has started)
     except ConfigError as err:
         raise TuneError(str(err)) from None
     if options.compile_cache:

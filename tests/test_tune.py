@@ -146,6 +146,8 @@ def test_a_killed_study_continues_to_the_same_trials_and_scores(study, tmp_path,
     (["space.algo.lr=log:1e-4:1e-2", "lanes=0"], "lanes=0: at least 1"),
     (["space.algo.lr=log:1e-4:1e-2", "storage=notadatabase"], "storage=notadatabase: not a database Optuna can open"),
     (["algo=ensemble", "space.algo.resample_patience=2:6"], "reads resample_patience only with algo.resample_below set"),
+    (["space.algo.lr=log:1e-4:1e-2", "+algo.tpyo=3"], "algo.tpyo is not a config key of algo=dqn"),
+    (["space.algo.lr=log:1e-4:1e-2", "env=hopper"], "algo=dqn needs a discrete action space"),
 ])
 def test_refusals_say_why(args, message, tmp_path):
     argv = ["name=refused", f"out={tmp_path}", "progress=false", "lanes=2", *RUN, *args]
