@@ -8,8 +8,10 @@ An environment is a stateless object of pure functions (gymnax-style):
 `step` auto-resets: when an episode ends (terminated or truncated) the returned
 `obs`/`state` already belong to a fresh episode and `info["final_obs"]` holds the
 true last observation of the finished one (what a learner must bootstrap from on
-truncation). Subclasses implement only the dynamics, `reset_env` and `step_env`;
-the time limit and auto-reset live here once.
+truncation). An env that declares per-episode quantities (`EnvSpec.episode_info`)
+adds them to `info` from the state the step reached (`Environment.step_info`).
+Subclasses implement only the dynamics, `reset_env` and `step_env`; the time limit
+and auto-reset live here once.
 """
 
 from __future__ import annotations
@@ -43,6 +45,10 @@ class EnvSpec:
     # the rule sets it (a MuJoCo walker from its healthy ranges), so a wrapper that copies the spec keeps it. A
     # module-level function or a frozen dataclass, not a closure: two builds of one env then have equal specs.
     termination_on_obs: Callable[[jax.Array], jax.Array] | None = None
+    # Keys of `Environment.step_info` that hold a quantity of the whole episode so far (DeepSea's bad-episode flag):
+    # the training loop logs each one's value on the step that ends an episode, one value per episode, beside its
+    # return (metrics.csv). Empty for most envs, whose steps and logs then carry nothing more.
+    episode_info: tuple[str, ...] = ()
 
     @property
     def discrete(self) -> bool:
@@ -91,6 +97,11 @@ class Environment:
         """One transition without time limit: returns (obs, env_state, reward, terminated)."""
         raise NotImplementedError
 
+    def step_info(self, env_state: Any, params: Any) -> dict:
+        """What the env keeps of the episode so far, read off the state a step reached (before an auto-reset
+        replaces it): one array of shape () for each key of `spec.episode_info`. Nothing by default."""
+        return {}
+
     # --- shared -------------------------------------------------------------
     def reset(self, key: jax.Array, params: Any = None) -> tuple[jax.Array, TimeLimitState]:
         params = self.default_params if params is None else params
@@ -109,7 +120,7 @@ class Environment:
         next_obs = jnp.where(done, reset_obs, obs)
         next_env_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, env_state)
         next_state = TimeLimitState(next_env_state, jnp.where(done, 0, time).astype(jnp.int32))
-        info = {"final_obs": obs}
+        info = {"final_obs": obs, **self.step_info(env_state, params)}
         return next_obs, next_state, jnp.asarray(reward, jnp.float32), terminated, truncated, info
 
     def render(self, state: TimeLimitState, params: Any = None) -> np.ndarray:
@@ -170,6 +181,9 @@ class ObservationNoise(Environment):
         key_env, key_noise = jax.random.split(key)
         obs, state, reward, terminated = self.env.step_env(key_env, env_state, action, params)
         return self._noisy(key_noise, obs), state, reward, terminated
+
+    def step_info(self, env_state, params):
+        return self.env.step_info(env_state, params)
 
     def render(self, state, params=None):
         return self.env.render(state, params)

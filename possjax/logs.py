@@ -2,7 +2,9 @@
 
 Files in a run directory:
   config.yaml   the resolved config (what `resume=` reads back)
-  metrics.csv   one row per finished training episode: step, seed, episode_return, episode_length
+  metrics.csv   one row per finished training episode: step, seed, episode_return, episode_length, and the
+                env's per-episode quantities where it declares some (`EnvSpec.episode_info`, e.g.
+                deep_sea_stochastic's bad_episode), each at the episode's last step
   eval.csv      one row per seed and evaluation: step, seed, mean_return
   updates.csv   one row per seed and chunk: step, seed, the agent's metrics averaged over the chunk
   summary.json  final mean return per seed, env-steps/s, compile seconds
@@ -92,8 +94,16 @@ class _Table:
         return {c: np.array([r[c] for r in self.rows]) for c in (self.columns or ())}
 
 
+def _value(x: np.ndarray) -> int | float:
+    """One logged value of a per-episode quantity: an int for a flag or a count, else a float."""
+    return int(x) if x.dtype.kind in "biu" else float(x)
+
+
 class RunLog:
-    def __init__(self, run_dir: str | Path | None, cfg: DictConfig, continuing: bool = False):
+    """One run's tables (`episode_info`: the env's per-episode quantities, extra columns of metrics.csv)."""
+
+    def __init__(self, run_dir: str | Path | None, cfg: DictConfig, continuing: bool = False,
+                 episode_info: tuple[str, ...] = ()):
         self.cfg = cfg
         self.dir = Path(run_dir) if run_dir is not None else None
         self.claim, self.logger = None, None
@@ -106,7 +116,7 @@ class RunLog:
                 self.claim.release()
                 raise
         path = (lambda name: self.dir / name) if self.dir is not None else (lambda name: None)
-        self.episode_table = _Table("train", path("metrics.csv"), EPISODE_COLUMNS)
+        self.episode_table = _Table("train", path("metrics.csv"), (*EPISODE_COLUMNS, *episode_info))
         self.eval_table = _Table("eval", path("eval.csv"), EVAL_COLUMNS)
         self.update_table = _Table("update", path("updates.csv"))
         self.bar = None
@@ -120,12 +130,14 @@ class RunLog:
             self.logger.rows(table.kind, rows)
 
     def episodes(self, start_step: int, episodes) -> None:
-        done, returns, lengths = (np.asarray(x) for x in episodes)  # each [seeds, steps]
+        done, returns, lengths = (np.asarray(x) for x in episodes[:3])  # each [seeds, steps]
+        per_episode = {k: np.asarray(v) for k, v in (episodes[3] if len(episodes) > 3 else {}).items()}
         seeds, steps = np.nonzero(done)
         order = np.lexsort((seeds, steps))  # by step, then seed
         self._record(self.episode_table, [
             {"step": start_step + int(t) + 1, "seed": int(s), "episode_return": float(returns[s, t]),
-             "episode_length": int(lengths[s, t])} for s, t in zip(seeds[order], steps[order])])
+             "episode_length": int(lengths[s, t]), **{k: _value(v[s, t]) for k, v in per_episode.items()}}
+            for s, t in zip(seeds[order], steps[order])])
 
     def updates(self, step: int, metrics: dict) -> None:
         flat = _flatten_metrics(metrics)
@@ -255,7 +267,7 @@ class SweepLog:
     """
 
     def __init__(self, run_dir: str | Path | None, variants: list, sweep_cfg: DictConfig | None = None,
-                 continuing: bool = False):
+                 continuing: bool = False, episode_info: tuple[str, ...] = ()):
         self.num_seeds, self.logs, self.claim, self.bar = variants[0].cfg.num_seeds, [], None, None
         self.dir = Path(run_dir) if run_dir is not None and sweep_cfg is not None else None
         try:
@@ -264,7 +276,7 @@ class SweepLog:
                 save_config(sweep_cfg, self.dir / SWEEP_CONFIG)
             for variant in variants:
                 where = run_dir if run_dir is None or self.dir is None else self.dir / variant.name
-                self.logs.append(RunLog(where, variant.cfg, continuing))
+                self.logs.append(RunLog(where, variant.cfg, continuing, episode_info))
         except BaseException:
             self.close()
             raise

@@ -142,7 +142,10 @@ class Loop:
         runner = runner._replace(
             agent=agent_state, buffer=replay.add(runner.buffer, transition), env_state=env_state, obs=obs,
             episode_return=jnp.where(done, 0.0, ep_return), episode_length=jnp.where(done, 0, ep_length))
-        return runner, (done, ep_return, ep_length)
+        # The env's declared per-episode quantities, every step (the log keeps their values where `done`); an env
+        # that declares none adds nothing to the program.
+        per_episode = {name: info[name] for name in self.env.spec.episode_info}
+        return runner, (done, ep_return, ep_length, per_episode)
 
     def learn_step(self, runner: Runner, update):
         """`update` (the agent's update or plan) on one batch sampled from the buffer."""

@@ -47,7 +47,9 @@ class TrainResult:
     """What `train` returns: the final state and per-seed metrics as numpy arrays."""
 
     state: Runner  # every leaf has a leading seed axis (a sweep's variants: host arrays)
-    episodes: dict[str, np.ndarray]  # step, seed, episode_return, episode_length: one entry per finished episode
+    # step, seed, episode_return, episode_length and the env's per-episode quantities (`EnvSpec.episode_info`):
+    # one entry per finished episode
+    episodes: dict[str, np.ndarray]
     evals: dict[str, np.ndarray]  # step, seed, mean_return
     updates: dict[str, np.ndarray]  # step, seed and the agent's metrics, averaged over each chunk
     summary: dict
@@ -167,7 +169,8 @@ def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: Dic
     training = Training(cfgs, variants, cache.get(cfg, lanes), lanes)  # traced lazily: compiled below
     start = start._replace(histories=_without_unscheduled_last_eval(start, cfg, training.schedule.steps_per_block))
     runner = training.first_runner(key, start)
-    log = SweepLog(run_dir, variants, sweep_cfg, continuing=own is not None)  # claims run_dir (refuses one in use)
+    log = SweepLog(run_dir, variants, sweep_cfg, continuing=own is not None,  # claims run_dir (refuses one in use)
+                   episode_info=training.programs.env.spec.episode_info)
     try:
         if own is not None:
             for variant_log in log.logs:

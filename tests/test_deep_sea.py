@@ -95,3 +95,68 @@ def test_deep_sea_stochastic_noise_is_where_bsuite_puts_it():
     failed = right & (moved == 0) & (col < size - 1)
     assert abs(failed.sum() / (right & (col < size - 1)).sum() - 1 / size) < 0.03
     assert mapping.shape == (size, size)
+
+
+class _Draws:
+    """Stands in for bsuite's env RNG: hands out the step's uniform and normal numbers, the ones our env draws
+    from its JAX key, so both envs take the same stochastic transitions and the same reward noise."""
+
+    u = z = None
+
+    def rand(self):
+        return self.u
+
+    def randn(self):
+        return self.z
+
+
+def test_deep_sea_stochastic_bad_episode_flag_is_bsuites():
+    """From the same actions and the same random draws (bsuite's RNG replaced by our env's numbers), the same cells,
+    rewards and episode ends, and each episode's bad flag (in every step's info, declared in the spec) is bsuite's:
+    its `total_bad_episodes` counter grows by it as the episode ends."""
+    size, steps = 10, 3_000
+    ours_env, _ = envs.make("deep_sea_stochastic", size=size)
+    assert ours_env.spec.episode_info == ("bad_episode",) and envs.make("deep_sea", size=4)[0].spec.episode_info == ()
+    keys = jax.random.split(jax.random.PRNGKey(3), steps)
+
+    def draws(key):  # our env's draws for a step with `key`: envs.core.step, then gymnax's step_env, split it
+        k_reward, k_trans = jax.random.split(jax.random.split(key)[0])
+        return jax.random.uniform(k_trans, (), minval=0, maxval=1), jax.random.normal(k_reward, ())
+
+    uniform, normal = (np.asarray(x, np.float64) for x in jax.device_get(jax.vmap(draws)(keys)))
+
+    theirs = bsuite_deep_sea.DeepSea(size=size, deterministic=False, mapping_seed=42)
+    theirs._rng = _Draws()
+    rng = np.random.default_rng(0)
+    actions, cells, rewards, ends, total_bad, treasures = [], [], [], [], [], []
+    theirs.reset()
+    for t in range(steps):
+        right = theirs._action_mapping[theirs._row, theirs._column]
+        action = right if rng.random() < 0.97 else 1 - right  # mostly right: long stays on the diagonal
+        theirs._rng.u, theirs._rng.z = uniform[t], normal[t]
+        step = theirs.step(int(action))
+        actions.append(action)
+        rewards.append(step.reward)
+        ends.append(step.last())
+        grid = (theirs.reset() if step.last() else step).observation.ravel()
+        cells.append(int(grid.argmax()))
+        total_bad.append(theirs.bsuite_info()["total_bad_episodes"])
+        treasures.append(theirs.bsuite_info()["denoised_return"])
+
+    def step(state, inputs):
+        key, action = inputs
+        obs, state, reward, terminated, truncated, info = ours_env.step(key, state, action)
+        return state, (obs, reward, terminated | truncated, info["bad_episode"])
+
+    _, state = ours_env.reset(jax.random.PRNGKey(0))
+    obs, reward, done, flag = jax.device_get(jax.lax.scan(step, state, (keys, jnp.asarray(actions, jnp.int32)))[1])
+    np.testing.assert_array_equal(obs, cells)
+    np.testing.assert_array_equal(done, ends)
+    np.testing.assert_allclose(reward, rewards, rtol=0, atol=1e-5)
+    ours_bad = flag[done]
+    np.testing.assert_array_equal(np.cumsum(ours_bad), np.asarray(total_bad)[done])
+    # Both kinds of episode, and the one the returns cannot tell: the treasure missed (a right move failed) in an
+    # episode that is not bad.
+    treasure = np.diff(np.r_[0, np.asarray(treasures)[done]]) > 0
+    assert 0 < ours_bad.sum() < len(ours_bad) and treasure.any()
+    assert (~ours_bad & ~treasure).any()
