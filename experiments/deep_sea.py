@@ -1,4 +1,5 @@
-"""bsuite's DeepSea protocol and its scorer: `python -m experiments.reproduce deep_sea [seeds=N] [scale=X] [sizes=..]`.
+"""bsuite's DeepSea protocols and their scorer: `python -m experiments.reproduce deep_sea [seeds=N] [scale=X]
+[sizes=..]`, and `deep_sea_stochastic` with the same options.
 
 The protocol is bsuite 0.3.6's (its modules `bsuite.experiments.deep_sea.sweep` and `.analysis`), written
 here in possjax's own code:
@@ -12,6 +13,15 @@ here in possjax's own code:
   is *solved* at the first logged episode e at which the bad episodes so far are under 90 % of e;
 - a solved size *beats dithering* when e < 2^N + 100: ε-greedy needs about 2^N episodes;
 - the score is the fraction of the 21 sizes that beat dithering.
+
+`deep_sea_stochastic` is bsuite's sweep of the same name (`bsuite.experiments.deep_sea_stochastic`): the same
+21 sizes, mapping seed and 10,000 episodes, on the env whose right move fails with probability 1/N and whose
+last row pays N(0, 1) noise in its two corner cells. Its analysis differs in two places (`STOCHASTIC`): a size
+is solved only at a logged episode from the 100th on, and only when the bad episodes so far are under 80 % of
+it, so that a few lucky episodes (a failed right move is not a bad one) do not count as solving it; the score
+rule (2^N + 100, the fraction of sizes) is deep_sea's. Its bad episodes cannot be read from the returns (the
+noise blurs them, and a failed right move leaves the diagonal without being bad), so they are the env's own
+flag, which the run logs once per episode (metrics.csv's `bad_episode`, `possjax.envs.deep_sea`).
 
 bsuite runs one seed per size; here each size runs `seeds` seeds (the seeds of one run), each scored on its
 own, and the report gives each agent's score per seed. bsuite's analysis itself no longer runs on pandas 2
@@ -43,6 +53,20 @@ SOLVED_BAD_FRACTION = 0.9  # analysis.find_solution's thresh
 FORGIVENESS = 100  # analysis.score: solved before episode 2^N + 100
 GOOD_RETURN = 0.5  # a good episode returns 1 - 0.01, a bad one at most 0
 
+
+@dataclasses.dataclass(frozen=True)
+class SolvedRule:
+    """When a size is solved: at a logged episode e >= `first_episode` whose bad episodes so far are < `fraction` e."""
+
+    fraction: float
+    first_episode: int = 1
+
+
+DETERMINISTIC = SolvedRule(SOLVED_BAD_FRACTION)
+# deep_sea_stochastic's analysis.find_solution: rows before episode 100 dropped, thresh 0.8.
+STOCHASTIC = SolvedRule(0.8, first_episode=100)
+PROTOCOLS = {"deep_sea": DETERMINISTIC, "deep_sea_stochastic": STOCHASTIC}  # protocol (and env) name -> its rule
+
 DQN = Curve("DQN", ("algo=dqn",))
 # Bootstrapped DQN with randomized prior functions at bsuite's own settings (possjax.agents.ensemble.BootDQNConfig).
 BOOT_DQN = Curve("Boot DQN + prior", ("algo=boot_dqn",))
@@ -62,6 +86,35 @@ HYPOTHESES = tuple((f"{agent.label} explores more efficiently than {name}", agen
                    for base, name in BASELINES for agent in POSSIBILISTIC)
 
 
+@dataclasses.dataclass(frozen=True)
+class Hypothesis:
+    """A declared comparison of two agents' per-seed scores, paired by seed. `drop`: the scores compared are each
+    seed's deep_sea_stochastic score minus its deep_sea score (both protocols run on the same seeds and sizes)."""
+
+    name: str
+    a: str
+    b: str
+    expect: str
+    drop: bool = False
+
+
+# Declared before any deep_sea_stochastic run, its report's one Holm family: MV-PDQN's optimism over-explores
+# where the noise is aleatoric. Its variance head learns the N(0, 1) reward noise of the last row's corners, which
+# no amount of exploring removes; acting optimistically on it would pull MV-PDQN towards those cells (the bottom
+# left one is where a left-moving agent ends) instead of down the diagonal. ε-greedy DQN explores the same way
+# with noise or without, so it is the control: (1) MV-PDQN mev scores below DQN on deep_sea_stochastic; (2) its
+# score falls further than DQN's from deep_sea to deep_sea_stochastic. (1) alone would also hold if MV-PDQN were
+# simply the weaker agent on DeepSea; (2), a difference of differences, holds only if the noise costs it more than
+# it costs DQN. Judged only where every size was run (both protocols for (2)).
+STOCHASTIC_HYPOTHESES = (
+    Hypothesis("MV-PDQN mev's optimism over-explores where the noise is aleatoric: its deep_sea_stochastic score "
+               "is below ε-greedy DQN's", POSSIBILISTIC[0].label, DQN.label, "<"),
+    Hypothesis("MV-PDQN mev's optimism over-explores where the noise is aleatoric: its score falls further than "
+               "ε-greedy DQN's from deep_sea to deep_sea_stochastic", POSSIBILISTIC[0].label, DQN.label, "<",
+               drop=True),
+)
+
+
 def is_logged(episode: np.ndarray) -> np.ndarray:
     """Whether bsuite logs each episode (numbered from 1): 10^k times one of `LOG_RATIOS`, in float arithmetic as
     bsuite computes it."""
@@ -76,13 +129,25 @@ def bad_episodes(returns: np.ndarray) -> np.ndarray:
     return np.asarray(returns) < GOOD_RETURN
 
 
-def solved_episode(bad: np.ndarray, episodes: int = EPISODES) -> int | None:
-    """The first logged episode (of the first `episodes`) at which the bad episodes so far are under 90 % of it;
-    None if there is none."""
+def solved_episode(bad: np.ndarray, episodes: int = EPISODES, rule: SolvedRule = DETERMINISTIC) -> int | None:
+    """The first logged episode (of the first `episodes`, from `rule.first_episode` on) at which the bad episodes so
+    far are under `rule.fraction` of it (deep_sea: 90 %); None if there is none."""
     bad = np.asarray(bad, bool)[:episodes]
     episode = np.arange(1, len(bad) + 1)
-    below = is_logged(episode) & (np.cumsum(bad) / episode < SOLVED_BAD_FRACTION)
+    below = is_logged(episode) & (episode >= rule.first_episode) & (np.cumsum(bad) / episode < rule.fraction)
     return int(episode[below][0]) if below.any() else None
+
+
+def logged_bad_episodes(run_dir: Path, budget: int, seeds: int) -> list[np.ndarray]:
+    """Per seed, the bad-episode flag its run logged for each of its first `budget` episodes (metrics.csv's
+    `bad_episode`, which deep_sea_stochastic declares)."""
+    from possjax.experiments.plot import read_csv
+
+    rows = read_csv(Path(run_dir) / "metrics.csv")
+    if "bad_episode" not in rows:
+        raise ValueError(f"{run_dir}/metrics.csv has no bad_episode column: its env does not log bsuite's "
+                         "bad-episode flag (env=deep_sea_stochastic does).")
+    return [rows["bad_episode"][rows["seed"] == s][:budget].astype(bool) for s in range(seeds)]
 
 
 def beats_dither(size: int, solved: int | None) -> bool:
@@ -114,8 +179,11 @@ def budgets(episodes: int) -> tuple[int, ...]:
 
 def solved_in(run_dir: Path, name: str, agent: Curve, budget: int, seeds: int) -> list[int | None]:
     """Per seed, the episode at which the run solved its size within its first `budget` episodes."""
+    rule = PROTOCOLS[name]
+    if rule is STOCHASTIC:
+        return [solved_episode(bad, budget, rule) for bad in logged_bad_episodes(run_dir, budget, seeds)]
     data = reproduce.load_run_data(run_dir, name, agent.label, budget, seeds)
-    return [solved_episode(bad_episodes(r), budget) for r in data.returns]
+    return [solved_episode(bad_episodes(r), budget, rule) for r in data.returns]
 
 
 def finished_run(out: Path, name: str, agent: Curve, size: int, episodes: int, seeds: int):
@@ -166,18 +234,34 @@ def seed_scores(per_size: dict[int, list], seeds: int) -> np.ndarray:
     return np.array([score({s: v[i] for s, v in per_size.items()}) for i in range(seeds)])
 
 
-def verdicts(table: dict, seeds: int, sizes) -> list:
-    """The declared hypotheses, judged (paired t and sign-flip tests, each Holm-corrected over the family) where
-    both agents ran every size; else not measurable, and no hypothesis of the family."""
+def hypotheses_of(name: str) -> tuple[Hypothesis, ...]:
+    """The declared family of protocol `name`'s report."""
+    if name == "deep_sea_stochastic":
+        return STOCHASTIC_HYPOTHESES
+    return tuple(Hypothesis(*h) for h in HYPOTHESES)
+
+
+def verdicts(table: dict, seeds: int, sizes, hypotheses=None, deterministic: dict | None = None) -> list:
+    """The declared hypotheses (default: deep_sea's), judged (paired t and sign-flip tests, each Holm-corrected
+    over the family) where both agents ran every size; else not measurable, and no hypothesis of the family. A
+    `drop` hypothesis also needs both agents' deep_sea runs at every size (`deterministic`, the same seeds)."""
     found = []
-    for name, a, b, expect in HYPOTHESES:
+    for h in tuple(Hypothesis(*x) for x in HYPOTHESES) if hypotheses is None else hypotheses:
+        name, a, b, expect = h.name, h.a, h.b, h.expect
         missing = [label for label in (a, b) if len(table.get(label, {})) < len(sizes)]
+        if h.drop:
+            missing += [f"{label} (deep_sea)" for label in (a, b)
+                        if len((deterministic or {}).get(label, {})) < len(sizes)]
         if missing:
             found.append(judge.compare(name, np.full(seeds, np.nan), np.full(seeds, np.nan), expect,
                                        reason=f"not every size run for {', '.join(missing)}"))
             continue
         va, vb = seed_scores(table[a], seeds), seed_scores(table[b], seeds)
-        verdict = judge.compare(name, va, vb, expect, reading="bsuite score per seed, paired by seed")
+        reading = "bsuite score per seed, paired by seed"
+        if h.drop:
+            va, vb = va - seed_scores(deterministic[a], seeds), vb - seed_scores(deterministic[b], seeds)
+            reading = "deep_sea_stochastic minus deep_sea score per seed, paired by seed"
+        verdict = judge.compare(name, va, vb, expect, reading=reading)
         _, poi = judge.stratified_bootstrap([va], [vb])
         found.append(dataclasses.replace(verdict, poi=judge.probability_of_improvement([va], [vb]),
                                          poi_low=float(np.percentile(poi, 2.5)),
@@ -190,11 +274,23 @@ def render(name: str, out: Path, episodes: int, seeds: int, sizes=SIZES, agents=
     folder.mkdir(parents=True, exist_ok=True)
     runs = finished_runs(name, out, episodes, seeds, sizes, agents)
     table = {label: {size: solved for size, (_, _, solved) in per_size.items()} for label, per_size in runs.items()}
+    hypotheses, deterministic = hypotheses_of(name), None
+    if any(h.drop for h in hypotheses):  # the deep_sea runs of the same out, seeds and budget, where there are some
+        labels = {h.a for h in hypotheses} | {h.b for h in hypotheses}
+        det_runs = finished_runs("deep_sea", out, episodes, seeds, sizes, [a for a in agents if a.label in labels])
+        deterministic = {label: {size: solved for size, (_, _, solved) in per_size.items()}
+                         for label, per_size in det_runs.items()}
+    rule = PROTOCOLS[name]
+    share = f"{rule.fraction * 100:.0f} %"
+    when = (f"at the first logged episode at which under {share} of the episodes so far were bad"
+            if rule.first_episode <= 1 else
+            f"at the first logged episode from episode {rule.first_episode} on at which under {share} of "
+            "the episodes so far were bad (the bad episodes: the env's own flag, logged per episode)")
     (folder / "solved.json").write_text(json.dumps({a: {str(s): v for s, v in t.items()} for a, t in table.items()},
                                                    indent=1))
     lines = [f"# bsuite's DeepSea protocol: {name}", "",
              f"Sizes {', '.join(map(str, sizes))}; {episodes:,} episodes per size and seed; {seeds} seeds. A size is "
-             "solved at the first logged episode at which under 90 % of the episodes so far were bad, and beats "
+             f"solved {when}, and beats "
              "dithering when that is before 2^N + 100 (experiments/deep_sea.py). The score is the fraction of the "
              "sizes run that beat dithering; bsuite's own score is over all 21.", "",
              "| agent | sizes run | score per seed | mean score [95 % bootstrap CI] | wall time | env steps |",
@@ -215,7 +311,7 @@ def render(name: str, out: Path, episodes: int, seeds: int, sizes=SIZES, agents=
               "follows cannot change a first solved episode), else it trains the whole budget.", "",
               "| hypothesis | n | mean A − B [95 % t CI] | P(A > B) [95 % CI] | t test p (Holm) | sign-flip p (Holm) "
               "| verdict |", "|---|---|---|---|---|---|---|"]
-    for v in verdicts(table, seeds, sizes):
+    for v in verdicts(table, seeds, sizes, hypotheses, deterministic):
         if v.reason:
             lines.append(f"| {v.name} | | | | | | not measurable: {v.reason} |")
             continue

@@ -3,7 +3,8 @@
 FIGURE is one of fig7_1, fig7_2, fig7_3, conclusions (Chapter 8's claims on the runs of 7.1
 and 7.2), figB2, figB3, figB5, figB6, beyond_uncertainty, beyond_mev, beyond_resample or `all`;
 or `deep_sea`, bsuite's deep-exploration protocol beyond the thesis (experiments/deep_sea.py: its
-sizes, `sizes=10,20` for some of them, 10,000 episodes times `scale`, and its score).
+sizes, `sizes=10,20` for some of them, 10,000 episodes times `scale`, and its score), and
+`deep_sea_stochastic`, bsuite's protocol on its stochastic DeepSea (the same options).
 `scale` is the fraction of the thesis's episode budget (§6.3: 5,000 episodes per
 seed, CartPole-v1 1,000); `scale.<env>=x` sets it for one env (e.g.
 `scale=0.02 scale.cartpole=1`); `envs=` keeps only some of the figure's panels;
@@ -51,7 +52,7 @@ from possjax.experiments.conf import PROTOCOLS
 from possjax.experiments import thesis
 from possjax.experiments.thesis import CONTINUOUS, DISCRETE, SEEDS as THESIS_SEEDS
 
-EXPLORATION = ("deep_sea",)  # protocols beyond the thesis's figures (experiments/deep_sea.py)
+EXPLORATION = ("deep_sea", "deep_sea_stochastic")  # protocols beyond the thesis's figures (experiments/deep_sea.py)
 RUN_OVERRIDES = ("eval_every=0",)  # the thesis plots training returns; greedy evaluation would only cost time
 
 
@@ -661,7 +662,8 @@ def parser() -> argparse.ArgumentParser:
     found.add_argument("--envs", type=lambda text: text.split(","), default=None, help="only these of its envs")
     found.add_argument("--seeds", type=_seeds, default=THESIS_SEEDS, help="seeds per config (the thesis: 3)")
     found.add_argument("--out", default="reproduce", help="the reproduction's folder")
-    found.add_argument("--sizes", type=_sizes, default=None, help="deep_sea: only these sizes (10, 12, ..., 50)")
+    found.add_argument("--sizes", type=_sizes, default=None,
+                       help="deep_sea, deep_sea_stochastic: only these sizes (10, 12, ..., 50)")
     found.add_argument("--protocol", dest="protocols", type=_protocols, default=("paper",))
     found.add_argument("--compile_cache", default=compose_defaults().compile_cache,
                        type=lambda text: None if text in ("", "null", "None") else text)

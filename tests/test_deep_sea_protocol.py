@@ -115,3 +115,82 @@ def test_a_run_stopped_once_every_seed_solved_scores_as_the_whole_budget():
         for budget in deep_sea.budgets(10_000):
             early = deep_sea.solved_episode(bad[:budget], budget)
             assert early is None or early == whole
+
+
+# --- deep_sea_stochastic: the bad episodes are the env's own flag, logged per episode -------------------------------
+
+def test_stochastic_rule_hand_computed():
+    rule = deep_sea.STOCHASTIC
+    assert deep_sea.PROTOCOLS == {"deep_sea": deep_sea.DETERMINISTIC, "deep_sea_stochastic": rule}
+    # no bad episode at all: still not solved before episode 100, the first the stochastic analysis looks at
+    assert deep_sea.solved_episode(np.zeros(200), rule=rule) == 100
+    assert deep_sea.solved_episode(np.zeros(99), rule=rule) is None
+    # 100 bad then good: bad/e < 0.8 from e = 126 on; logged after that: 140 (deep_sea's 90 %: 120)
+    bad = np.r_[np.ones(100), np.zeros(900)]
+    assert deep_sea.solved_episode(bad, rule=rule) == 140 and deep_sea.solved_episode(bad) == 120
+    # 85 % bad throughout: solved under deep_sea's rule, never under the stochastic one
+    steady = np.arange(10_000) % 20 < 17
+    assert deep_sea.solved_episode(steady) is not None and deep_sea.solved_episode(steady, rule=rule) is None
+
+
+def test_stochastic_scorer_agrees_with_bsuites_analysis(monkeypatch):
+    """bsuite's deep_sea_stochastic find_solution and score (episodes from 100 on, 80 %) on the rows its logger
+    would write, as `test_scorer_agrees_with_bsuites_analysis` does for deep_sea."""
+    pd = pytest.importorskip("pandas")
+    analysis = pytest.importorskip("bsuite.experiments.deep_sea_stochastic.analysis")
+    monkeypatch.setattr(pd.Series, "append", lambda self, other: pd.concat([self, other]), raising=False)
+
+    rng = np.random.default_rng(2)
+    onsets = {10: 0, 12: 30, 14: 700, 16: 3_000, 18: 20_000, 20: 90}  # all bad until then, then 1 in 4 bad
+    bad = {size: np.r_[np.ones(min(onset, 10_000)), rng.random(max(0, 10_000 - onset)) < 0.25]
+           for size, onset in onsets.items()}
+    bad[22] = np.arange(10_000) % 20 < 17  # 85 % bad: deep_sea's rule solves it, the stochastic one does not
+    episode = np.arange(1, 10_001)
+    logged = deep_sea.is_logged(episode)
+    df = pd.concat([pd.DataFrame({"episode": episode[logged], "total_bad_episodes": np.cumsum(b)[logged],
+                                  "size": size}) for size, b in bad.items()], ignore_index=True)
+    theirs = analysis.find_solution(df).drop_duplicates("size").set_index("size")
+    ours = {size: deep_sea.solved_episode(b, rule=deep_sea.STOCHASTIC) for size, b in bad.items()}
+    for size, solved in ours.items():
+        assert bool(theirs.loc[size, "solved"]) == (solved is not None)
+        if solved is not None:
+            assert int(theirs.loc[size, "episode"]) == solved
+    assert ours[10] == 100 and ours[22] is None
+    assert deep_sea.score(ours) == pytest.approx(analysis.score(df))
+    assert 0 < deep_sea.score(ours) < 1
+
+
+STOCHASTIC_RUN = ["env=deep_sea_stochastic", "env.size=6", "algo=dqn", "algo.hidden=16", "num_seeds=2",
+                  "eval_every=0", "log_every=300", "algo.learning_starts=100", "algo.batch_size=16"]
+
+
+def test_the_loop_logs_the_flag_once_per_episode(tmp_path):
+    """A short train of deep_sea_stochastic writes bsuite's bad-episode flag beside each episode's return (and the
+    protocol reads it back per seed); resumed halfway, the same rows; deep_sea's log keeps its four columns."""
+    from possjax import compose_config, train
+    from possjax.logs import EPISODE_COLUMNS
+
+    cfg = compose_config([*STOCHASTIC_RUN, "total_steps=1200", "checkpoint_every=600"])
+    whole = train(jax.random.PRNGKey(0), cfg, tmp_path / "whole", progress=False)
+    header = (tmp_path / "whole" / "metrics.csv").read_text().splitlines()[0]
+    assert header.split(",") == [*EPISODE_COLUMNS, "bad_episode"]
+    flag = whole.episodes["bad_episode"]
+    assert len(flag) == 2 * 1200 // 6 and set(np.unique(flag)) == {0, 1}
+    read = deep_sea.logged_bad_episodes(tmp_path / "whole", 10_000, 2)
+    for seed in range(2):
+        np.testing.assert_array_equal(read[seed], flag[whole.episodes["seed"] == seed].astype(bool))
+    assert deep_sea.solved_in(tmp_path / "whole", "deep_sea_stochastic", deep_sea.DQN, 200, 2) == [
+        deep_sea.solved_episode(b, 200, deep_sea.STOCHASTIC) for b in read]
+
+    half = train(jax.random.PRNGKey(0), compose_config([*STOCHASTIC_RUN, "total_steps=600", "checkpoint_every=600"]),
+                 tmp_path / "half", progress=False)
+    assert len(half.episodes["bad_episode"]) == 200
+    resumed = train(None, compose_config([f"resume={tmp_path / 'half'}", "total_steps=1200"]), tmp_path / "resumed",
+                    progress=False)
+    assert ((tmp_path / "resumed" / "metrics.csv").read_text() == (tmp_path / "whole" / "metrics.csv").read_text())
+    np.testing.assert_array_equal(resumed.episodes["bad_episode"], flag)
+
+    with pytest.raises(ValueError, match="no bad_episode column"):
+        (tmp_path / "plain").mkdir()
+        (tmp_path / "plain" / "metrics.csv").write_text(",".join(EPISODE_COLUMNS) + "\n6,0,0.0,6\n")
+        deep_sea.logged_bad_episodes(tmp_path / "plain", 10, 1)
