@@ -148,7 +148,7 @@ def test_diagnostics_by_hand():
 @pytest.mark.parametrize("algo", ["ddpg", "zerostep", "onestep"])
 def test_discrete_env_is_refused_with_a_clear_message(algo):
     with pytest.raises(ConfigError, match=r"env=cartpole has a discrete \(2 actions\) action space. On env=cartpole "
-                                          r"these algos run: dqn, ensemble, mv_ensemble, pdqn. algo=\w+ runs on env=half_cheetah, hopper"):
+                                          r"these algos run: boot_dqn, dqn, ensemble, mv_ensemble, pdqn. algo=\w+ runs on env=half_cheetah, hopper"):
         train(None, compose_config(["env=cartpole", f"algo={algo}"]), progress=False)
 
 

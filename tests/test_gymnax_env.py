@@ -108,7 +108,7 @@ def test_unknown_gymnax_id_lists_gymnax_ids():
      r"action space. On env=gymnax/Pendulum-v1 these algos run: ddpg, onestep, zerostep. algo=dqn runs on "
      r"env=cartpole, .*gymnax/Acrobot-v1, so on any gymnax/<id> with discrete actions.$"),
     (["env=gymnax/Acrobot-v1", "algo=ddpg"],
-     r"^algo=ddpg needs a continuous action space, .* these algos run: dqn, ensemble, mv_ensemble, pdqn. algo=ddpg "
+     r"^algo=ddpg needs a continuous action space, .* these algos run: boot_dqn, dqn, ensemble, mv_ensemble, pdqn. algo=ddpg "
      r"runs on env=half_cheetah, .*gymnax/Pendulum-v1, so on any gymnax/<id> with Box actions and any brax/<name>.$"),
 ])
 def test_refusals_name_what_runs(overrides, message):
