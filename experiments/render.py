@@ -35,7 +35,7 @@ def main(argv=None) -> None:
     from possjax import agents
 
     env = programs.env
-    agent = agents.get(cfg.algo.name).make(env.spec, agents.algo_dict(cfg))  # this run's values
+    agent = agents.get(cfg.algo.name).make(env.spec, agents.algo_config(cfg))  # this run's values
     params = env.default_params
     agent_state = jax.tree.map(lambda x: x[args.seed], state.agent)
     act = jax.jit(lambda s, o, k: agent.act(s, o, k, False))

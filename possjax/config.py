@@ -156,7 +156,7 @@ def check_config(cfg: DictConfig):
     algo = agents.get(cfg.algo.name)
     if hasattr(algo, "check"):
         try:
-            algo.check(env.spec, agents.algo_dict(cfg))
+            algo.check(env.spec, agents.algo_config(cfg))
         except PairingError as err:
             raise ConfigError(f"{err} {pairings.pairs_that_work(cfg.algo.name, env.spec)}") from None
     loggers.check(cfg)

@@ -80,9 +80,9 @@ def batch_scaler(spec, cfg):
     step(counts, obs [B, ...], action [B]) -> (counts, 1/(1 + N̂(s_b, a_b)) [B]): the batch is counted
     first (each sample weighs `train_every / batch_size`, see the module docstring), then looked up.
     """
-    if cfg["variance_scaling"] == "none":
+    if cfg.variance_scaling == "none":
         return None
-    bits, weight = int(cfg["count_bits"]), float(cfg["train_every"]) / float(cfg["batch_size"])
+    bits, weight = int(cfg.count_bits), float(cfg.train_every) / float(cfg.batch_size)
     proj, one_hot = projection(spec.obs_size, bits), spec.one_hot_size is not None
 
     def step(counts, obs, action):

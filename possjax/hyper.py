@@ -10,16 +10,21 @@ Each field is one hyperparameter, declared once with `hyper(default, rule, trace
   int32 for an `Integer` rule, else float32), or static (it shapes the program or picks its code path);
 * a short doc string, the comment of its line in the yaml file.
 
-The agents read `cfg["key"]`: the dict they get is always completed from these defaults (`complete`).
+An algo module declares its config class with `@config` (a frozen dataclass whose traced fields are pytree
+leaves) and its `make(spec, cfg)` reads `cfg.key` from an instance of it: the loop builds that instance once
+from the run's config (`typed`), every key at its default where the run's config lacks it, and one lane's
+instance holds that lane's traced values (`dataclasses.replace`), so configs also stack and vmap like any pytree.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import inspect
-from pathlib import Path
+
+import jax
 
 from possjax.rules import Integer
+from possjax.types import ConfigError
 
 _MISSING = object()
 
@@ -27,6 +32,29 @@ _MISSING = object()
 def hyper(default, rule, traced: bool = False, doc: str = ""):
     """A field of an algo's config dataclass (see the module docstring)."""
     return dataclasses.field(default=default, metadata={"rule": rule, "traced": traced, "doc": doc})
+
+
+def config(cls):
+    """An algo's typed config class: a frozen dataclass, registered as a pytree whose leaves are its traced fields
+    (`jax.tree_util.register_dataclass`; the static fields are its treedef's, so they shape the program)."""
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    declared = fields(cls)
+    data = [name for name, f in declared.items() if f.metadata["traced"]]
+    jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=[n for n in declared if n not in data])
+    return cls
+
+
+def typed(configs: dict, cfg):
+    """The typed config an agent reads: an instance of a config class as it is; a plain dict (an `algo` node,
+    maybe partial: a run directory's saved one) as an instance of `configs[cfg["name"]]`, each missing key at its
+    default. `configs`: the algo module's CONFIGS."""
+    if not isinstance(cfg, dict):
+        return cfg
+    config_class = configs[cfg["name"]]
+    unknown = sorted(set(cfg) - set(fields(config_class)) - {"name"})
+    if unknown:
+        raise ConfigError(f"algo={cfg['name']} has no key {unknown[0]!r} (its keys: {', '.join(fields(config_class))}).")
+    return config_class(**{k: v for k, v in cfg.items() if k != "name"})
 
 
 def hyper_default(config_class, key: str, default):

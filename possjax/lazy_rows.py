@@ -162,6 +162,6 @@ def _with_marker(variables: dict, rows: jax.Array) -> dict:
 
 def of(spec, cfg) -> Dense:
     """The path an agent trains its first layer by: `LazyRows` with `lazy_rows: true`, else `DENSE`."""
-    if cfg.get("lazy_rows", False):
-        return LazyRows(int(spec.one_hot_size), int(cfg["batch_size"]))
+    if cfg.lazy_rows:
+        return LazyRows(int(spec.one_hot_size), int(cfg.batch_size))
     return DENSE

@@ -109,10 +109,10 @@ class MLP(nn.Module):
         return x
 
 
-def mlp(cfg: dict, out: int, one_hot_size: int | None = None) -> MLP:
-    """The MLP an algo config asks for (`hidden`, `layers`, `activation`); `one_hot_size`: the env spec's."""
-    return MLP(hidden=int(cfg["hidden"]), layers=int(cfg["layers"]), out=out,
-               activation=cfg["activation"], one_hot_size=one_hot_size)
+def mlp(cfg, out: int, one_hot_size: int | None = None) -> MLP:
+    """The MLP an algo's typed config asks for (`hidden`, `layers`, `activation`); `one_hot_size`: the env spec's."""
+    return MLP(hidden=int(cfg.hidden), layers=int(cfg.layers), out=out,
+               activation=cfg.activation, one_hot_size=one_hot_size)
 
 
 def concat(*xs: Sequence[jnp.ndarray]) -> jnp.ndarray:

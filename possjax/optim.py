@@ -7,8 +7,8 @@ import optax
 
 def adam(cfg) -> optax.GradientTransformation:
     """Adam at `lr`, after clipping the global gradient norm to `max_grad_norm` (if set)."""
-    clip = cfg["max_grad_norm"]
-    adam = optax.adam(cfg["lr"])
+    clip = cfg.max_grad_norm
+    adam = optax.adam(cfg.lr)
     return adam if clip is None else optax.chain(optax.clip_by_global_norm(clip), adam)
 
 

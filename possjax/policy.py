@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from possjax import agents, checkpoint, sweep
+from possjax import checkpoint, sweep
 from possjax.types import ConfigError
 from possjax.config import check_record, load_saved_config
 from possjax.envs import EnvSpec
@@ -71,7 +71,7 @@ def load_policy(run_dir: str | Path, seed: int = 0) -> Policy:
         raise ConfigError(f"seed={seed!r} is not a seed of {run_dir}: the run has {cfg.num_seeds} seeds "
                           f"(0 to {cfg.num_seeds - 1}).")
     loop = Loop.of(cfg)
-    inputs = sweep.inputs(agents.algo_dict(cfg))  # the values the training program took as its inputs
+    inputs = sweep.inputs(loop.algo_cfg)  # the values the training program took as its inputs
     lanes = {k: np.repeat(v[None], cfg.num_seeds) for k, v in inputs.items()}
     template = jax.eval_shape(jax.vmap(loop.init_seed), seed_keys(seed_key(0), cfg.num_seeds), lanes)
     for attempt in range(READ_ATTEMPTS):

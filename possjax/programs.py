@@ -86,13 +86,13 @@ class Loop:
     env: Any
     env_params: Any
     algo: Any  # the agent module (possjax.agents.get)
-    algo_cfg: dict
+    algo_cfg: Any  # the algo's typed config (`possjax.hyper`), its traced fields at the run's values
     eval_episodes: int
 
     @classmethod
     def of(cls, cfg: DictConfig) -> "Loop":
         env, env_params = envs.make(cfg.env.name, **envs.options(cfg.env))
-        algo_cfg = agents.algo_dict(cfg)  # every key of the algo's dataclass (an old run's config may lack one)
+        algo_cfg = agents.algo_config(cfg)  # every key of the algo's dataclass (an old run's config may lack one)
         return cls(env, env_params, agents.get(cfg.algo.name), algo_cfg, cfg.eval_episodes)
 
     @property
@@ -105,11 +105,11 @@ class Loop:
 
     @property
     def iterations_per_block(self) -> int:
-        return self.steps_per_block // self.algo_cfg["train_every"]
+        return self.steps_per_block // self.algo_cfg.train_every
 
     def agent_of(self, hp):
         """The agent of one lane: the config with its numeric hyperparameters replaced by the lane's traced inputs."""
-        return self.algo.make(self.env.spec, {**self.algo_cfg, **hp})
+        return self.algo.make(self.env.spec, dataclasses.replace(self.algo_cfg, **hp))
 
     def init_seed(self, key, hp) -> Runner:
         agent = self.agent_of(hp)
@@ -119,7 +119,7 @@ class Loop:
         example_action = agent.act(agent_state, obs, k_loop, False)
         mask = None if agent.replay_mask is None else agent.replay_mask(k_loop)
         example = Transition(obs, example_action, jnp.float32(0), obs, jnp.bool_(False), jnp.bool_(False), mask)
-        return Runner(agent_state, replay.init(example, self.algo_cfg["buffer_size"]), env_state, obs, k_loop, k_eval,
+        return Runner(agent_state, replay.init(example, self.algo_cfg.buffer_size), env_state, obs, k_loop, k_eval,
                       jnp.float32(0), jnp.int32(0))
 
     def env_step(self, agent, runner: Runner, keys):
@@ -150,7 +150,7 @@ class Loop:
     def learn_step(self, runner: Runner, update):
         """`update` (the agent's update or plan) on one batch sampled from the buffer."""
         key, k_sample, k_update = jax.random.split(runner.key, 3)
-        batch = replay.sample(runner.buffer, k_sample, self.algo_cfg["batch_size"])
+        batch = replay.sample(runner.buffer, k_sample, self.algo_cfg.batch_size)
         agent_state, metrics = update(runner.agent, batch, k_update)
         return runner._replace(agent=agent_state, key=key), metrics
 
@@ -158,7 +158,7 @@ class Loop:
         """`train_every` env steps, then (if `learn`) one update."""
         key, step_keys = jax.random.split(runner.key)
         # All keys of the iteration's env steps in one call: RNG calls dominate tiny CPU steps.
-        step_keys = jax.random.split(step_keys, (self.algo_cfg["train_every"], 2))
+        step_keys = jax.random.split(step_keys, (self.algo_cfg.train_every, 2))
         runner, episodes = jax.lax.scan(functools.partial(self.env_step, agent), runner._replace(key=key),
                                         (step_keys[:, 0], step_keys[:, 1]))
 
@@ -231,10 +231,10 @@ class Loop:
                               self.eval_keys(eval_key, step)[0], record=True)
 
 
-def steps_per_block(algo_cfg: dict) -> int:
+def steps_per_block(algo_cfg) -> int:
     """Env steps of one block of a complete algo config: `plan_every` if its agent plans, else `train_every`
     (the one owner of the block's length: the loop's programs and its schedule, `possjax.train.Schedule`)."""
-    return agents.plan_every(algo_cfg) or algo_cfg["train_every"]
+    return agents.plan_every(algo_cfg) or algo_cfg.train_every
 
 
 def greedy_episode(env, env_params, act: Callable, key, record: bool = False):

@@ -50,10 +50,14 @@ def traced(algo: str) -> dict[str, str]:
     return hyper.traced(agents.config_class(algo))
 
 
-def inputs(algo_cfg: dict) -> dict[str, np.ndarray]:
-    """The values the compiled program takes for one config: its traced keys that are set (not null)."""
-    keys = traced(algo_cfg["name"])
-    return {k: np.asarray(v, keys[k]) for k, v in sorted(algo_cfg.items()) if k in keys and v is not None}
+def inputs(algo_config) -> dict[str, np.ndarray]:
+    """The values the compiled program takes for one typed algo config (or its plain dict): its traced keys that
+    are set (not null)."""
+    algo_config = hyper.typed(agents.get(algo_config["name"]).CONFIGS, algo_config) if isinstance(
+        algo_config, dict) else algo_config
+    keys = traced(algo_config.name)
+    values = {k: getattr(algo_config, k) for k in sorted(keys)}
+    return {k: np.asarray(v, keys[k]) for k, v in values.items() if v is not None}
 
 
 def program_part(algo_cfg: dict) -> dict:

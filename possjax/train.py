@@ -72,7 +72,7 @@ class Schedule:
     @classmethod
     def of(cls, cfg: DictConfig) -> "Schedule":
         """The schedule a run of `cfg` follows: a function of its config alone (no env, no agent is built)."""
-        block = steps_per_block(agents.algo_dict(cfg))
+        block = steps_per_block(agents.algo_config(cfg))
         warmup = math.ceil(cfg.algo.learning_starts / block) * block
         chunk = max(block, cfg.log_every // block * block)
         return cls(block, warmup, chunk, cfg.total_steps)
@@ -310,7 +310,7 @@ class Training:
 
 def _lane_inputs(cfgs: list[DictConfig]) -> dict[str, np.ndarray]:
     """The hyperparameter inputs of every lane, variant-major: each variant's values once per seed."""
-    per_variant = [sweep.inputs(agents.algo_dict(c)) for c in cfgs]
+    per_variant = [sweep.inputs(agents.algo_config(c)) for c in cfgs]
     return {k: np.repeat(np.stack([inputs[k] for inputs in per_variant]), cfgs[0].num_seeds) for k in per_variant[0]}
 
 

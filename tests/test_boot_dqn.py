@@ -14,9 +14,9 @@ import numpy as np
 
 from possjax import agents, envs
 from possjax import buffer as replay
-from possjax.agents import ensemble
+from possjax.agents import dqn, ensemble
 from possjax.agents.base import Agent
-from possjax.hyper import as_dict
+from possjax.hyper import as_dict, typed
 from possjax.programs import Loop
 from possjax.types import Transition
 
@@ -53,7 +53,6 @@ def trained(cfg, masks, updates=4):
 
 
 def test_boot_dqn_is_the_ensemble_with_bsuites_settings():
-    cfg = algo_cfg("boot_dqn")
     assert agents.get("boot_dqn") is ensemble
     bsuite = dict(size=20, prior_scale=5.0, hidden=50, layers=2, lr=1e-3, gamma=0.99, epsilon=0.0,
                   learning_starts=128, buffer_size=10000, train_every=1, mask_prob=None,
@@ -82,7 +81,7 @@ def test_the_prior_is_fixed_and_shapes_the_values():
     chex.assert_trees_all_equal(before.params, ensemble.make(SPEC, algo_cfg()).init(jax.random.key(1)).params)
     # a large prior decides the greedy action: member-wise argmax of 1000 g_i + f_i is that of g_i
     big, _ = trained(algo_cfg(prior_scale=1000.0, action_selection="vote", possibility_update="none"), None, 0)
-    net = ensemble.mlp(algo_cfg(), SPEC.num_actions, SPEC.one_hot_size)
+    net = ensemble.mlp(typed(ensemble.CONFIGS, algo_cfg()), SPEC.num_actions, SPEC.one_hot_size)
     obs = jnp.arange(SIZE * SIZE)
     q = ensemble.ensemble_q(net, big.params, obs) + 1000.0 * ensemble.ensemble_q(net, big.prior, obs)
     prior_greedy = ensemble.ensemble_q(net, big.prior, obs).argmax(-1)
@@ -110,7 +109,7 @@ def test_the_acting_member_is_drawn_in_proportion_to_its_possibility():
     frequency = np.bincount(np.asarray(draws), minlength=3) / 20000
     np.testing.assert_allclose(frequency, p / p.sum(), atol=0.015)  # 4+ standard errors
     # it acts with that member's greedy action
-    net = ensemble.mlp(algo_cfg(), SPEC.num_actions, SPEC.one_hot_size)
+    net = ensemble.mlp(typed(ensemble.CONFIGS, algo_cfg()), SPEC.num_actions, SPEC.one_hot_size)
     for member in range(MEMBERS):
         chosen = state._replace(acting=ensemble.Thompson(jnp.int32(member)))
         q = ensemble.ensemble_q(net, chosen.params, jnp.arange(SIZE * SIZE))[:, member]
@@ -131,7 +130,7 @@ class Counter:
 
 
 def test_the_loop_stores_masks_and_starts_each_episode():
-    cfg = {**algo_cfg("dqn"), "train_every": 1, "buffer_size": 64}
+    cfg = typed(dqn.CONFIGS, {**algo_cfg("dqn"), "train_every": 1, "buffer_size": 64})
     loop = Loop(ENV, ENV_PARAMS, Counter, cfg, 1)
     runner = loop.init_seed(jax.random.key(0), {})
     agent = Counter.make(SPEC, cfg)
@@ -142,5 +141,5 @@ def test_the_loop_stores_masks_and_starts_each_episode():
     masks = np.asarray(replay.gather(runner.buffer, jnp.arange(5 * SIZE + 2)).mask)
     assert masks.shape == (5 * SIZE + 2, 4) and 0.3 < masks.mean() < 0.7 and len({m.tobytes() for m in masks}) > 4
     # an agent without the hooks stores no mask leaf at all (its buffer and checkpoints are as they were)
-    plain = Loop(ENV, ENV_PARAMS, agents.get("dqn"), algo_cfg("dqn"), 1).init_seed(jax.random.key(0), {})
+    plain = Loop(ENV, ENV_PARAMS, dqn, typed(dqn.CONFIGS, algo_cfg("dqn")), 1).init_seed(jax.random.key(0), {})
     assert plain.buffer.data.mask is None

@@ -215,7 +215,7 @@ def test_state_models_fit_a_noisy_transition(state_model):
     """s' = s + a + U(-1, 1): the Gaussian learns mean s + a and σ² = 1/3; the quantile
     networks the 0.1 and 0.9 quantiles s + a ∓ 0.8."""
     cfg = algo_cfg("onestep", state_model=state_model, hidden=32, lr=1e-2)
-    model = state_models.state_model(Point.spec, cfg)
+    model = state_models.state_model(Point.spec, hyper.typed(model_based.CONFIGS, cfg))
     import optax
 
     opt = optax.adam(1e-2)
@@ -244,8 +244,9 @@ def test_state_models_fit_a_noisy_transition(state_model):
 
 def test_plan_every_is_counted_in_updates_and_checked():
     assert model_based.plan_every(algo_cfg("onestep")) == 50  # env steps, as the config gives them
-    assert programs.steps_per_block(algo_cfg("zerostep", plan_every=20, train_every=2)) == 20
-    assert programs.steps_per_block(algo_cfg("onestep", plan_probability=0.1)) == 10  # no planning update: train_every
+    typed = lambda cfg: hyper.typed(model_based.CONFIGS, cfg)  # noqa: E731
+    assert programs.steps_per_block(typed(algo_cfg("zerostep", plan_every=20, train_every=2))) == 20
+    assert programs.steps_per_block(typed(algo_cfg("onestep", plan_probability=0.1))) == 10  # no planning update: train_every
     with pytest.raises(ConfigError, match=r"algo.plan_every \(45\) must be a positive multiple of algo.train_every \(10\)"):
         train(None, compose_config(["env.name=point", "algo=onestep", "algo.plan_every=45"]), progress=False)
     with pytest.raises(ConfigError, match="algo.state_model must be one of gaussian, quantile"):

@@ -337,3 +337,30 @@ def test_read_only_with_names_keys_and_options_of_the_algo(name):
             assert option in algo, (name, key, option)
             assert isinstance(values, tuple) and values, (name, key, option)
             assert SET not in values or values == (SET,), (name, key, option)
+
+
+def test_typed_configs_stack_as_lanes():
+    """An algo's typed config is a pytree whose leaves are its traced values (null ones have none): a stack of
+    configs is a sweep's lanes, and a vmapped update over it is each config's own update."""
+    from dataclasses import replace
+
+    from possjax.agents import dqn
+    from possjax.hyper import typed
+
+    spec = EnvSpec(name="probe", obs_shape=(3,), num_actions=2, max_episode_steps=10)
+    base = typed(dqn.CONFIGS, {"name": "dqn", "hidden": 8, "batch_size": 4})
+    assert jax.tree.leaves(base) == [base.lr, base.gamma, base.epsilon, base.tau]  # max_grad_norm null: no leaf
+    lanes = [replace(base, lr=1e-3, gamma=0.9), replace(base, lr=1e-1, gamma=0.5)]
+    stacked = jax.tree.map(lambda *x: jnp.asarray(x, jnp.float32), *lanes)
+    key = jax.random.PRNGKey(0)
+    batch = Transition(jnp.ones((4, 3)), jnp.array([0, 1, 0, 1]), jnp.ones(4), jnp.zeros((4, 3)), jnp.zeros(4, bool),
+                       jnp.zeros(4, bool))
+
+    def one(cfg):
+        agent = dqn.make(spec, cfg)
+        return agent.update(agent.init(key), batch, key)[0].params
+
+    together = jax.vmap(one)(stacked)
+    for i, cfg in enumerate(lanes):
+        chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], together), one(cfg), rtol=1e-6)
+    assert not np.allclose(*[jax.tree.leaves(together)[0][i] for i in (0, 1)])  # the lanes did differ

@@ -11,7 +11,8 @@ from possjax import hyper
 from possjax.agents.base import Agent
 from possjax.types import ConfigError
 
-__all__ = ["Agent", "algo_dict", "complete", "config_class", "get", "names", "plan_every", "write_yaml"]
+__all__ = ["Agent", "algo_config", "algo_dict", "complete", "config_class", "get", "names", "plan_every",
+           "write_yaml"]
 
 _REGISTRY = {
     "dqn": "possjax.agents.dqn",
@@ -46,15 +47,22 @@ def config_class(name: str) -> type:
     return importlib.import_module(_REGISTRY[name]).CONFIGS[name]
 
 
-def plan_every(algo_cfg: dict) -> int:
-    """Env steps between the planning updates of a complete algo config (0: its agent never plans), from its
+def plan_every(algo_config) -> int:
+    """Env steps between the planning updates of an algo's typed config (0: its agent never plans), from its
     module's `plan_every(cfg)` (`possjax.agents.base`)."""
-    module = get(algo_cfg["name"])
-    return module.plan_every(algo_cfg) if hasattr(module, "plan_every") else 0
+    module = get(algo_config.name)
+    return module.plan_every(algo_config) if hasattr(module, "plan_every") else 0
+
+
+def algo_config(cfg):
+    """The typed config (`possjax.hyper.typed`) of a run config's `algo` node: what `make` and `check` read, each
+    key its config class has but the node lacks (an old run's) at its default."""
+    algo = algo_dict(cfg)
+    return hyper.typed(get(algo["name"]).CONFIGS, algo)
 
 
 def algo_dict(cfg) -> dict:
-    """The plain, complete dict (`complete`) of a run config's `algo` node: what `make` and `check` get."""
+    """The plain, complete dict (`complete`) of a run config's `algo` node: what a sweep's variants are made of."""
     from omegaconf import OmegaConf
 
     return complete(OmegaConf.to_container(cfg.algo, resolve=True))
@@ -62,7 +70,7 @@ def algo_dict(cfg) -> dict:
 
 def complete(algo_cfg: dict) -> dict:
     """The plain dict of an `algo` config (e.g. a run directory's saved one) with every key its dataclass has:
-    a missing one at its default. The agents read `cfg[key]`; the loop builds them from this."""
+    a missing one at its default."""
     return hyper.complete(config_class(algo_cfg["name"]), algo_cfg)
 
 

@@ -26,7 +26,6 @@ well-visited pair gets a tight distribution; Chapter 8's count-scaled variance).
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
 from typing import Callable, ClassVar, NamedTuple
 
 import jax
@@ -36,13 +35,13 @@ import numpy as np
 from possjax import possibility as poss
 from possjax.agents.base import Agent
 from possjax.types import PairingError, Transition
-from possjax.hyper import hyper
+from possjax.hyper import config, hyper, typed
 from possjax.rules import COUNT, FRACTION, POSITIVE, RATE, Choice, Integer, Real
 
 SIGMA_SCALINGS = ("none", "count")
 
 
-@dataclass(frozen=True)
+@config
 class AtomicConfig:
     """Tabular possibilistic atomic Q-learning (thesis Section 3.1); needs a one-hot tabular env (env=two_state).
     The schedule is online tabular Q-learning through the replay loop: every update sees exactly the latest
@@ -93,6 +92,7 @@ class AtomicState(NamedTuple):
 
 def check(spec, cfg) -> None:
     """Raise PairingError unless the env is discrete with one-hot observations (ranges: possjax.validation)."""
+    cfg = typed(CONFIGS, cfg)
     if not spec.discrete:
         raise PairingError(f"atomic needs a discrete-action env; {spec.name} is {spec.describe_actions()}.")
     if spec.one_hot_size is not None:  # the env gives the state's index itself
@@ -166,13 +166,14 @@ def learn_transition(atoms, gamma, aggregate, p, tr: Transition, sigma, alpha, c
 
 def build(spec, cfg) -> AtomicParts:
     """Agent functions closed over the static config (atoms, γ); σ, α, ε come from the state."""
-    num_states, num_actions, n = spec.obs_size, spec.num_actions, int(cfg["atoms"])
-    atoms = poss.uniform_atoms(cfg["v_min"], cfg["v_max"], n)
-    gamma = cfg["gamma"]
-    aggregate = cfg["aggregate"]
-    count_sigma = cfg["sigma_scaling"] == "count"
+    cfg = typed(CONFIGS, cfg)
+    num_states, num_actions, n = spec.obs_size, spec.num_actions, int(cfg.atoms)
+    atoms = poss.uniform_atoms(cfg.v_min, cfg.v_max, n)
+    gamma = cfg.gamma
+    aggregate = cfg.aggregate
+    count_sigma = cfg.sigma_scaling == "count"
 
-    def init_with(key, sigma=cfg["sigma"], alpha=cfg["alpha"], epsilon=cfg["epsilon"]):
+    def init_with(key, sigma=cfg.sigma, alpha=cfg.alpha, epsilon=cfg.epsilon):
         del key  # ignorance prior: deterministic
         return AtomicState(
             p=jnp.ones((num_states, num_actions, n), jnp.float32),

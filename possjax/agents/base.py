@@ -1,7 +1,8 @@
 """The agent interface the training loop calls (what it learns from is `possjax.types.Transition`).
 
-An algorithm module exposes `make(spec, cfg) -> Agent`, where `cfg` is the plain
-dict of the `algo` config group and `spec` the env's `EnvSpec`. The returned
+An algorithm module exposes `make(spec, cfg) -> Agent`, where `cfg` is its typed config
+(an instance of its `@possjax.hyper.config` class, built once from the `algo` config
+group) and `spec` the env's `EnvSpec`. The returned
 functions are pure and act on ONE seed (the loop vmaps them over seeds):
 
     state            = agent.init(key)
@@ -21,10 +22,12 @@ is known before any agent is built.
 ensemble member); it must contain "loss", which the loop checks for NaN/inf.
 `diagnose` reads (never changes) the agent and its replay buffer at the end of each
 logged chunk, `window` being the chunk's env steps; its scalars join updates.csv.
-Every module declares its typed config, `CONFIGS = {name: <frozen dataclass>}`
+Every module declares its typed config, `CONFIGS = {name: <@config class>}`
 (`possjax.hyper`): each key's default, rule and doc, and whether it is traced.
-`cfg` always has every key of it (the loop completes it from the defaults), and
-its values were checked by those rules (`possjax.validation`), choices included.
+The loop builds `cfg` from the run's config with every key (a missing one at its
+default); its values were checked by those rules (`possjax.validation`), choices
+included. `make`, `check` and `plan_every` start with `cfg = typed(CONFIGS, cfg)`,
+which passes an instance through and turns a plain dict (a test's) into one.
 A module may also expose `check(spec, cfg)` raising `ConfigError` for settings it
 cannot run, `PairingError` where it cannot run on the env at all (e.g. a
 discrete-action algorithm on a continuous env); the loop calls it before compiling
@@ -32,9 +35,9 @@ anything.
 
 Numeric hyperparameters (the fields of the dataclass declared traced: rates,
 discounts, widths, ...) are inputs of the compiled program, not constants baked into it: the
-loop calls `make` inside its traced functions with those entries of `cfg` set to
-traced scalars, so one program serves every value and a sweep vmaps them. Read
-them as `cfg[key]` and use them only in jnp arithmetic: never `float()`, `int()`,
+loop calls `make` inside its traced functions with those fields of `cfg` set to
+traced scalars (`dataclasses.replace`), so one program serves every value and a sweep vmaps them. Read
+them as `cfg.key` and use them only in jnp arithmetic: never `float()`, `int()`,
 `if` or a shape. Whether a nullable one is null (`max_grad_norm: null`) is static.
 
 Every module declares `READ_ONLY_WITH`, next to the code that reads them: the numeric

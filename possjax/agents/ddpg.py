@@ -41,7 +41,7 @@ at its bounds gets no gradient (docs/guides/hopper-collapse.md).
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import replace
 from typing import Callable, ClassVar, NamedTuple
 
 import jax
@@ -53,12 +53,12 @@ from possjax import optim
 from possjax.agents.base import Agent
 from possjax.types import PairingError, Transition
 from possjax.agents.dqn import td_target
-from possjax.hyper import hyper
+from possjax.hyper import config, hyper, typed
 from possjax.networks import ACTIVATIONS, concat, mlp
 from possjax.rules import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
 
 
-@dataclass(frozen=True)
+@config
 class DDPGConfig:
     """DDPG (the thesis's continuous-action baseline): tanh actor scaled to the action box, critic Q(s, a)."""
 
@@ -112,17 +112,18 @@ class ACState(NamedTuple):
 
 
 def check(spec, cfg) -> None:
+    cfg = typed(CONFIGS, cfg)
     if spec.discrete:
         raise PairingError(
-            f"algo={cfg['name']} needs a continuous action space, but env={spec.name} has a "
+            f"algo={cfg.name} needs a continuous action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space."
         )
 
 
 def lr_cfg(cfg, key):
     """The Adam config of one network: `<key>` overrides the shared `lr` when set."""
-    lr = cfg[key]
-    return {**cfg, "lr": cfg["lr"] if lr is None else lr}
+    lr = getattr(cfg, key)
+    return replace(cfg, lr=cfg.lr if lr is None else lr)
 
 
 # The numeric keys some code path never reads, and the choices that read them (possjax.agents.base):
@@ -194,15 +195,16 @@ def diagnostics(policy, q, target_value, mid, half, gamma, max_episode_steps, st
 
 
 def actor_critic(spec, cfg) -> ActorCritic:
+    cfg = typed(CONFIGS, cfg)
     low = jnp.asarray(spec.action_low, jnp.float32)
     high = jnp.asarray(spec.action_high, jnp.float32)
     mid, half = (high + low) / 2.0, (high - low) / 2.0
     actor_net, critic_net = mlp(cfg, spec.action_dim), mlp(cfg, 1)
     actor_opt, critic_opt = optim.adam(lr_cfg(cfg, "actor_lr")), optim.adam(lr_cfg(cfg, "critic_lr"))
-    gamma, tau, noise = cfg["gamma"], cfg["tau"], cfg["noise"]
-    use_target_actor = bool(cfg["target_actor"])
-    linear = cfg["actor_output"] == "linear"
-    per_episode = cfg["target_update"] == "episode"
+    gamma, tau, noise = cfg.gamma, cfg.tau, cfg.noise
+    use_target_actor = bool(cfg.target_actor)
+    linear = cfg.actor_output == "linear"
+    per_episode = cfg.target_update == "episode"
 
     def policy(actor_params, obs):
         out = actor_net.apply(actor_params, obs)
@@ -248,5 +250,6 @@ def actor_critic(spec, cfg) -> ActorCritic:
 
 
 def make(spec, cfg) -> Agent:
+    cfg = typed(CONFIGS, cfg)
     ac = actor_critic(spec, cfg)
     return Agent(init=ac.init, act=ac.act, update=ac.update, diagnose=ac.diagnose, episode_end=ac.episode_end)

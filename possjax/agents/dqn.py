@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
 import jax
@@ -12,12 +11,12 @@ import optax
 from possjax import lazy_rows, optim
 from possjax.agents.base import Agent
 from possjax.types import ConfigError, PairingError, Transition
-from possjax.hyper import hyper
+from possjax.hyper import config, hyper, typed
 from possjax.networks import ACTIVATIONS, mlp
 from possjax.rules import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
 
 
-@dataclass(frozen=True)
+@config
 class DQNConfig:
     """DQN: MLP Q-network, ε-greedy, MSE TD loss, soft (Polyak) target updates."""
 
@@ -59,12 +58,13 @@ class DQNState(NamedTuple):
 
 
 def check(spec, cfg) -> None:
+    cfg = typed(CONFIGS, cfg)
     if not spec.discrete:
         raise PairingError(
-            f"algo={cfg['name']} needs a discrete action space, but env={spec.name} has a "
+            f"algo={cfg.name} needs a discrete action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space."
         )
-    if cfg.get("lazy_rows", False) and spec.one_hot_size is None:
+    if cfg.lazy_rows and spec.one_hot_size is None:
         raise ConfigError(f"algo.lazy_rows=true trains a one-hot observation's first layer row by row, but env="
                           f"{spec.name}'s observation is not one-hot (env=deep_sea's is); set algo.lazy_rows=false.")
 
@@ -82,9 +82,10 @@ def td_target(reward, terminated, next_value, gamma):
 
 
 def make(spec, cfg) -> Agent:
+    cfg = typed(CONFIGS, cfg)
     net = mlp(cfg, spec.num_actions, spec.one_hot_size)
     optimiser = optim.adam(cfg)
-    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
+    gamma, tau, epsilon = cfg.gamma, cfg.tau, cfg.epsilon
     rows = lazy_rows.of(spec, cfg)
 
     def init(key):

@@ -53,7 +53,6 @@ parameter updates agree with dqn's to float rounding (tests/test_ensemble.py).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
 import jax
@@ -65,7 +64,7 @@ from possjax import possibility as poss
 from possjax.agents import dqn
 from possjax.agents.base import SET, Agent
 from possjax.types import ConfigError, Transition
-from possjax.hyper import hyper, hyper_default
+from possjax.hyper import config, hyper, hyper_default, typed
 from possjax.networks import mlp
 from possjax.rules import OPTIONAL_RATE, POSITIVE, Choice, Flag, Real
 
@@ -78,7 +77,7 @@ ACTION_SELECTIONS = ("mev", "vote", "thompson")
 PRIOR_KEY = 0x7072  # folded into the agent key for the prior networks: the members' keys stay as they were
 
 
-@dataclass(frozen=True)
+@config
 class EnsembleKeys(dqn.DQNConfig):
     """The keys of a possibilistic ensemble, shared with mv_ensemble. Network, optimiser and schedule as dqn's."""
 
@@ -118,7 +117,7 @@ class EnsembleKeys(dqn.DQNConfig):
                                   doc="std of that noise, relative to each parameter array's RMS (0: an exact copy)")
 
 
-@dataclass(frozen=True)
+@config
 class EnsembleConfig(EnsembleKeys):
     """Possibilistic Q-ensembles (thesis Chapter 4, Algorithm 2). Network, optimiser and schedule as dqn's."""
 
@@ -131,7 +130,7 @@ class EnsembleConfig(EnsembleKeys):
                                         "(drawn when stored); null: every member trains on every transition")
 
 
-@dataclass(frozen=True)
+@config
 class BootDQNConfig(EnsembleConfig):
     """Bootstrapped DQN with randomized prior functions: the ensemble agent with bsuite 0.3.6's `boot_dqn`
     baseline settings (its JAX `boot_dqn` agent, `default_agent`): 20 members, prior scale 5,
@@ -197,8 +196,9 @@ class EnsembleState(NamedTuple):
 
 
 def check(spec, cfg) -> None:
+    cfg = typed(CONFIGS, cfg)
     dqn.check(spec, cfg)
-    if cfg.get("lazy_rows", False) and cfg.get("resample_below") is not None:
+    if cfg.lazy_rows and cfg.resample_below is not None:
         # A resampled member is a noisy copy of another, target included, which the lazily stored target rows
         # (possjax.lazy_rows) cannot express.
         raise ConfigError("algo.resample_below copies members whole, which algo.lazy_rows=true cannot follow; "
@@ -225,7 +225,7 @@ def member_optimiser(optimiser, cfg):
     agree, all members step together); only per-member gradient clipping needs a vmap over members.
     (The unvmapped form is also the one that matches dqn bit for bit at size 1.)
     """
-    if cfg["max_grad_norm"] is not None:
+    if cfg.max_grad_norm is not None:
         return jax.vmap(optimiser.init), jax.vmap(optimiser.update)
     return optimiser.init, optimiser.update
 
@@ -284,8 +284,8 @@ def update_log_possibility(log_p: jax.Array, losses: jax.Array, rule: str, alpha
 
 def weight_options(cfg) -> dict:
     """The keyword options of `update_log_possibility` an algo config sets."""
-    return {"ema_prior": bool(cfg["ema_prior"]), "floor": cfg["weight_floor"],
-            "normalisation": cfg["weight_normalisation"]}
+    return {"ema_prior": bool(cfg.ema_prior), "floor": cfg.weight_floor,
+            "normalisation": cfg.weight_normalisation}
 
 
 def resample_members(key, members: dict, log_p, state: Resampling, below: float, patience: int, noise: float):
@@ -335,9 +335,9 @@ def resampler(cfg, size: int):
     far) and "members_alive" (members with p ≥ θ after the update: what an actual shrink would keep).
     Works on any state with params / target_params / opt_state / resampling fields.
     """
-    if cfg["resample_below"] is None:
+    if cfg.resample_below is None:
         return None
-    below, patience, noise = cfg["resample_below"], cfg["resample_patience"], cfg["resample_noise"]
+    below, patience, noise = cfg.resample_below, cfg.resample_patience, cfg.resample_noise
 
     def step(key, state, log_p):
         members = {"params": state.params, "target_params": state.target_params, "opt_state": state.opt_state}
@@ -383,14 +383,15 @@ def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
 
 
 def make(spec, cfg) -> Agent:
+    cfg = typed(CONFIGS, cfg)
     net = mlp(cfg, spec.num_actions, spec.one_hot_size)
     optimiser = optim.adam(cfg)
-    size = int(cfg["size"])
-    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
-    target_rule, possibility_rule = cfg["target"], cfg["possibility_update"]
-    action_rule, alpha = cfg["action_selection"], cfg["alpha"]
-    order, weights = cfg["conservative_target"], weight_options(cfg)
-    prior_scale, mask_prob = cfg["prior_scale"], cfg["mask_prob"]
+    size = int(cfg.size)
+    gamma, tau, epsilon = cfg.gamma, cfg.tau, cfg.epsilon
+    target_rule, possibility_rule = cfg.target, cfg.possibility_update
+    action_rule, alpha = cfg.action_selection, cfg.alpha
+    order, weights = cfg.conservative_target, weight_options(cfg)
+    prior_scale, mask_prob = cfg.prior_scale, cfg.mask_prob
     thompson = action_rule == "thompson"
 
     optimiser_init, optimiser_update = member_optimiser(optimiser, cfg)

@@ -35,7 +35,6 @@ Those of the planners and the state model are listed in their modules; the agent
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
 from typing import Callable, ClassVar, NamedTuple
 
 import jax
@@ -49,7 +48,7 @@ from possjax.agents.base import Agent
 from possjax.types import ConfigError, Transition
 from possjax.agents.ddpg import ACState, DDPGConfig
 from possjax.agents.dqn import td_target
-from possjax.hyper import hyper
+from possjax.hyper import config, hyper, typed
 from possjax.agents.planners import AGGREGATES, Models, Targets, planner
 from possjax.agents.state_models import StateModel, state_model
 from possjax.networks import concat, mlp
@@ -58,7 +57,7 @@ from possjax.rules import OPTIONAL_RATE, POSITIVE, Choice, Flag, Integer, Real
 VARIANTS = ("zerostep", "onestep")
 
 
-@dataclass(frozen=True)
+@config
 class OneStepConfig(DDPGConfig):
     """One-step possibilistic model-based learning (thesis Algorithm 4, Section 5.2) on the DDPG actor-critic."""
 
@@ -95,7 +94,7 @@ class OneStepConfig(DDPGConfig):
                                            "observations, MuJoCo envs) is not bootstrapped")
 
 
-@dataclass(frozen=True)
+@config
 class ZeroStepConfig(OneStepConfig):
     """Zero-step possibilistic model-based learning (thesis Algorithm 3, Section 5.1) on the DDPG actor-critic."""
 
@@ -141,20 +140,22 @@ class MBState(NamedTuple):
 def plan_every(cfg) -> int:
     """Env steps between planning updates, as the loop's schedule reads them (`possjax.agents.plan_every`):
     `plan_every`, or 0 with `plan_probability` set (the imagined targets are then used inside `update`)."""
-    return int(cfg["plan_every"]) if cfg["plan_probability"] is None else 0
+    cfg = typed(CONFIGS, cfg)
+    return int(cfg.plan_every) if cfg.plan_probability is None else 0
 
 
 def check(spec, cfg) -> None:
+    cfg = typed(CONFIGS, cfg)
     ddpg.check(spec, cfg)
-    plan_every, train_every = cfg["plan_every"], cfg["train_every"]
+    plan_every, train_every = cfg.plan_every, cfg.train_every
     if plan_every % train_every:
         raise ConfigError(
             f"algo.plan_every ({plan_every}) must be a positive multiple of algo.train_every ({train_every}): "
             "a planning update happens after every plan_every/train_every real-transition updates.")
-    if cfg["name"] == "zerostep" and cfg["neighbour_max"] and cfg["zerostep_q_at"] != "real":
+    if cfg.name == "zerostep" and cfg.neighbour_max and cfg.zerostep_q_at != "real":
         raise ConfigError("algo.neighbour_max=true needs algo.zerostep_q_at=real: one target per real pair "
                           "(s, a), the max over its neighbours; Q(s*, a*) of each neighbour has its own target.")
-    if cfg["imagined_termination"] and spec.termination_on_obs is None:
+    if cfg.imagined_termination and spec.termination_on_obs is None:
         raise ConfigError(f"algo.imagined_termination needs the env's termination predicate on observations; "
                           f"env={spec.name} has none (its spec's termination_on_obs is None; Hopper and Walker2d "
                           "have one).")
@@ -201,7 +202,7 @@ def reward_model(cfg):
     """The reward model g(s, a, s') (reward_inputs=ss: R(s, s')): its network, its input (s, a, s') -> x,
     and (params, s, a, s') -> r̂."""
     net = mlp(cfg, 1)
-    of_ss = cfg["reward_inputs"] == "ss"
+    of_ss = cfg.reward_inputs == "ss"
 
     def inputs(obs, action, next_obs):
         return concat(obs, next_obs) if of_ss else concat(obs, action, next_obs)
@@ -363,23 +364,25 @@ class ModelBased(NamedTuple):
 
 def parts_of(spec, cfg) -> Parts:
     """The networks, optimisers and planner of the config, read from it."""
+    cfg = typed(CONFIGS, cfg)
     ac = ddpg.actor_critic(spec, cfg)
     model = state_model(spec, cfg)
     reward_net, reward_inputs, reward_fn = reward_model(cfg)
     model_opt = optim.adam(ddpg.lr_cfg(cfg, "model_lr"))
     reward_opt = optim.adam(ddpg.lr_cfg(cfg, "reward_lr"))
-    gamma, n = cfg["gamma"], int(cfg["samples"])
+    gamma, n = cfg.gamma, int(cfg.samples)
     env_terminated = spec.termination_on_obs  # diagnostics; also the targets' with imagined_termination
-    terminal_fn = env_terminated if cfg["imagined_termination"] else None
-    aggregate, aggregated_sample = AGGREGATES[cfg["sample_aggregate"]]
+    terminal_fn = env_terminated if cfg.imagined_termination else None
+    aggregate, aggregated_sample = AGGREGATES[cfg.sample_aggregate]
     return Parts(ac, model, reward_net, reward_inputs, reward_fn, model_opt, reward_opt,
-                 planner(cfg, Targets(gamma, aggregate, terminal_fn)), n, gamma, cfg["plan_probability"],
-                 env_terminated, aggregated_sample, cfg["name"] == "onestep",
+                 planner(cfg, Targets(gamma, aggregate, terminal_fn)), n, gamma, cfg.plan_probability,
+                 env_terminated, aggregated_sample, cfg.name == "onestep",
                  jnp.zeros(spec.obs_shape, jnp.float32), jnp.zeros((spec.action_dim,), jnp.float32))
 
 
 def build(spec, cfg) -> ModelBased:
-    variant = cfg["name"]
+    cfg = typed(CONFIGS, cfg)
+    variant = cfg.name
     if variant not in VARIANTS:
         raise ConfigError(f"model_based builds {', '.join(VARIANTS)}, not {variant!r}.")
     parts = parts_of(spec, cfg)
@@ -393,4 +396,5 @@ def build(spec, cfg) -> ModelBased:
 
 
 def make(spec, cfg) -> Agent:
+    cfg = typed(CONFIGS, cfg)
     return build(spec, cfg).agent

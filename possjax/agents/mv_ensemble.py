@@ -54,7 +54,6 @@ max_i p_i Q_i (4.3.1) or the MEV, which depend on where 0 is.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
 import jax
@@ -66,14 +65,14 @@ from possjax import lazy_rows, optim
 from possjax.agents import dqn, ensemble, pdqn
 from possjax.agents.base import Agent
 from possjax.types import Transition
-from possjax.hyper import hyper
+from possjax.hyper import config, hyper, typed
 from possjax.networks import mlp
 from possjax.rules import Choice, Real
 
 ACTION_SELECTIONS = ("disagreement", "mean")
 
 
-@dataclass(frozen=True)
+@config
 class MVEnsembleConfig(ensemble.EnsembleKeys):
     """Possibilistic ensemble of mean–variance networks (thesis Ch. 8 future work; possjax/agents/mv_ensemble.py).
     Ensemble keys (size, possibility_update, alpha, max_grad_norm) as ensemble's, the network as dqn's."""
@@ -122,6 +121,7 @@ class MVEnsembleState(NamedTuple):
 
 
 def check(spec, cfg) -> None:
+    cfg = typed(CONFIGS, cfg)
     ensemble.check(spec, cfg)
 
 
@@ -167,14 +167,15 @@ def action_scores(mu, p, rule: str, kappa: float):
 
 
 def make(spec, cfg) -> Agent:
+    cfg = typed(CONFIGS, cfg)
     num_actions = spec.num_actions
     net = mlp(cfg, 2 * num_actions, spec.one_hot_size)
     optimiser_init, optimiser_update = ensemble.member_optimiser(optim.adam(cfg), cfg)
-    size = int(cfg["size"])
-    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
-    var_floor, loss_fn_of = cfg["var_floor"], pdqn.LOSS_FNS[cfg["loss"]]
-    target_rule, possibility_rule, alpha = cfg["target"], cfg["possibility_update"], cfg["alpha"]
-    action_rule, kappa = cfg["action_selection"], cfg["kappa"]
+    size = int(cfg.size)
+    gamma, tau, epsilon = cfg.gamma, cfg.tau, cfg.epsilon
+    var_floor, loss_fn_of = cfg.var_floor, pdqn.LOSS_FNS[cfg.loss]
+    target_rule, possibility_rule, alpha = cfg.target, cfg.possibility_update, cfg.alpha
+    action_rule, kappa = cfg.action_selection, cfg.kappa
     scaler = pseudo_counts.batch_scaler(spec, cfg)
     resample = ensemble.resampler(cfg, size)
     rows = lazy_rows.of(spec, cfg)

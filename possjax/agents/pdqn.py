@@ -11,7 +11,6 @@ listed at `action_scores`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
 import jax
@@ -23,7 +22,7 @@ from possjax import lazy_rows, optim
 from possjax.agents import dqn
 from possjax.agents.base import Agent
 from possjax.types import Transition
-from possjax.hyper import hyper
+from possjax.hyper import config, hyper, typed
 from possjax.networks import mlp
 from possjax.possibility import gaussian_mev, gaussian_mev_argmax
 from possjax.rules import RATE, Choice, Real
@@ -37,7 +36,7 @@ def var_floor_field():
     return hyper(1.0e-2, RATE, traced=True, doc="floor of the target variance (it is 0 at terminal transitions)")
 
 
-@dataclass(frozen=True)
+@config
 class PDQNConfig(dqn.DQNConfig):
     """Mean–Variance Possibilistic DQN (thesis Section 3.2, Algorithm 1); shares DQN's loop settings."""
 
@@ -82,6 +81,7 @@ class CountedState(NamedTuple):
 
 
 def check(spec, cfg) -> None:
+    cfg = typed(CONFIGS, cfg)
     dqn.check(spec, cfg)
 
 
@@ -168,12 +168,13 @@ def mv_target(next_mu, next_log_var, reward, terminated, gamma: float, var_floor
 
 
 def make(spec, cfg) -> Agent:
+    cfg = typed(CONFIGS, cfg)
     num_actions = spec.num_actions
     net = mlp(cfg, 2 * num_actions, spec.one_hot_size)
     optimiser = optim.adam(cfg)
-    gamma, tau, epsilon = cfg["gamma"], cfg["tau"], cfg["epsilon"]
-    rule, beta, var_floor = cfg["action_selection"], cfg["beta"], cfg["var_floor"]
-    loss_fn_of = LOSS_FNS[cfg["loss"]]
+    gamma, tau, epsilon = cfg.gamma, cfg.tau, cfg.epsilon
+    rule, beta, var_floor = cfg.action_selection, cfg.beta, cfg.var_floor
+    loss_fn_of = LOSS_FNS[cfg.loss]
     scaler = pseudo_counts.batch_scaler(spec, cfg)
     rows = lazy_rows.of(spec, cfg)
 

@@ -171,16 +171,16 @@ def zerostep_plan(models: Models, targets: Targets, neighbourhood: Neighbourhood
 
 def neighbourhood_of(cfg) -> Neighbourhood:
     """The zerostep config's `Neighbourhood` (an onestep config has no radius or neighbours)."""
-    return Neighbourhood(draw=cube if cfg["neighbourhood"] == "cube" else ball,
-                         radius=cfg["radius"], k=int(cfg["neighbours"]),
-                         target_actor=cfg["neighbour_actor"] == "target",
-                         q_at_real=cfg["zerostep_q_at"] == "real",
-                         neighbour_max=cfg["neighbour_max"])
+    return Neighbourhood(draw=cube if cfg.neighbourhood == "cube" else ball,
+                         radius=cfg.radius, k=int(cfg.neighbours),
+                         target_actor=cfg.neighbour_actor == "target",
+                         q_at_real=cfg.zerostep_q_at == "real",
+                         neighbour_max=cfg.neighbour_max)
 
 
 def planner(cfg, targets: Targets) -> Callable:
     """The variant's planner, configured: (Models, Transition, key) -> its imagined targets (see above)."""
-    if cfg["name"] == "onestep":
+    if cfg.name == "onestep":
         return lambda models, batch, key: onestep_plan(models, targets, batch, key)
     neighbourhood = neighbourhood_of(cfg)
     return lambda models, batch, key: zerostep_plan(models, targets, neighbourhood, batch, key)

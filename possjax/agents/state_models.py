@@ -20,6 +20,7 @@ A state model knows nothing of the agent: `StateModel` is its four functions.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Callable, NamedTuple
 
@@ -60,9 +61,9 @@ def gaussian_nll(next_obs, mean, log_std):
 
 def state_model(spec, cfg) -> StateModel:
     """The config's state model (`state_model`) on the env's observations."""
-    own = {"layers": cfg["model_layers"], "activation": cfg["model_activation"]}  # null: the shared ones
-    cfg = {**cfg, **{k: v for k, v in own.items() if v is not None}}
-    return (gaussian if cfg["state_model"] == "gaussian" else quantile)(spec, cfg)
+    own = {"layers": cfg.model_layers, "activation": cfg.model_activation}  # null: the shared ones
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in own.items() if v is not None})
+    return (gaussian if cfg.state_model == "gaussian" else quantile)(spec, cfg)
 
 
 def example_input(spec):
@@ -72,7 +73,7 @@ def example_input(spec):
 
 def location_offset(cfg) -> Callable:
     """obs -> what the network's location output is added to: s (predict_delta) or 0."""
-    delta = bool(cfg["predict_delta"])
+    delta = bool(cfg.predict_delta)
     return lambda obs: obs if delta else 0.0
 
 
@@ -80,7 +81,7 @@ def gaussian(spec, cfg) -> StateModel:
     """μ(s, a) and log σ(s, a) (clipped to [min_log_std, max_log_std]) from one network; NLL."""
     dim = spec.obs_shape[-1]
     offset = location_offset(cfg)
-    lo_log_std, hi_log_std = cfg["min_log_std"], cfg["max_log_std"]
+    lo_log_std, hi_log_std = cfg.min_log_std, cfg.max_log_std
     net = mlp(cfg, 2 * dim)
 
     def head(params, obs, action):
@@ -104,7 +105,7 @@ def quantile(spec, cfg) -> StateModel:
     """The τ and 1-τ quantiles of s' from two networks (params stacked on a leading axis of 2); pinball."""
     dim = spec.obs_shape[-1]
     offset = location_offset(cfg)
-    tau = cfg["quantile_tau"]
+    tau = cfg.quantile_tau
     taus = jnp.array([tau, 1.0 - tau], jnp.float32)
     net = mlp(cfg, dim)
 
