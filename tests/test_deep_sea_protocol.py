@@ -194,3 +194,22 @@ def test_the_loop_logs_the_flag_once_per_episode(tmp_path):
         (tmp_path / "plain").mkdir()
         (tmp_path / "plain" / "metrics.csv").write_text(",".join(EPISODE_COLUMNS) + "\n6,0,0.0,6\n")
         deep_sea.logged_bad_episodes(tmp_path / "plain", 10, 1)
+
+
+def test_stochastic_family_reads_scores_and_their_drops():
+    """The stochastic report's family: MV-PDQN mev against DQN on its scores, and on each seed's stochastic minus
+    deterministic score; the second is not measurable without both agents' deep_sea runs."""
+    family = deep_sea.hypotheses_of("deep_sea_stochastic")
+    assert family == deep_sea.STOCHASTIC_HYPOTHESES and [h.drop for h in family] == [False, True]
+    assert {(h.a, h.b, h.expect) for h in family} == {("MV-PDQN mev", "DQN", "<")}
+    assert [h.name for h in deep_sea.hypotheses_of("deep_sea")] == [h[0] for h in deep_sea.HYPOTHESES]
+    sizes, seeds = (10, 12), 4
+    stochastic = {"MV-PDQN mev": {10: [None, 100, None, None], 12: [None] * 4},
+                  "DQN": {10: [100, 100, 100, None], 12: [None, 200, None, None]}}
+    deterministic = {"MV-PDQN mev": {10: [1, 1, 1, 1], 12: [1, 1, 1, 1]}, "DQN": {10: [1, 1, 1, 1], 12: [None] * 4}}
+    plain, drop = deep_sea.verdicts(stochastic, seeds, sizes, family, deterministic)
+    # scores per seed: MV-PDQN 0, .5, 0, 0; DQN .5, 1, .5, 0; drops: MV-PDQN -1, -.5, -1, -1; DQN 0, .5, 0, -.5
+    assert plain.n == seeds and plain.diff == pytest.approx(-0.375)
+    assert drop.n == seeds and drop.diff == pytest.approx(-0.875) and "minus deep_sea" in drop.reading
+    _, missing = deep_sea.verdicts(stochastic, seeds, sizes, family, {"DQN": deterministic["DQN"]})
+    assert "MV-PDQN mev (deep_sea)" in missing.reason
