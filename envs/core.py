@@ -49,6 +49,9 @@ class EnvSpec:
     # the training loop logs each one's value on the step that ends an episode, one value per episode, beside its
     # return (metrics.csv). Empty for most envs, whose steps and logs then carry nothing more.
     episode_info: tuple[str, ...] = ()
+    # Set when the flat observation is an image of this (height, width, channels), flattened in that order (gymnax's
+    # MinAtar grids): a convolutional first layer (`algo.torso=conv`) reads it back as that image.
+    obs_grid: tuple[int, int, int] | None = None
 
     @property
     def discrete(self) -> bool:

@@ -88,11 +88,12 @@ class GymnaxEnv(Environment):
                              "and Box action spaces.")
         self._action_dtype = space.dtype
         self._one_hot, self._binary = env_id in ONE_HOT, env_id in BINARY
-        grid = jax.eval_shape(lambda key: flat_observation(self.gymnax_env.reset_env(key, self._params)[0]),
-                              jax.random.PRNGKey(0))  # gymnax's observation, flattened
+        raw = jax.eval_shape(lambda key: self.gymnax_env.reset_env(key, self._params)[0], jax.random.PRNGKey(0))
+        grid = jax.eval_shape(flat_observation, raw)  # gymnax's observation, flattened
         obs = jax.eval_shape(self.observation, grid)  # as given here
+        image = tuple(raw.shape) if isinstance(raw, jax.ShapeDtypeStruct) and len(raw.shape) == 3 else None
         self.spec = EnvSpec(name=PREFIX + env_id, obs_shape=obs.shape, obs_dtype=obs.dtype.name,
-                            one_hot_size=grid.shape[0] if self._one_hot else None,
+                            one_hot_size=grid.shape[0] if self._one_hot else None, obs_grid=image,
                             max_episode_steps=int(self._params.max_steps_in_episode), **actions)
 
     @property

@@ -82,6 +82,25 @@ class OneHotDense(nn.Module):
         return jnp.where((index >= 0)[..., None], row, 0.0) + bias
 
 
+class Conv3x3(nn.Module):
+    """nn.Conv with a 3×3 kernel and VALID padding, as one matmul of the image's 3×3 patches (im2col).
+
+    The same parameters (kernel [3, 3, C, F], bias [F]) and initialisation as nn.Conv's. On XLA's CPU backend DQN
+    trained on MinAtar's 10×10 grids about 5 times faster with it than with nn.Conv (`python -m experiments.bench
+    gymnax/Breakout-MinAtar:dqn --seeds 3 -o algo.torso=conv`: 420 against 88 env-steps/s, 2 cores, loaded)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, image: jnp.ndarray) -> jnp.ndarray:
+        height, width, channels = image.shape[-3:]
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (3, 3, channels, self.features), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        patches = jnp.concatenate([image[..., i:i + height - 2, j:j + width - 2, :] for i in range(3) for j in range(3)],
+                                  axis=-1)  # [..., H-2, W-2, 9C], patch order (row, column, channel) as the kernel's
+        return patches @ kernel.reshape(9 * channels, self.features) + bias
+
+
 class MLP(nn.Module):
     """`layers` hidden layers of width `hidden` (`activation`: relu or sigmoid), then a linear head of `out` units.
 
@@ -94,10 +113,18 @@ class MLP(nn.Module):
     out: int
     activation: str = "relu"
     one_hot_size: int | None = None
+    # With `conv_channels`: the flat input is the image `grid` (height, width, channels), read by one 3×3 VALID
+    # convolution with that many filters and a ReLU before the dense layers (MinAtar's DQN torso).
+    grid: tuple[int, int, int] | None = None
+    conv_channels: int | None = None
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
         act = ACTIVATIONS[self.activation]
+        if self.conv_channels is not None:
+            image = jnp.asarray(x, jnp.float32).reshape(*jnp.shape(x)[:-1], *self.grid)
+            x = nn.relu(Conv3x3(self.conv_channels, name="Conv_0")(image))
+            x = x.reshape(*x.shape[:-3], -1)
         widths = [self.hidden] * self.layers + [self.out]
         for i, width in enumerate(widths):
             if i == 0 and self.one_hot_size is not None:
@@ -113,6 +140,15 @@ def mlp(cfg, out: int, one_hot_size: int | None = None) -> MLP:
     """The MLP an algo's typed config asks for (`hidden`, `layers`, `activation`); `one_hot_size`: the env spec's."""
     return MLP(hidden=int(cfg.hidden), layers=int(cfg.layers), out=out,
                activation=cfg.activation, one_hot_size=one_hot_size)
+
+
+def q_network(cfg, out: int, spec) -> MLP:
+    """The network of the DQN family on env `spec`: the MLP of `mlp` (`torso: mlp`), or with `torso: conv` one
+    convolution of `conv_channels` 3×3 filters on the env's image (`spec.obs_grid`) before it."""
+    conv = cfg.torso == "conv"
+    return MLP(hidden=int(cfg.hidden), layers=int(cfg.layers), out=out, activation=cfg.activation,
+               one_hot_size=spec.one_hot_size, grid=spec.obs_grid if conv else None,
+               conv_channels=int(cfg.conv_channels) if conv else None)
 
 
 def concat(*xs: Sequence[jnp.ndarray]) -> jnp.ndarray:

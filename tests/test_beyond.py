@@ -12,6 +12,7 @@ from possjax import envs
 from possjax import ConfigError, compose_config, train
 from possjax.agents import mv_ensemble
 from possjax.hyper import typed
+from possjax.networks import q_network
 from possjax.types import Transition
 from possjax.validation import check_values
 
@@ -163,7 +164,7 @@ def test_count_scaled_target_variance_is_sigma2_over_one_plus_visits():
     from possjax.agents import dqn, pdqn
 
     cfg = algo_cfg("pdqn", "algo.variance_scaling=count", "algo.batch_size=16", "algo.var_floor=1e-6")
-    agent, net = pdqn.make(SPEC, cfg), pdqn.mlp(typed(pdqn.CONFIGS, cfg), 2 * SPEC.num_actions)
+    agent, net = pdqn.make(SPEC, cfg), q_network(typed(pdqn.CONFIGS, cfg), 2 * SPEC.num_actions, SPEC)
     state = agent.init(jax.random.PRNGKey(0))
     assert isinstance(state, pdqn.CountedState)
     assert isinstance(pdqn.make(SPEC, algo_cfg("pdqn")).init(jax.random.PRNGKey(0)), dqn.DQNState)  # none: as before

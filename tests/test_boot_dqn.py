@@ -17,6 +17,7 @@ from possjax import buffer as replay
 from possjax.agents import dqn, ensemble
 from possjax.agents.base import Agent
 from possjax.hyper import as_dict, typed
+from possjax.networks import q_network
 from possjax.programs import Loop
 from possjax.types import Transition
 
@@ -81,7 +82,7 @@ def test_the_prior_is_fixed_and_shapes_the_values():
     chex.assert_trees_all_equal(before.params, ensemble.make(SPEC, algo_cfg()).init(jax.random.key(1)).params)
     # a large prior decides the greedy action: member-wise argmax of 1000 g_i + f_i is that of g_i
     big, _ = trained(algo_cfg(prior_scale=1000.0, action_selection="vote", possibility_update="none"), None, 0)
-    net = ensemble.mlp(typed(ensemble.CONFIGS, algo_cfg()), SPEC.num_actions, SPEC.one_hot_size)
+    net = q_network(typed(ensemble.CONFIGS, algo_cfg()), SPEC.num_actions, SPEC)
     obs = jnp.arange(SIZE * SIZE)
     q = ensemble.ensemble_q(net, big.params, obs) + 1000.0 * ensemble.ensemble_q(net, big.prior, obs)
     prior_greedy = ensemble.ensemble_q(net, big.prior, obs).argmax(-1)
@@ -109,7 +110,7 @@ def test_the_acting_member_is_drawn_in_proportion_to_its_possibility():
     frequency = np.bincount(np.asarray(draws), minlength=3) / 20000
     np.testing.assert_allclose(frequency, p / p.sum(), atol=0.015)  # 4+ standard errors
     # it acts with that member's greedy action
-    net = ensemble.mlp(typed(ensemble.CONFIGS, algo_cfg()), SPEC.num_actions, SPEC.one_hot_size)
+    net = q_network(typed(ensemble.CONFIGS, algo_cfg()), SPEC.num_actions, SPEC)
     for member in range(MEMBERS):
         chosen = state._replace(acting=ensemble.Thompson(jnp.int32(member)))
         q = ensemble.ensemble_q(net, chosen.params, jnp.arange(SIZE * SIZE))[:, member]

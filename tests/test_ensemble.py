@@ -16,6 +16,7 @@ from possjax import ConfigError, compose_config, train
 from possjax import agents
 from possjax.agents import dqn, ensemble
 from possjax.hyper import as_dict, typed
+from possjax.networks import q_network
 from possjax.validation import check_values
 from possjax.types import Transition
 
@@ -88,7 +89,7 @@ def test_size_one_is_dqn():
 
 def test_ensemble_q_is_each_member_s_own_network():
     cfg = algo_cfg("ensemble", layers=2, hidden=16, size=4)
-    net = ensemble.mlp(typed(ensemble.CONFIGS, cfg), SPEC.num_actions)
+    net = q_network(typed(ensemble.CONFIGS, cfg), SPEC.num_actions, SPEC)
     params = jax.vmap(lambda k: net.init(k, jnp.zeros(SPEC.obs_shape)))(jax.random.split(jax.random.PRNGKey(0), 4))
     member = lambda i: jax.tree.map(lambda p: p[i], params)  # noqa: E731
     x = jax.random.normal(jax.random.PRNGKey(1), (9, *SPEC.obs_shape))

@@ -9,6 +9,7 @@ from possjax import envs
 from possjax import ConfigError, compose_config
 from possjax.agents import pdqn
 from possjax.hyper import typed
+from possjax.networks import q_network
 from possjax.validation import check_values
 from possjax.types import Transition
 from omegaconf import OmegaConf
@@ -39,7 +40,7 @@ def test_trying_an_action_shrinks_its_variance_and_mev_then_explores_the_other()
     """A one-state bandit: both arms pay 1 and end the episode. Only arm 0 is tried."""
     spec = envs.EnvSpec(name="bandit", obs_shape=(1,), num_actions=2, max_episode_steps=1)
     cfg = algo_cfg("algo.lr=3e-3")
-    agent, net = pdqn.make(spec, cfg), pdqn.mlp(typed(pdqn.CONFIGS, cfg), 4)
+    agent, net = pdqn.make(spec, cfg), q_network(typed(pdqn.CONFIGS, cfg), 4, spec)
     state = agent.init(jax.random.PRNGKey(0))
     batch = Transition(obs=jnp.ones((64, 1)), action=jnp.zeros(64, jnp.int32), reward=jnp.ones(64),
                        next_obs=jnp.ones((64, 1)), terminated=jnp.ones(64, bool), truncated=jnp.zeros(64, bool))

@@ -12,7 +12,7 @@ from possjax import lazy_rows, optim
 from possjax.agents.base import Agent
 from possjax.types import ConfigError, PairingError, Transition
 from possjax.hyper import config, hyper, typed
-from possjax.networks import ACTIVATIONS, mlp
+from possjax.networks import ACTIVATIONS, q_network
 from possjax.rules import COUNT, FRACTION, OPTIONAL_RATE, POSITIVE, RATE, Choice, Flag, Real
 
 
@@ -38,6 +38,10 @@ class DQNConfig:
                              doc="small on purpose: recent data keeps CartPole from learning to drift off the track")
     max_grad_norm: float | None = hyper(None, OPTIONAL_RATE, traced=True,
                                         doc="clip the global gradient norm before Adam (null: no clipping)")
+    torso: str = hyper("mlp", Choice(("mlp", "conv")),
+                       doc="mlp: the MLP reads the flat observation; conv: one 3×3 convolution (ReLU) reads an image "
+                           "observation first (MinAtar's grids; env spec obs_grid)")
+    conv_channels: int = hyper(16, POSITIVE, doc="torso=conv: its filters (MinAtar's DQN: 16)")
     lazy_rows: bool = hyper(False, Flag(), doc="one-hot observations only (DeepSea): the gradient, Adam and the Polyak "
                             "target touch only the first layer's rows a batch reads (lazy Adam, an exact lazy target; "
                             "possjax/lazy_rows.py); false: dense Adam over every row")
@@ -64,6 +68,9 @@ def check(spec, cfg) -> None:
             f"algo={cfg.name} needs a discrete action space, but env={spec.name} has a "
             f"{spec.describe_actions()} action space."
         )
+    if cfg.torso == "conv" and spec.obs_grid is None:
+        raise ConfigError(f"algo.torso=conv reads an image observation, but env={spec.name}'s is not one (gymnax's "
+                          "MinAtar games' are); set algo.torso=mlp.")
     if cfg.lazy_rows and spec.one_hot_size is None:
         raise ConfigError(f"algo.lazy_rows=true trains a one-hot observation's first layer row by row, but env="
                           f"{spec.name}'s observation is not one-hot (env=deep_sea's is); set algo.lazy_rows=false.")
@@ -83,7 +90,7 @@ def td_target(reward, terminated, next_value, gamma):
 
 def make(spec, cfg) -> Agent:
     cfg = typed(CONFIGS, cfg)
-    net = mlp(cfg, spec.num_actions, spec.one_hot_size)
+    net = q_network(cfg, spec.num_actions, spec)
     optimiser = optim.adam(cfg)
     gamma, tau, epsilon = cfg.gamma, cfg.tau, cfg.epsilon
     rows = lazy_rows.of(spec, cfg)

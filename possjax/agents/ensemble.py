@@ -65,7 +65,7 @@ from possjax.agents import dqn
 from possjax.agents.base import SET, Agent
 from possjax.types import ConfigError, Transition
 from possjax.hyper import config, hyper, hyper_default, typed
-from possjax.networks import mlp
+from possjax.networks import q_network
 from possjax.rules import OPTIONAL_RATE, POSITIVE, Choice, Flag, Real
 
 TARGETS = ("independent", "conservative")
@@ -384,7 +384,7 @@ def greedy_action(q: jax.Array, p: jax.Array, rule: str) -> jax.Array:
 
 def make(spec, cfg) -> Agent:
     cfg = typed(CONFIGS, cfg)
-    net = mlp(cfg, spec.num_actions, spec.one_hot_size)
+    net = q_network(cfg, spec.num_actions, spec)
     optimiser = optim.adam(cfg)
     size = int(cfg.size)
     gamma, tau, epsilon = cfg.gamma, cfg.tau, cfg.epsilon

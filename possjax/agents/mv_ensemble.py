@@ -66,7 +66,7 @@ from possjax.agents import dqn, ensemble, pdqn
 from possjax.agents.base import Agent
 from possjax.types import Transition
 from possjax.hyper import config, hyper, typed
-from possjax.networks import mlp
+from possjax.networks import q_network
 from possjax.rules import Choice, Real
 
 ACTION_SELECTIONS = ("disagreement", "mean")
@@ -169,7 +169,7 @@ def action_scores(mu, p, rule: str, kappa: float):
 def make(spec, cfg) -> Agent:
     cfg = typed(CONFIGS, cfg)
     num_actions = spec.num_actions
-    net = mlp(cfg, 2 * num_actions, spec.one_hot_size)
+    net = q_network(cfg, 2 * num_actions, spec)
     optimiser_init, optimiser_update = ensemble.member_optimiser(optim.adam(cfg), cfg)
     size = int(cfg.size)
     gamma, tau, epsilon = cfg.gamma, cfg.tau, cfg.epsilon

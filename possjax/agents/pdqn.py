@@ -23,7 +23,7 @@ from possjax.agents import dqn
 from possjax.agents.base import Agent
 from possjax.types import Transition
 from possjax.hyper import config, hyper, typed
-from possjax.networks import mlp
+from possjax.networks import q_network
 from possjax.possibility import gaussian_mev, gaussian_mev_argmax
 from possjax.rules import RATE, Choice, Real
 
@@ -170,7 +170,7 @@ def mv_target(next_mu, next_log_var, reward, terminated, gamma: float, var_floor
 def make(spec, cfg) -> Agent:
     cfg = typed(CONFIGS, cfg)
     num_actions = spec.num_actions
-    net = mlp(cfg, 2 * num_actions, spec.one_hot_size)
+    net = q_network(cfg, 2 * num_actions, spec)
     optimiser = optim.adam(cfg)
     gamma, tau, epsilon = cfg.gamma, cfg.tau, cfg.epsilon
     rule, beta, var_floor = cfg.action_selection, cfg.beta, cfg.var_floor

@@ -13,4 +13,6 @@ train_every: 5         # env steps per update
 learning_starts: 1000  # env steps collected (acting with the fresh network) before the first update
 buffer_size: 20000     # small on purpose: recent data keeps CartPole from learning to drift off the track
 max_grad_norm: null    # [sweepable] clip the global gradient norm before Adam (null: no clipping)
+torso: mlp             # mlp: the MLP reads the flat observation; conv: one 3×3 convolution (ReLU) reads an image observation first (MinAtar's grids; env spec obs_grid)
+conv_channels: 16      # torso=conv: its filters (MinAtar's DQN: 16)
 lazy_rows: false       # one-hot observations only (DeepSea): the gradient, Adam and the Polyak target touch only the first layer's rows a batch reads (lazy Adam, an exact lazy target; possjax/lazy_rows.py); false: dense Adam over every row
