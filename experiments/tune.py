@@ -430,21 +430,14 @@ def groups(members: list, space: list[Param]) -> dict[str, list]:
 def train_group(folder: Path, trials: list, cfg, space: list[Param]) -> None:
     """The group's trials as the lanes of one compiled program, in the sweep directory `folder` (continued in
     place from its lanes' checkpoints when it holds this sweep unfinished)."""
-    import importlib
+    import possjax
 
-    from possjax import sweep
-
-    training = importlib.import_module("possjax.train")  # the module, not possjax.train the function
-    variants = []
-    for trial in trials:
-        variant = trial_config(cfg, space, trial.params)
-        variant.sweep = {}
-        variants.append(sweep.Variant(trial_name(trial.number), {p.key: trial.params[p.key] for p in space}, variant))
-    record = trial_config(cfg, [p for p in space if not p.traced], trials[0].params)  # sweep.yaml: the group's base
-    record.sweep = {}
-    # possjax.train_sweep trains a grid of values; a batch of trials is a list of points: the same loop, its variants
-    # given one by one (each an ordinary run directory, resumable alone as any run).
-    training._train(None, variants, folder, False, sweep_cfg=record)
+    base = trial_config(cfg, [p for p in space if not p.traced], trials[0].params)  # the group's static values
+    base.sweep = {}
+    traced = [p for p in space if p.traced]
+    points = {trial_name(t.number): {p.key: int(t.params[p.key]) if p.kind == "int" else t.params[p.key]
+                                     for p in traced} for t in trials}
+    possjax.train_sweep(None, base, folder, progress=False, points=points)
 
 
 def finished(folder: Path, trials: list) -> bool:

@@ -153,8 +153,9 @@ def _multirun(key: str, values) -> str:
     return f"use --multirun instead: python -m experiments.run --multirun {key}={shown}"
 
 
-def check_key(cfg: DictConfig, key: str, values) -> None:
-    """Raise ConfigError unless `sweep.KEY=values` can be vmapped in one program."""
+def check_key(cfg: DictConfig, key: str, values, distinct: bool = True) -> None:
+    """Raise ConfigError unless `sweep.KEY=values` can be vmapped in one program (`distinct`: a grid's values, each
+    once; a list of points may repeat one key's value)."""
     if not key.startswith("algo.") or key.count(".") != 1:
         raise ConfigError(f"sweep.{key}: only the algo's numeric hyperparameters (sweep.algo.KEY) are vmapped in one "
                           f"program; {_multirun(key, values)}.")
@@ -171,7 +172,7 @@ def check_key(cfg: DictConfig, key: str, values) -> None:
     if any(v is None for v in values):
         raise ConfigError(f"sweep.{key}: null switches {key}'s code path off, so it cannot share one program with "
                           f"numbers; {_multirun(key, values)}.")
-    if len({repr(v) for v in values}) < len(values):
+    if distinct and len({repr(v) for v in values}) < len(values):
         raise ConfigError(f"sweep.{key} repeats a value: {values}.")
 
 
@@ -191,10 +192,39 @@ def variants(cfg: DictConfig) -> list[Variant]:
     first = OmegaConf.to_container(cfg.algo, resolve=True) | {k.removeprefix("algo."): v[0] for k, v in grid.items()}
     for key in grid:
         check_read(cfg, key, first)
-    out = []
+    points = {}
     for index, point in enumerate(itertools.product(*grid.values())):
         values = dict(zip(grid, point))
-        name = f"{index}-" + ",".join(f"{k.removeprefix('algo.')}={v!r}" for k, v in values.items())
+        points[f"{index}-" + ",".join(f"{k.removeprefix('algo.')}={v!r}" for k, v in values.items())] = values
+    return _variants(cfg, points)
+
+
+def point_variants(cfg: DictConfig, points: dict[str, dict]) -> list[Variant]:
+    """One Variant per named point, {name: {"algo.KEY": value, ...}}, in the order given (e.g. the trials a tuner's
+    sampler proposed): every point sets the same keys, each of them a key a sweep may vary (`check_key`) and one
+    the config's code path reads (`check_read`); `cfg.sweep` must be empty."""
+    if swept(cfg):
+        raise ConfigError("give the points or cfg.sweep's grid, not both: the points are the sweep.")
+    if not points:
+        raise ConfigError("points is empty: give at least one {name: {'algo.KEY': value}}.")
+    keys = list(next(iter(points.values())))
+    for name, values in points.items():
+        if list(values) != keys:
+            raise ConfigError(f"point {name!r} sets {list(values)}, the first point {keys}: every point sets the "
+                              "same keys (one program serves them).")
+    for key in keys:
+        check_key(cfg, key, [values[key] for values in points.values()], distinct=False)
+    first = OmegaConf.to_container(cfg.algo, resolve=True) | {k.removeprefix("algo."): v
+                                                             for k, v in next(iter(points.values())).items()}
+    for key in keys:
+        check_read(cfg, key, first)
+    return _variants(cfg, points)
+
+
+def _variants(cfg: DictConfig, points: dict[str, dict]) -> list[Variant]:
+    """The Variant of each named point: `cfg` with its values set and `sweep: {}`, range-checked."""
+    out = []
+    for name, values in points.items():
         variant = copy.deepcopy(cfg)
         variant.sweep = {}
         for key, value in values.items():

@@ -141,7 +141,7 @@ def train(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | None = N
 
 
 def train_sweep(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | None = None,
-                progress: bool = True) -> list[TrainResult]:
+                progress: bool = True, points: dict[str, dict] | None = None) -> list[TrainResult]:
     """Train every variant of `cfg.sweep` in ONE compiled program: one TrainResult per variant, in grid order.
 
     `cfg.sweep` lists values of the algo's numeric hyperparameters, e.g. {"algo": {"beta": [0.25, 0.5]}} (the
@@ -150,10 +150,16 @@ def train_sweep(key: jax.Array | None, cfg: DictConfig, run_dir: str | Path | No
     its results are that run's (bit-identical on CPU, where each lane has its own device, as seeds do).
     With `run_dir`, each variant writes an ordinary run directory `run_dir/<i>-<key>=<value>/` (resumable
     alone), and `run_dir` holds sweep.yaml (what `resume=run_dir` continues: the whole sweep) and sweep.json.
+
+    `points` replaces the grid by a list of named points, `{name: {"algo.KEY": value, ...}}` (every point the same
+    keys; e.g. the trials a tuner's sampler proposed), trained alike, each in `run_dir/<name>/`, in the order
+    given. A run_dir holding those points unfinished is continued in place by the same call (`resume=` re-reads a
+    grid only).
     """
     key, cfg = _as_key(key), _as_config(cfg)
+    variants = sweep.variants(cfg) if points is None else sweep.point_variants(cfg, points)
     with guarded(enabled=run_dir is not None):
-        return _train(key, sweep.variants(cfg), run_dir, progress, sweep_cfg=cfg)
+        return _train(key, variants, run_dir, progress, sweep_cfg=cfg)
 
 
 def _train(key, variants: list[Variant], run_dir, progress: bool, sweep_cfg: DictConfig | None = None,

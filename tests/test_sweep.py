@@ -364,3 +364,21 @@ def test_typed_configs_stack_as_lanes():
     for i, cfg in enumerate(lanes):
         chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], together), one(cfg), rtol=1e-6)
     assert not np.allclose(*[jax.tree.leaves(together)[0][i] for i in (0, 1)])  # the lanes did differ
+
+
+def test_points_are_a_sweep_of_named_variants_and_bad_points_are_refused():
+    """`train_sweep(..., points=)`: each named point one variant (its run directory's name), values set as given;
+    points that could not share one program are refused before anything runs."""
+    cfg = compose_config(["env=cartpole", "algo=dqn"])
+    found = sweep.point_variants(cfg, {"a": {"algo.lr": 0.01, "algo.tau": 0.1}, "b": {"algo.lr": 0.01, "algo.tau": 0.2}})
+    assert [(v.name, v.cfg.algo.lr, v.cfg.algo.tau, dict(v.cfg.sweep)) for v in found] == [
+        ("a", 0.01, 0.1, {}), ("b", 0.01, 0.2, {})]  # a repeated lr is no repeated point
+    for points, message in [({"a": {"algo.lr": 0.01}, "b": {"algo.tau": 0.1}}, "every point sets the same keys"),
+                            ({"a": {"algo.hidden": 32}}, "shapes the compiled program"),
+                            ({}, "points is empty"),
+                            ({"a": {"algo.lr": -1.0}}, "sweep variant a: algo.lr")]:
+        with pytest.raises(ConfigError, match=message):
+            sweep.point_variants(cfg, points)
+    with pytest.raises(ConfigError, match="not both"):
+        train_sweep(None, compose_config(["env=cartpole", "algo=dqn", "sweep.algo.lr=[0.1,0.2]"]),
+                    points={"a": {"algo.lr": 0.01}})
