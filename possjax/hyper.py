@@ -39,7 +39,7 @@ def config(cls):
     (`jax.tree_util.register_dataclass`; the static fields are its treedef's, so they shape the program)."""
     cls = dataclasses.dataclass(frozen=True)(cls)
     declared = fields(cls)
-    data = [name for name, f in declared.items() if f.metadata["traced"]]
+    data = [name for name, f in declared.items() if f.metadata.get("traced", False)]  # a field without hyper(): static
     jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=[n for n in declared if n not in data])
     return cls
 

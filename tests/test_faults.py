@@ -219,8 +219,8 @@ ENVS = ("cartpole, deep_sea, deep_sea_stochastic, half_cheetah, hopper, lunar_la
         "sparse_lunar_lander, sparse_walker2d, stochastic_cartpole, two_state, walker2d, or name one by gymnax/<id> "
         "(any gymnax env, e.g. gymnax/Acrobot-v1), brax/<name> (any brax env, e.g. brax/ant) or package.module:function "
         "(a function returning a possjax.envs.Environment)")
-DQN_KEYS = ("activation, batch_size, buffer_size, epsilon, gamma, hidden, layers, lazy_rows, learning_starts, lr, "
-            "max_grad_norm, name, tau, train_every")
+DQN_KEYS = ("activation, batch_size, buffer_size, conv_channels, epsilon, gamma, hidden, layers, lazy_rows, "
+            "learning_starts, lr, max_grad_norm, name, tau, torso, train_every")
 
 
 @pytest.mark.parametrize("args, message", [
