@@ -1,0 +1,39 @@
+seed: 0
+num_seeds: 10
+total_steps: 150000
+total_episodes: 2500
+log_every: 5000
+eval_every: 0
+eval_episodes: 5
+eval_video: false
+checkpoint_every: 50000
+keep_checkpoints: 2
+resume: reproduce/runs/deep_sea_stochastic/DQN_N=10/seeds_10/attempt_1
+compile_cache: ~/.cache/possjax/xla
+sweep: {}
+env:
+  name: deep_sea_stochastic
+  size: 10
+  mapping_seed: 42
+  time_limit: null
+algo:
+  name: dqn
+  hidden: 128
+  layers: 1
+  activation: relu
+  lr: 0.001
+  batch_size: 256
+  gamma: 0.99
+  epsilon: 0.1
+  tau: 0.05
+  train_every: 5
+  learning_starts: 1000
+  buffer_size: 20000
+  max_grad_norm: null
+  torso: mlp
+  conv_channels: 16
+  lazy_rows: true
+logger:
+  name: csv
+protocol:
+  name: paper
