@@ -1,0 +1,51 @@
+seed: 0
+num_seeds: 10
+total_steps: 150000
+total_episodes: 1000
+log_every: 5000
+eval_every: 0
+eval_episodes: 5
+eval_video: false
+checkpoint_every: 50000
+keep_checkpoints: 2
+resume: null
+compile_cache: ~/.cache/possjax/xla
+sweep: {}
+env:
+  name: deep_sea
+  size: 14
+  mapping_seed: 42
+  time_limit: null
+algo:
+  name: boot_dqn
+  hidden: 50
+  layers: 2
+  activation: relu
+  lr: 0.001
+  batch_size: 128
+  gamma: 0.99
+  epsilon: 0.0
+  tau: 0.25
+  train_every: 1
+  learning_starts: 128
+  buffer_size: 10000
+  max_grad_norm: null
+  lazy_rows: true
+  size: 20
+  target: independent
+  possibility_update: bayes
+  conservative_target: max_min
+  ema_prior: true
+  weight_floor: 0.0
+  weight_normalisation: max
+  alpha: 0.9
+  action_selection: thompson
+  resample_below: null
+  resample_patience: 100
+  resample_noise: 0.01
+  prior_scale: 5.0
+  mask_prob: null
+logger:
+  name: csv
+protocol:
+  name: paper
