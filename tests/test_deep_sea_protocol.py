@@ -76,6 +76,20 @@ def test_solved_episode_hand_computed():
     assert deep_sea.score({10: 120, 12: None, 14: 20_000, 16: 1}) == 0.5
 
 
+def onset_sequences(rng, onsets: dict, bad_after: float) -> dict:
+    """Per size, 10,000 episodes: all bad until its onset, then each bad with probability `bad_after`."""
+    return {size: np.r_[np.ones(min(onset, 10_000)), rng.random(max(0, 10_000 - onset)) < bad_after]
+            for size, onset in onsets.items()}
+
+
+def bsuite_rows(pd, bad: dict):
+    """The rows bsuite's logger writes for these bad-episode sequences: its logged episodes only."""
+    episode = np.arange(1, 10_001)
+    logged = deep_sea.is_logged(episode)
+    return pd.concat([pd.DataFrame({"episode": episode[logged], "total_bad_episodes": np.cumsum(b)[logged],
+                                    "size": size}) for size, b in bad.items()], ignore_index=True)
+
+
 def test_scorer_agrees_with_bsuites_analysis(monkeypatch):
     """bsuite's find_solution and score on the rows its logger would write (logged episodes only). Its analysis
     calls `Series.append`, which pandas 2 removed: the test puts back its meaning (concatenation)."""
@@ -83,14 +97,8 @@ def test_scorer_agrees_with_bsuites_analysis(monkeypatch):
     analysis = pytest.importorskip("bsuite.experiments.deep_sea.analysis")
     monkeypatch.setattr(pd.Series, "append", lambda self, other: pd.concat([self, other]), raising=False)
 
-    rng = np.random.default_rng(0)
-    onsets = {10: 0, 12: 60, 14: 900, 16: 4_000, 18: 20_000, 20: 150}  # all bad until then, then 1 in 5 bad
-    bad = {size: np.r_[np.ones(min(onset, 10_000)), rng.random(max(0, 10_000 - onset)) < 0.2]
-           for size, onset in onsets.items()}
-    episode = np.arange(1, 10_001)
-    logged = deep_sea.is_logged(episode)
-    df = pd.concat([pd.DataFrame({"episode": episode[logged], "total_bad_episodes": np.cumsum(b)[logged],
-                                  "size": size}) for size, b in bad.items()], ignore_index=True)
+    bad = onset_sequences(np.random.default_rng(0), {10: 0, 12: 60, 14: 900, 16: 4_000, 18: 20_000, 20: 150}, 0.2)
+    df = bsuite_rows(pd, bad)
 
     theirs = analysis.find_solution(df, merge=False).set_index("size")
     ours = {size: deep_sea.solved_episode(b) for size, b in bad.items()}
@@ -140,15 +148,9 @@ def test_stochastic_scorer_agrees_with_bsuites_analysis(monkeypatch):
     analysis = pytest.importorskip("bsuite.experiments.deep_sea_stochastic.analysis")
     monkeypatch.setattr(pd.Series, "append", lambda self, other: pd.concat([self, other]), raising=False)
 
-    rng = np.random.default_rng(2)
-    onsets = {10: 0, 12: 30, 14: 700, 16: 3_000, 18: 20_000, 20: 90}  # all bad until then, then 1 in 4 bad
-    bad = {size: np.r_[np.ones(min(onset, 10_000)), rng.random(max(0, 10_000 - onset)) < 0.25]
-           for size, onset in onsets.items()}
+    bad = onset_sequences(np.random.default_rng(2), {10: 0, 12: 30, 14: 700, 16: 3_000, 18: 20_000, 20: 90}, 0.25)
     bad[22] = np.arange(10_000) % 20 < 17  # 85 % bad: deep_sea's rule solves it, the stochastic one does not
-    episode = np.arange(1, 10_001)
-    logged = deep_sea.is_logged(episode)
-    df = pd.concat([pd.DataFrame({"episode": episode[logged], "total_bad_episodes": np.cumsum(b)[logged],
-                                  "size": size}) for size, b in bad.items()], ignore_index=True)
+    df = bsuite_rows(pd, bad)
     theirs = analysis.find_solution(df).drop_duplicates("size").set_index("size")
     ours = {size: deep_sea.solved_episode(b, rule=deep_sea.STOCHASTIC) for size, b in bad.items()}
     for size, solved in ours.items():
