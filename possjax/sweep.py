@@ -53,8 +53,7 @@ def traced(algo: str) -> dict[str, str]:
 def inputs(algo_config) -> dict[str, np.ndarray]:
     """The values the compiled program takes for one typed algo config (or its plain dict): its traced keys that
     are set (not null)."""
-    algo_config = hyper.typed(agents.get(algo_config["name"]).CONFIGS, algo_config) if isinstance(
-        algo_config, dict) else algo_config
+    algo_config = agents.typed(algo_config)
     keys = traced(algo_config.name)
     values = {k: getattr(algo_config, k) for k in sorted(keys)}
     return {k: np.asarray(v, keys[k]) for k, v in values.items() if v is not None}

@@ -11,7 +11,7 @@ from possjax import hyper
 from possjax.agents.base import Agent
 from possjax.types import ConfigError
 
-__all__ = ["Agent", "algo_config", "algo_dict", "complete", "config_class", "get", "names", "plan_every",
+__all__ = ["Agent", "algo_config", "algo_dict", "complete", "config_class", "get", "names", "plan_every", "typed",
            "write_yaml"]
 
 _REGISTRY = {
@@ -57,8 +57,13 @@ def plan_every(algo_config) -> int:
 def algo_config(cfg):
     """The typed config (`possjax.hyper.typed`) of a run config's `algo` node: what `make` and `check` read, each
     key its config class has but the node lacks (an old run's) at its default."""
-    algo = algo_dict(cfg)
-    return hyper.typed(get(algo["name"]).CONFIGS, algo)
+    return typed(algo_dict(cfg))
+
+
+def typed(algo_cfg):
+    """An algo's typed config as it is, or the typed config of an algo config's plain dict (`possjax.hyper.typed`,
+    its algo found by the dict's name)."""
+    return hyper.typed(get(algo_cfg["name"]).CONFIGS, algo_cfg) if isinstance(algo_cfg, dict) else algo_cfg
 
 
 def algo_dict(cfg) -> dict:
