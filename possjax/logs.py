@@ -130,8 +130,9 @@ class RunLog:
             self.logger.rows(table.kind, rows)
 
     def episodes(self, start_step: int, episodes) -> None:
-        done, returns, lengths = (np.asarray(x) for x in episodes[:3])  # each [seeds, steps]
-        per_episode = {k: np.asarray(v) for k, v in (episodes[3] if len(episodes) > 3 else {}).items()}
+        done, returns, lengths, per_episode = episodes  # each [seeds, steps]; per_episode: {key: [seeds, steps]}
+        done, returns, lengths = np.asarray(done), np.asarray(returns), np.asarray(lengths)
+        per_episode = {k: np.asarray(v) for k, v in per_episode.items()}
         seeds, steps = np.nonzero(done)
         order = np.lexsort((seeds, steps))  # by step, then seed
         self._record(self.episode_table, [
