@@ -74,7 +74,10 @@ CONSERVATIVE_TARGETS = ("max_min", "min_max")
 NORMALISATIONS = ("max", "sum")
 AVG_EMA_FLOOR = 0.1  # avg_likelihood_ema keeps every weight >= 0.1 (the code's constant)
 ACTION_SELECTIONS = ("mev", "vote", "thompson")
-PRIOR_KEY = 0x7072  # folded into the agent key for the prior networks: the members' keys stay as they were
+# Folded into the agent key for the prior networks and for the first acting member: the members' keys stay as
+# they were.
+PRIOR_KEY = 0x7072
+THOMPSON_KEY = PRIOR_KEY + 1
 
 
 @config
@@ -410,7 +413,7 @@ def make(spec, cfg) -> Agent:
         params = init_members(net, spec, key, size)
         log_p = jnp.zeros((size,), jnp.float32)
         prior = None if prior_scale is None else init_members(net, spec, jax.random.fold_in(key, PRIOR_KEY), size)
-        acting = draw_member(log_p, jax.random.fold_in(key, PRIOR_KEY + 1)) if thompson else None
+        acting = draw_member(log_p, jax.random.fold_in(key, THOMPSON_KEY)) if thompson else None
         return EnsembleState(params, params, optimiser_init(params), log_p,
                              None if resample is None else resample[0], rows.init(), prior, acting)
 
