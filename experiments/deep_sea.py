@@ -60,11 +60,12 @@ class SolvedRule:
 
     fraction: float
     first_episode: int = 1
+    logged_flag: bool = False  # the bad episodes: the env's flag logged per episode (true), or read off the returns
 
 
 DETERMINISTIC = SolvedRule(SOLVED_BAD_FRACTION)
 # deep_sea_stochastic's analysis.find_solution: rows before episode 100 dropped, thresh 0.8.
-STOCHASTIC = SolvedRule(0.8, first_episode=100)
+STOCHASTIC = SolvedRule(0.8, first_episode=100, logged_flag=True)
 PROTOCOLS = {"deep_sea": DETERMINISTIC, "deep_sea_stochastic": STOCHASTIC}  # protocol (and env) name -> its rule
 
 DQN = Curve("DQN", ("algo=dqn",))
@@ -180,7 +181,7 @@ def budgets(episodes: int) -> tuple[int, ...]:
 def solved_in(run_dir: Path, name: str, agent: Curve, budget: int, seeds: int) -> list[int | None]:
     """Per seed, the episode at which the run solved its size within its first `budget` episodes."""
     rule = PROTOCOLS[name]
-    if rule is STOCHASTIC:
+    if rule.logged_flag:
         return [solved_episode(bad, budget, rule) for bad in logged_bad_episodes(run_dir, budget, seeds)]
     data = reproduce.load_run_data(run_dir, name, agent.label, budget, seeds)
     return [solved_episode(bad_episodes(r), budget, rule) for r in data.returns]
@@ -246,7 +247,7 @@ def verdicts(table: dict, seeds: int, sizes, hypotheses=None, deterministic: dic
     over the family) where both agents ran every size; else not measurable, and no hypothesis of the family. A
     `drop` hypothesis also needs both agents' deep_sea runs at every size (`deterministic`, the same seeds)."""
     found = []
-    for h in tuple(Hypothesis(*x) for x in HYPOTHESES) if hypotheses is None else hypotheses:
+    for h in hypotheses_of("deep_sea") if hypotheses is None else hypotheses:
         name, a, b, expect = h.name, h.a, h.b, h.expect
         missing = [label for label in (a, b) if len(table.get(label, {})) < len(sizes)]
         if h.drop:
@@ -269,17 +270,21 @@ def verdicts(table: dict, seeds: int, sizes, hypotheses=None, deterministic: dic
     return judge.judge(found)
 
 
+def solved_table(runs: dict) -> dict:
+    """{agent label: {size: solved episode per seed}} of `finished_runs`'s runs."""
+    return {label: {size: solved for size, (_, _, solved) in per_size.items()} for label, per_size in runs.items()}
+
+
 def render(name: str, out: Path, episodes: int, seeds: int, sizes=SIZES, agents=AGENTS) -> Path:
     folder = out / (name if seeds == 3 else f"{name}_{seeds}seeds")
     folder.mkdir(parents=True, exist_ok=True)
     runs = finished_runs(name, out, episodes, seeds, sizes, agents)
-    table = {label: {size: solved for size, (_, _, solved) in per_size.items()} for label, per_size in runs.items()}
+    table = solved_table(runs)
     hypotheses, deterministic = hypotheses_of(name), None
     if any(h.drop for h in hypotheses):  # the deep_sea runs of the same out, seeds and budget, where there are some
         labels = {h.a for h in hypotheses} | {h.b for h in hypotheses}
         det_runs = finished_runs("deep_sea", out, episodes, seeds, sizes, [a for a in agents if a.label in labels])
-        deterministic = {label: {size: solved for size, (_, _, solved) in per_size.items()}
-                         for label, per_size in det_runs.items()}
+        deterministic = solved_table(det_runs)
     rule = PROTOCOLS[name]
     share = f"{rule.fraction * 100:.0f} %"
     when = (f"at the first logged episode at which under {share} of the episodes so far were bad"
